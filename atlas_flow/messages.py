@@ -151,3 +151,15 @@ def decoder_for(cls: type) -> msgspec.msgpack.Decoder:
 def decode(cls: type, data: bytes | memoryview) -> Any:
     """Decode ``data`` as ``cls``. Raises ``msgspec.DecodeError``/``ValidationError`` on bad input."""
     return decoder_for(cls).decode(data)
+
+
+class Ack(Message, kw_only=True):
+    """Lockstep mode (deterministic replay): a runner publishes this on
+    ``atlas/<graph>/<node>/_ack`` after it has fully handled one input (hook returned, all its
+    sends published). ``received`` counts inputs handled so far (clock samples included),
+    ``sent`` counts samples published per output so far."""
+
+    node: str = ""
+    received: int = 0
+    sent: dict[str, int] = {}
+    last_input: str = ""

@@ -1,0 +1,606 @@
+"""Graph files: YAML -> validated spec.
+
+``load_graph(path)`` parses and checks a graph file and returns a :class:`GraphSpec`, or raises
+:class:`GraphError` whose ``problems`` are lines of the form
+``FILE:LINE:COL: path.to.field: what is wrong (what would be right)``.
+
+Checks: YAML syntax, unknown keys and wrong types (per node, so several problems are reported
+at once), duplicate ids, operators that cannot be imported, params against the operator's own
+Params struct, inputs and outputs the operator does not declare, dangling ``node/output``
+sources, timer sources, producer/consumer message type mismatches, undeclared machines, and
+cycles that no latched or feedback edge breaks.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import re
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import msgspec
+import yaml
+
+from .messages import Message, Tick, type_name
+
+# ---------------------------------------------------------------- the file format
+
+class QueueSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """How an input buffers samples the operator has not handled yet."""
+
+    policy: Literal["latest", "fifo", "block"] = "latest"
+    size: int = 1
+
+
+class InputSpec(msgspec.Struct, forbid_unknown_fields=True):
+    source: str
+    queue: QueueSpec | None = None
+    latched: bool = False   # receive the last value after a late start / restart
+    feedback: bool = False  # this edge closes a control loop (allowed in a cycle)
+
+
+class RestartSpec(msgspec.Struct, forbid_unknown_fields=True):
+    policy: Literal["never", "on-failure", "always"] = "on-failure"
+    max: int = 3
+    backoff_s: float = 0.5
+
+
+class NodeFile(msgspec.Struct, forbid_unknown_fields=True):
+    id: str
+    operator: str | None = None          # "package.module:Class"
+    command: list[str] | None = None     # any program (gets ATLAS_FLOW_* env vars)
+    machine: str | None = None
+    description: str = ""
+    params: dict[str, Any] = {}
+    inputs: dict[str, str | InputSpec] = {}
+    outputs: list[str] = []
+    restart: RestartSpec = msgspec.field(default_factory=RestartSpec)
+    required: bool = False               # failing for good stops the graph (non-zero exit)
+    ends_graph: bool = False             # exiting with code 0 stops the graph (exit 0)
+    env: dict[str, str] = {}
+
+
+class TlsSpec(msgspec.Struct, forbid_unknown_fields=True):
+    root_ca_certificate: str
+    certificate: str | None = None       # this machine's certificate (listen and connect)
+    private_key: str | None = None
+    mutual: bool = True                  # require client certificates (mTLS)
+    verify_name_on_connect: bool = True
+
+
+class NetworkFile(msgspec.Struct, forbid_unknown_fields=True):
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: list[str] = msgspec.field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    connect: list[str] = []
+    multicast: bool = False
+    tls: TlsSpec | None = None
+    access_control: dict[str, Any] | None = None   # zenoh's access_control section, as is
+    zenoh: dict[str, Any] = {}                     # raw zenoh config keys ("a/b": value)
+
+
+class MachineFile(msgspec.Struct, forbid_unknown_fields=True):
+    listen: list[str] | None = None
+    connect: list[str] | None = None
+    tls: TlsSpec | None = None
+    access_control: dict[str, Any] | None = None
+    description: str = ""
+
+
+class ClockFile(msgspec.Struct, forbid_unknown_fields=True):
+    mode: Literal["wall", "sim"] = "wall"
+    source: str | None = None            # "node/output" publishing atlas_flow.messages:Clock
+
+
+class RecordFile(msgspec.Struct, forbid_unknown_fields=True):
+    path: str = "runs/{name}-{stamp}.mcap"
+    topics: list[str] = msgspec.field(default_factory=lambda: ["*"])
+    compression: Literal["zstd", "lz4", "none"] = "zstd"
+
+
+class GraphFile(msgspec.Struct, forbid_unknown_fields=True):
+    """The top level of a graph file."""
+
+    name: str
+    nodes: list[NodeFile]
+    description: str = ""
+    network: NetworkFile = msgspec.field(default_factory=NetworkFile)
+    machines: dict[str, MachineFile] = {}
+    clock: Literal["wall", "sim"] | ClockFile = "wall"
+    record: RecordFile | None = None
+    stop_grace_s: float = 3.0
+
+
+# ---------------------------------------------------------------- the resolved spec
+
+TIMER_RE = re.compile(r"^timer/(hz|ms)/([0-9]+(?:\.[0-9]+)?)$")
+ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
+
+
+@dataclass
+class Input:
+    name: str
+    source: str
+    policy: str = "latest"
+    size: int = 1
+    latched: bool = False
+    feedback: bool = False
+
+    @property
+    def timer_period_ns(self) -> int | None:
+        m = TIMER_RE.match(self.source)
+        if not m:
+            return None
+        v = float(m.group(2))
+        return int(1e9 / v) if m.group(1) == "hz" else int(v * 1e6)
+
+    @property
+    def node_output(self) -> tuple[str, str]:
+        node, _, out = self.source.partition("/")
+        return node, out
+
+
+@dataclass
+class NodeSpec:
+    id: str
+    operator: str | None
+    command: list[str] | None
+    machine: str | None
+    params: dict
+    inputs: dict[str, Input]
+    outputs: list[str]
+    restart: RestartSpec
+    required: bool
+    ends_graph: bool
+    env: dict[str, str]
+    latched_outputs: list[str] = field(default_factory=list)
+    output_types: dict[str, str] = field(default_factory=dict)   # output -> type name
+    input_types: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class GraphSpec:
+    name: str
+    path: str
+    source_text: str
+    file: GraphFile
+    nodes: list[NodeSpec]
+    clock_mode: str
+    clock_source: str | None
+
+    def node(self, node_id: str) -> NodeSpec:
+        for n in self.nodes:
+            if n.id == node_id:
+                return n
+        raise KeyError(node_id)
+
+    @property
+    def machines(self) -> list[str]:
+        return list(self.file.machines)
+
+    def nodes_on(self, machine: str | None) -> list[NodeSpec]:
+        if machine is None:
+            return list(self.nodes)
+        return [n for n in self.nodes if n.machine == machine]
+
+    def consumers(self, source: str) -> list[tuple[str, str]]:
+        """(node id, input name) pairs that read ``source`` ("node/output")."""
+        return [(n.id, i.name) for n in self.nodes for i in n.inputs.values() if i.source == source]
+
+
+class GraphError(Exception):
+    def __init__(self, problems: list[str]) -> None:
+        super().__init__("\n".join(problems))
+        self.problems = problems
+
+
+# ---------------------------------------------------------------- YAML positions
+
+PathT = tuple[Any, ...]
+
+
+def _marks(node: yaml.Node, path: PathT, out: dict[PathT, tuple[int, int]],
+           keys: dict[PathT, tuple[int, int]]) -> None:
+    out[path] = (node.start_mark.line + 1, node.start_mark.column + 1)
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            kp = path + (k.value,)
+            keys[kp] = (k.start_mark.line + 1, k.start_mark.column + 1)
+            _marks(v, kp, out, keys)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, v in enumerate(node.value):
+            _marks(v, path + (i,), out, keys)
+
+
+class _Positions:
+    def __init__(self, root: yaml.Node | None) -> None:
+        self.values: dict[PathT, tuple[int, int]] = {}
+        self.keys: dict[PathT, tuple[int, int]] = {}
+        if root is not None:
+            _marks(root, (), self.values, self.keys)
+
+    def at(self, path: PathT, key: bool = False) -> tuple[int, int]:
+        table = self.keys if key else self.values
+        p = tuple(path)
+        while p:
+            if p in table:
+                return table[p]
+            if p in self.values:
+                return self.values[p]
+            p = p[:-1]
+        return self.values.get((), (1, 1))
+
+
+def _fmt_path(path: PathT) -> str:
+    s = ""
+    for p in path:
+        s += f"[{p}]" if isinstance(p, int) else (f".{p}" if s else str(p))
+    return s or "(top level)"
+
+
+_MSGSPEC_PATH = re.compile(r" - at `\$(.*)`$")
+
+
+def _parse_msgspec_path(msg: str) -> tuple[str, PathT]:
+    m = _MSGSPEC_PATH.search(msg)
+    if not m:
+        return msg, ()
+    text = msg[: m.start()]
+    path: list[Any] = []
+    for tok in re.findall(r"\.([^.\[]+)|\[(\d+)\]", m.group(1)):
+        path.append(tok[0] if tok[0] else int(tok[1]))
+    return text, tuple(path)
+
+
+class _Checker:
+    def __init__(self, file: str, text: str) -> None:
+        self.file = file
+        self.text = text
+        self.problems: list[str] = []
+        self.pos = _Positions(None)
+
+    def add(self, path: PathT, what: str, hint: str = "", key: bool = False) -> None:
+        line, col = self.pos.at(path, key=key)
+        tail = f" ({hint})" if hint else ""
+        self.problems.append(f"{self.file}:{line}:{col}: {_fmt_path(path)}: {what}{tail}")
+
+    def convert(self, raw: Any, typ: type, path: PathT) -> Any:
+        try:
+            return msgspec.convert(raw, typ, strict=False)
+        except msgspec.ValidationError as e:
+            text, sub = _parse_msgspec_path(str(e))
+            m = re.match(r"Object contains unknown field `(.+)`", text)
+            if m:
+                allowed = sorted(getattr(typ, "__struct_fields__", ()))
+                full = path + sub + (m.group(1),)
+                self.add(full, f"unknown key {m.group(1)!r}", "allowed: " + ", ".join(allowed) if allowed else "", key=True)
+            else:
+                m2 = re.match(r"Object missing required field `(.+)`", text)
+                if m2:
+                    self.add(path + sub, f"missing required key {m2.group(1)!r}")
+                else:
+                    self.add(path + sub, text.replace("`", ""))
+            return None
+
+
+def _import_operator(ref: str) -> type:
+    mod, _, cls = ref.partition(":")
+    if not mod or not cls:
+        raise ImportError(f"expected 'package.module:Class', got {ref!r}")
+    obj: Any = importlib.import_module(mod)
+    for part in cls.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _type_label(t: type) -> str:
+    return type_name(t)
+
+
+# ---------------------------------------------------------------- load and check
+
+def load_graph(path: str | os.PathLike, overrides: list[str] | None = None,
+               import_operators: bool = True) -> GraphSpec:
+    """Parse and validate a graph file. ``overrides`` are ``node.param=value`` strings
+    (value parsed as YAML; dots go into nested params: ``mapper.pca.dim=12``)."""
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as e:
+        raise GraphError([f"{path}:1:1: (file): cannot read: {e.strerror}"]) from None
+    return parse_graph(text, path, overrides, import_operators)
+
+
+def parse_graph(text: str, path: str = "<graph>", overrides: list[str] | None = None,
+                import_operators: bool = True) -> GraphSpec:
+    ck = _Checker(path, text)
+    try:
+        root = yaml.compose(text)
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        line, col = (mark.line + 1, mark.column + 1) if mark else (1, 1)
+        problem = getattr(e, "problem", None) or str(e)
+        raise GraphError([f"{path}:{line}:{col}: (yaml): {problem} (check indentation and quoting)"]) from None
+    ck.pos = _Positions(root)
+    if not isinstance(raw, dict):
+        raise GraphError([f"{path}:1:1: (top level): expected a mapping with keys name, nodes, ... (see `atlas-flow schema`)"])
+
+    # top level without nodes first, then node by node so that several problems show at once
+    raw_nodes = raw.get("nodes")
+    top = {k: v for k, v in raw.items() if k != "nodes"}
+    top["nodes"] = []
+    gf: GraphFile | None = ck.convert(top, GraphFile, ())
+    if raw_nodes is None:
+        ck.add((), "missing required key 'nodes'", "a list of nodes")
+        raw_nodes = []
+    if not isinstance(raw_nodes, list):
+        ck.add(("nodes",), "expected a list of nodes")
+        raw_nodes = []
+    nodes_f: list[tuple[int, NodeFile]] = []
+    for i, rn in enumerate(raw_nodes):
+        nf = ck.convert(rn, NodeFile, ("nodes", i))
+        if nf is not None:
+            nodes_f.append((i, nf))
+    if gf is None:
+        raise GraphError(ck.problems)
+    gf.nodes = [n for _, n in nodes_f]
+
+    _apply_overrides(ck, nodes_f, overrides or [])
+    specs = _check_nodes(ck, gf, nodes_f, import_operators)
+    clock_mode, clock_source = _check_clock(ck, gf, specs)
+    if ck.problems:
+        raise GraphError(ck.problems)
+    return GraphSpec(name=gf.name, path=path, source_text=text, file=gf, nodes=specs,
+                     clock_mode=clock_mode, clock_source=clock_source)
+
+
+def _apply_overrides(ck: _Checker, nodes_f: list[tuple[int, NodeFile]], overrides: list[str]) -> None:
+    by_id = {n.id: n for _, n in nodes_f}
+    for ov in overrides:
+        key, eq, value = ov.partition("=")
+        node_id, _, param = key.partition(".")
+        if not eq or not param:
+            ck.problems.append(f"--set {ov}: expected node.param=value")
+            continue
+        if node_id not in by_id:
+            ck.problems.append(f"--set {ov}: no node {node_id!r} (nodes: {', '.join(sorted(by_id))})")
+            continue
+        try:
+            val = yaml.safe_load(value)
+        except yaml.YAMLError:
+            val = value
+        d = by_id[node_id].params = dict(by_id[node_id].params)
+        parts = param.split(".")
+        for p in parts[:-1]:
+            d[p] = dict(d.get(p) or {})
+            d = d[p]
+        d[parts[-1]] = val
+
+
+def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]],
+                 import_operators: bool) -> list[NodeSpec]:
+    seen: dict[str, int] = {}
+    classes: dict[str, type | None] = {}
+    specs: list[NodeSpec] = []
+    machines = list(gf.machines)
+    for i, nf in nodes_f:
+        p = ("nodes", i)
+        if not ID_RE.match(nf.id) or nf.id == "timer":
+            ck.add(p + ("id",), f"invalid node id {nf.id!r}", "letters, digits, '_' and '-', starting with a letter; not 'timer'")
+        if nf.id in seen:
+            ck.add(p + ("id",), f"duplicate node id {nf.id!r}", f"first defined at nodes[{seen[nf.id]}]")
+        seen.setdefault(nf.id, i)
+        if (nf.operator is None) == (nf.command is None):
+            ck.add(p, "a node needs exactly one of 'operator' or 'command'", "operator: package.module:Class")
+        machine = nf.machine
+        if machine is not None and machine not in gf.machines:
+            ck.add(p + ("machine",), f"machine {machine!r} is not declared",
+                   "declared: " + ", ".join(machines) if machines else "add it under 'machines:'")
+        if machine is None and machines:
+            machine = machines[0]
+        cls: type | None = None
+        if nf.operator is not None and import_operators:
+            try:
+                cls = _import_operator(nf.operator)
+                from .operator import Operator
+                if not (isinstance(cls, type) and issubclass(cls, Operator)):
+                    ck.add(p + ("operator",), f"{nf.operator} is not an Operator subclass")
+                    cls = None
+            except Exception as e:  # any import-time failure is the user's problem to see, not a traceback
+                ck.add(p + ("operator",), f"cannot import operator {nf.operator!r}: {type(e).__name__}: {e}",
+                       "expected 'package.module:Class' importable from this environment")
+        classes[nf.id] = cls
+        params = dict(nf.params)
+        if cls is not None:
+            try:
+                params_struct = msgspec.convert(params, cls.Params, strict=False)
+                params = msgspec.to_builtins(params_struct)
+            except msgspec.ValidationError as e:
+                text, sub = _parse_msgspec_path(str(e))
+                m = re.match(r"Object contains unknown field `(.+)`", text)
+                if m:
+                    allowed = sorted(cls.Params.__struct_fields__)
+                    ck.add(p + ("params",) + sub + (m.group(1),), f"unknown parameter {m.group(1)!r} of {cls.__name__}",
+                           "parameters: " + ", ".join(allowed) if allowed else "it takes no parameters", key=True)
+                else:
+                    ck.add(p + ("params",) + sub, text.replace("`", ""))
+        inputs: dict[str, Input] = {}
+        for name, src in nf.inputs.items():
+            if isinstance(src, str):
+                inp = Input(name=name, source=src)
+            else:
+                q = src.queue or QueueSpec()
+                inp = Input(name=name, source=src.source, policy=q.policy, size=q.size,
+                            latched=src.latched, feedback=src.feedback)
+                if q.size < 1:
+                    ck.add(p + ("inputs", name, "queue", "size"), f"queue size must be >= 1, got {q.size}")
+            if cls is not None and cls.inputs and name not in cls.inputs:
+                ck.add(p + ("inputs", name), f"{cls.__name__} has no input {name!r}",
+                       "inputs: " + ", ".join(sorted(cls.inputs)), key=True)
+            inputs[name] = inp
+        outputs = list(nf.outputs)
+        if cls is not None:
+            for j, o in enumerate(outputs):
+                if o not in cls.outputs:
+                    ck.add(p + ("outputs", j), f"{cls.__name__} does not declare output {o!r}",
+                           "outputs: " + ", ".join(sorted(cls.outputs)))
+            outputs = list(cls.outputs)
+        spec = NodeSpec(id=nf.id, operator=nf.operator, command=nf.command, machine=machine,
+                        params=params, inputs=inputs, outputs=outputs, restart=nf.restart,
+                        required=nf.required, ends_graph=nf.ends_graph, env=dict(nf.env))
+        if cls is not None:
+            spec.output_types = {o: _type_label(t) for o, t in cls.outputs.items()}
+            spec.input_types = {n: _type_label(t) for n, t in cls.inputs.items()}
+            spec.latched_outputs = sorted(getattr(cls, "latched", ()) or ())
+        specs.append(spec)
+
+    by_id = {s.id: s for s in specs}
+    index = {nf.id: i for i, nf in nodes_f}
+    for s in specs:
+        p = ("nodes", index[s.id])
+        for name, inp in s.inputs.items():
+            ip = p + ("inputs", name)
+            if inp.source.startswith("timer/"):
+                if inp.timer_period_ns is None or inp.timer_period_ns <= 0:
+                    ck.add(ip, f"bad timer source {inp.source!r}", "timer/hz/N or timer/ms/N with N > 0")
+                elif s.input_types.get(name) not in (None, type_name(Tick), type_name(Message)):
+                    ck.add(ip, f"a timer delivers {type_name(Tick)} but input {name!r} expects {s.input_types[name]}")
+                continue
+            node, out = inp.node_output
+            if not node or not out or "/" in out:
+                ck.add(ip, f"bad source {inp.source!r}", "node/output or timer/hz/N")
+                continue
+            prod = by_id.get(node)
+            if prod is None:
+                ck.add(ip, f"source {inp.source!r} names no node {node!r}", "nodes: " + ", ".join(sorted(by_id)))
+                continue
+            if out not in prod.outputs and (prod.outputs or prod.operator):
+                ck.add(ip, f"node {node!r} has no output {out!r}",
+                       "outputs: " + ", ".join(prod.outputs) if prod.outputs else "it declares no outputs")
+                continue
+            want = s.input_types.get(name)
+            got = prod.output_types.get(out)
+            if want and got and want != got and want != type_name(Message):
+                ck.add(ip, f"type mismatch: {inp.source} publishes {got} but input {name!r} expects {want}")
+            if inp.latched and out not in prod.latched_outputs:
+                prod.latched_outputs.append(out)
+    _check_cycles(ck, specs, index)
+    return specs
+
+
+def _check_cycles(ck: _Checker, specs: list[NodeSpec], index: dict[str, int]) -> None:
+    edges: dict[str, set[str]] = {s.id: set() for s in specs}
+    for s in specs:
+        for inp in s.inputs.values():
+            if inp.source.startswith("timer/") or inp.latched or inp.feedback:
+                continue
+            node, _ = inp.node_output
+            if node in edges:
+                edges[node].add(s.id)
+    color: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(u: str) -> list[str] | None:
+        color[u] = 1
+        stack.append(u)
+        for v in sorted(edges[u]):
+            if color.get(v) == 1:
+                return stack[stack.index(v):] + [v]
+            if not color.get(v):
+                c = visit(v)
+                if c:
+                    return c
+        stack.pop()
+        color[u] = 2
+        return None
+
+    for s in specs:
+        if not color.get(s.id):
+            cyc = visit(s.id)
+            if cyc:
+                ck.add(("nodes", index[cyc[1]], "inputs"), "cycle without a latched or feedback edge: " + " -> ".join(cyc),
+                       "mark one input on the loop 'latched: true' or 'feedback: true'")
+                return
+
+
+def _check_clock(ck: _Checker, gf: GraphFile, specs: list[NodeSpec]) -> tuple[str, str | None]:
+    from .messages import Clock
+    c = gf.clock
+    mode, source = (c, None) if isinstance(c, str) else (c.mode, c.source)
+    if mode == "wall":
+        return mode, None
+    clock_name = type_name(Clock)
+    if source is None:
+        cands = [f"{s.id}/{o}" for s in specs for o, t in s.output_types.items() if t == clock_name]
+        if len(cands) != 1:
+            ck.add(("clock",), "clock: sim needs one clock source", "clock: {mode: sim, source: node/output}"
+                   + (f"; candidates: {', '.join(cands)}" if cands else ""))
+            return mode, None
+        source = cands[0]
+    node, _, out = source.partition("/")
+    prod = next((s for s in specs if s.id == node), None)
+    if prod is None or (prod.outputs and out not in prod.outputs):
+        ck.add(("clock", "source"), f"clock source {source!r} is not an output of any node")
+    return mode, source
+
+
+def graph_schema() -> dict:
+    return msgspec.json.schema(GraphFile)
+
+
+# ---------------------------------------------------------------- network endpoints per process
+
+def _local(ep: str) -> str:
+    """An endpoint a process on the same machine can connect to (0.0.0.0 -> 127.0.0.1)."""
+    proto, _, addr = ep.partition("/")
+    host, _, port = addr.rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+def _ephemeral(ep: str) -> str:
+    proto, _, addr = ep.partition("/")
+    host, _, _ = addr.rpartition(":")
+    return f"{proto}/{host}:0"
+
+
+def _tls_config(tls: TlsSpec | None) -> dict | None:
+    if tls is None:
+        return None
+    out: dict[str, Any] = {"root_ca_certificate": tls.root_ca_certificate, "enable_mtls": tls.mutual,
+                           "verify_name_on_connect": tls.verify_name_on_connect}
+    if tls.certificate and tls.private_key:
+        out.update(listen_certificate=tls.certificate, listen_private_key=tls.private_key,
+                   connect_certificate=tls.certificate, connect_private_key=tls.private_key)
+    return out
+
+
+def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool",
+                  connect: list[str] | None = None):
+    """zenoh endpoints of one process of this graph.
+
+    - ``launcher``: listens on the machine's (or the network's) ``listen`` and connects to its
+      ``connect`` endpoints; it is the rendezvous of that machine's operators.
+    - ``node``: connects to its launcher and listens on an ephemeral port of the same host, so
+      operators on one machine link directly (gossip) and get shared memory.
+    - ``tool`` (CLI, recorder, replay): like a node, or to ``connect`` when given.
+    """
+    from .transport import Endpoints
+
+    net = spec.file.network
+    m = spec.file.machines.get(machine) if machine else None
+    listen = list(m.listen) if m and m.listen is not None else list(net.listen)
+    conn = list(m.connect) if m and m.connect is not None else list(net.connect)
+    tls = _tls_config(m.tls if m and m.tls else net.tls)
+    acl = m.access_control if m and m.access_control else net.access_control
+    extra = dict(net.zenoh)
+    if role == "launcher":
+        return Endpoints(mode=net.mode, listen=listen, connect=conn, multicast=net.multicast,
+                         tls=tls, access_control=acl, extra=extra)
+    targets = connect if connect else [_local(e) for e in listen]
+    own = [_ephemeral(e) for e in listen] if role == "node" else []
+    mode = "peer" if net.mode != "client" else "client"
+    return Endpoints(mode=mode, listen=own, connect=targets, multicast=net.multicast, tls=tls,
+                     access_control=None, extra=extra)

@@ -1,0 +1,289 @@
+"""Spawns and supervises the operators of one machine of a graph.
+
+Each node runs as its own child process in its own process group; the children die with the
+launcher (PR_SET_PDEATHSIG), also when it is SIGKILLed. Logs are prefixed with the node id on
+the console and written to ``runs/<run-id>/logs/<node>.log``. Stop: SIGINT to each child
+(its operator's teardown runs) -> grace -> SIGTERM -> 2 s -> SIGKILL.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+from .graph import GraphSpec, NodeSpec, endpoints_for
+from .runner import set_parent_death_signal
+from .transport import open_session
+
+log = logging.getLogger("atlas.launcher")
+
+
+def new_run_id(spec: GraphSpec) -> str:
+    return f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+
+
+def _child_preexec() -> None:
+    os.setpgrp()
+    set_parent_death_signal(signal.SIGKILL)
+
+
+@dataclass
+class Child:
+    node: NodeSpec
+    argv: list[str]
+    env: dict[str, str]
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    next_start: float = 0.0
+    state: str = "pending"      # pending | running | backoff | done | failed
+    exit_codes: list[int] = field(default_factory=list)
+    log_file: IO[str] | None = None
+
+
+class Launcher:
+    def __init__(self, spec: GraphSpec, machine: str | None = None, exclude: frozenset[str] | set[str] = frozenset(),
+                 extra_env: dict[str, str] | None = None, run_dir: str | None = None,
+                 console: IO[str] | None = None, record: bool = True) -> None:
+        if machine is not None and machine not in spec.file.machines:
+            raise ValueError(f"machine {machine!r} is not declared in {spec.path} "
+                             f"(declared: {', '.join(spec.file.machines) or 'none'})")
+        self.spec = spec
+        self.machine = machine  # None: every node of the graph runs here
+        self.exclude = set(exclude)
+        self.extra_env = dict(extra_env or {})
+        self.run_id = new_run_id(spec)
+        self.run_dir = run_dir or os.path.join("runs", self.run_id)
+        self.console = console if console is not None else sys.stdout
+        self.record = record
+        self.children: list[Child] = []
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self.exit_code: int | None = None
+        self.session = None
+        self.started_at = 0.0
+
+    # ---- building the children
+    def _node_env(self, node: NodeSpec) -> dict[str, str]:
+        ep = endpoints_for(self.spec, node.machine, role="node")
+        cfg = {
+            "graph": self.spec.name,
+            "node": {"id": node.id, "operator": node.operator, "params": node.params,
+                     "inputs": {n: {"source": i.source, "policy": i.policy, "size": i.size, "latched": i.latched}
+                                for n, i in node.inputs.items()},
+                     "latched_outputs": node.latched_outputs},
+            "clock_mode": self.spec.clock_mode,
+            "clock_source": self.spec.clock_source,
+            "endpoints": json.loads(ep.to_json()),
+            "lockstep": self.extra_env.get("ATLAS_FLOW_LOCKSTEP") == "1",
+        }
+        env = dict(os.environ)
+        env.update(node.env)
+        env.update(self.extra_env)
+        env["ATLAS_FLOW_NODE"] = json.dumps(cfg)
+        env["ATLAS_FLOW_GRAPH"] = self.spec.name
+        env["ATLAS_FLOW_NODE_ID"] = node.id
+        env["ATLAS_FLOW_RUN_DIR"] = os.path.abspath(self.run_dir)
+        env["ATLAS_FLOW_ZENOH_CONNECT"] = json.dumps(ep.connect)
+        env["PYTHONUNBUFFERED"] = "1"
+        return env
+
+    def _build(self) -> None:
+        for node in self.spec.nodes:
+            if node.id in self.exclude:
+                continue
+            if self.machine is not None and node.machine != self.machine:
+                continue
+            env = self._node_env(node)
+            argv = list(node.command) if node.command else [sys.executable, "-m", "atlas_flow.runner"]
+            self.children.append(Child(node=node, argv=argv, env=env))
+        rec = self.spec.file.record
+        if rec is not None and self.record:
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            out = rec.path.format(name=self.spec.name, stamp=stamp, run=self.run_id,
+                                  machine=self.machine or "all")
+            os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+            argv = [sys.executable, "-m", "atlas_flow.cli", "record", "--graph", self.spec.path, "-o", out,
+                    "--compression", rec.compression, *rec.topics]
+            if self.machine:
+                argv += ["--machine", self.machine]
+            rnode = NodeSpec(id="_recorder", operator=None, command=argv, machine=self.machine, params={},
+                             inputs={}, outputs=[], restart=type(self.spec.nodes[0].restart)(policy="on-failure", max=3),
+                             required=False, ends_graph=False, env={})
+            env = dict(os.environ)
+            env["PYTHONUNBUFFERED"] = "1"
+            self.children.append(Child(node=rnode, argv=argv, env=env))
+            self.recording_path = out
+
+    # ---- processes
+    def _spawn(self, c: Child) -> None:
+        if c.log_file is None:
+            c.log_file = open(os.path.join(self.run_dir, "logs", f"{c.node.id}.log"), "a", encoding="utf-8")
+        c.proc = subprocess.Popen(c.argv, env=c.env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, preexec_fn=_child_preexec, text=True,
+                                  errors="replace", bufsize=1)
+        c.state = "running"
+        threading.Thread(target=self._pump, args=(c, c.proc), daemon=True, name=f"log-{c.node.id}").start()
+
+    def _pump(self, c: Child, proc: subprocess.Popen) -> None:
+        assert proc.stdout is not None
+        prefix = f"[{c.node.id}] "
+        for line in proc.stdout:
+            with self._lock:
+                try:
+                    self.console.write(prefix + line)
+                    self.console.flush()
+                except (ValueError, OSError):
+                    pass
+                if c.log_file and not c.log_file.closed:
+                    c.log_file.write(line)
+                    c.log_file.flush()
+
+    def say(self, text: str) -> None:
+        with self._lock:
+            try:
+                self.console.write(f"[atlas-flow] {text}\n")
+                self.console.flush()
+            except (ValueError, OSError):
+                pass
+
+    def start(self) -> "Launcher":
+        os.makedirs(os.path.join(self.run_dir, "logs"), exist_ok=True)
+        self.started_at = time.monotonic()
+        self.session = open_session(endpoints_for(self.spec, self.machine, role="launcher"))
+        self._build()
+        for c in self.children:
+            self._spawn(c)
+        where = f" on machine {self.machine}" if self.machine else ""
+        self.say(f"graph {self.spec.name}{where}: started {len(self.children)} processes; logs in {self.run_dir}/logs")
+        return self
+
+    def poll(self) -> int | None:
+        """One supervision step; returns the graph's exit code once it has ended."""
+        if self.exit_code is not None:
+            return self.exit_code
+        now = time.monotonic()
+        for c in self.children:
+            if c.state == "running" and c.proc is not None:
+                rc = c.proc.poll()
+                if rc is None:
+                    continue
+                c.exit_codes.append(rc)
+                pol = c.node.restart
+                failed = rc != 0
+                if not failed and c.node.ends_graph:
+                    self.say(f"{c.node.id} finished (exit 0): stopping the graph")
+                    self._finish(0)
+                    return self.exit_code
+                again = pol.policy == "always" or (pol.policy == "on-failure" and failed)
+                if again and c.restarts < pol.max:
+                    c.restarts += 1
+                    c.state = "backoff"
+                    c.next_start = now + pol.backoff_s * (2 ** (c.restarts - 1))
+                    self.say(f"{c.node.id} exited with {rc}; restart {c.restarts}/{pol.max} "
+                             f"in {c.next_start - now:.1f} s")
+                else:
+                    c.state = "failed" if failed else "done"
+                    self.say(f"{c.node.id} exited with {rc}" + ("; not restarting" if failed else ""))
+                    if failed and c.node.required:
+                        self.say(f"required node {c.node.id} failed for good: stopping the graph")
+                        self._finish(1)
+                        return self.exit_code
+            elif c.state == "backoff" and now >= c.next_start:
+                self._spawn(c)
+        if self.children and all(c.state in ("done", "failed") for c in self.children
+                                 if c.node.id != "_recorder"):
+            failed = any(c.state == "failed" and c.node.required for c in self.children)
+            self._finish(1 if failed else 0)
+        return self.exit_code
+
+    def _finish(self, code: int) -> None:
+        self.exit_code = code
+        self._shutdown()
+
+    def wait(self, timeout: float | None = None) -> int | None:
+        end = None if timeout is None else time.monotonic() + timeout
+        while self.exit_code is None:
+            if self._stop.is_set():
+                self._finish(self.exit_code if self.exit_code is not None else 0)
+                break
+            self.poll()
+            if end is not None and time.monotonic() >= end:
+                return None
+            self._stop.wait(0.05)
+        return self.exit_code
+
+    def stop(self, code: int = 0) -> None:
+        """Request a stop (safe from a signal handler or another thread)."""
+        if self.exit_code is None:
+            self._stop.set()
+
+    def _shutdown(self) -> None:
+        procs = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
+        # operators first, the recorder last so it sees everything they published
+        ops = [c for c in procs if c.node.id != "_recorder"]
+        rec = [c for c in procs if c.node.id == "_recorder"]
+        grace = self.spec.file.stop_grace_s
+        for group in (ops, rec):
+            self._signal(group, signal.SIGINT)
+            if not self._reap(group, grace):
+                self._signal(group, signal.SIGTERM)
+                if not self._reap(group, 2.0):
+                    self._signal(group, signal.SIGKILL)
+                    self._reap(group, 2.0)
+        for c in self.children:
+            if c.state == "running":
+                c.state = "done"
+            if c.log_file:
+                c.log_file.close()
+        if self.session is not None:
+            try:
+                self.session.close()
+            except Exception:
+                pass
+            self.session = None
+
+    def _signal(self, group: list[Child], sig: int) -> None:
+        for c in group:
+            if c.proc is not None and c.proc.poll() is None:
+                try:
+                    os.killpg(c.proc.pid, sig)
+                except ProcessLookupError:
+                    pass
+
+    def _reap(self, group: list[Child], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        for c in group:
+            if c.proc is None:
+                continue
+            try:
+                c.proc.wait(max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                return False
+        return True
+
+    def __enter__(self) -> "Launcher":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.exit_code is None:
+            self._finish(0)
+
+
+def run_graph(spec: GraphSpec, machine: str | None = None, **kw: Any) -> int:
+    """Run until the graph ends or SIGINT/SIGTERM; returns the exit code."""
+    launcher = Launcher(spec, machine=machine, **kw)
+    prev = {s: signal.signal(s, lambda *_: launcher.stop()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        launcher.start()
+        code = launcher.wait()
+    finally:
+        for s, h in prev.items():
+            signal.signal(s, h)
+    return int(code or 0)

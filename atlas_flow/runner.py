@@ -1,0 +1,318 @@
+"""Runs ONE operator in this process: ``python -m atlas_flow.runner`` with the node's spec in
+the ``ATLAS_FLOW_NODE`` environment variable (JSON, written by the launcher).
+
+Threads: zenoh callbacks decode samples and put them in the :class:`Inbox`; the main thread
+takes them out in arrival order and calls the operator's hooks one at a time. An exception in
+a hook ends the process with exit code 1, so the launcher's restart policy applies.
+"""
+from __future__ import annotations
+
+import ctypes
+import heapq
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+from typing import Any
+
+from .messages import Ack, Clock, Diagnostics, Message, Tick, type_name
+from .operator import Context, Operator
+from .transport import DropCounter, Endpoints, TypedPublisher, open_session, subscribe_typed, topic_key
+
+CLOCK_INPUT = "__clock__"
+
+
+def set_parent_death_signal(sig: int = signal.SIGKILL) -> None:
+    """Linux: die with the parent (so a SIGKILLed launcher leaves no orphans)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, sig, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class Inbox:
+    """Per-input queues with a policy each, served to one consumer in arrival order."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._queues: dict[str, deque] = {}
+        self._policy: dict[str, tuple[str, int]] = {}
+        self._arrival = 0
+        self.dropped: dict[str, int] = {}
+        self.received: dict[str, int] = {}
+        self.closed = False
+
+    def add_input(self, name: str, policy: str = "latest", size: int = 1) -> None:
+        self._queues[name] = deque()
+        self._policy[name] = (policy, max(1, size))
+        self.dropped.setdefault(name, 0)
+        self.received.setdefault(name, 0)
+
+    def put(self, name: str, msg: Any) -> None:
+        policy, size = self._policy[name]
+        with self._cv:
+            q = self._queues[name]
+            self.received[name] += 1
+            if policy == "block":
+                while len(q) >= size and not self.closed:
+                    self._cv.wait(0.1)
+            elif len(q) >= size:
+                q.popleft()
+                self.dropped[name] += 1
+            self._arrival += 1
+            q.append((self._arrival, msg))
+            self._cv.notify_all()
+
+    def get(self, timeout: float) -> tuple[str, Any] | None:
+        with self._cv:
+            deadline = time.monotonic() + timeout
+            while not self.closed:
+                best = None
+                for name, q in self._queues.items():
+                    if q and (best is None or q[0][0] < self._queues[best][0][0]):
+                        best = name
+                if best is not None:
+                    _, msg = self._queues[best].popleft()
+                    self._cv.notify_all()
+                    return best, msg
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cv.wait(left)
+            return None
+
+    def close(self) -> None:
+        with self._cv:
+            self.closed = True
+            self._cv.notify_all()
+
+
+class Timers:
+    """The built-in timer sources. On the wall clock a thread feeds ticks into the inbox; on a
+    sim/replay clock ticks are due when the graph clock passes them (deterministic)."""
+
+    def __init__(self, periods: dict[str, int]) -> None:
+        self.periods = periods
+        self.next: dict[str, int] = {}
+        self.count: dict[str, int] = {n: 0 for n in periods}
+
+    def due(self, now: int) -> list[tuple[str, int]]:
+        out = []
+        for name, period in self.periods.items():
+            nxt = self.next.get(name)
+            if nxt is None:
+                self.next[name] = now + period
+                out.append((name, now))
+            elif now >= nxt:
+                out.append((name, now))
+                self.next[name] = nxt + period * max(1, (now - nxt) // period + 1)
+        return out
+
+    def tick(self, name: str, stamp: int) -> Tick:
+        self.count[name] += 1
+        msg = Tick(count=self.count[name])
+        msg.header.stamp = stamp
+        msg.header.seq = self.count[name]
+        return msg
+
+
+class RunnerContext(Context):
+    def __init__(self, runner: "Runner") -> None:
+        self._r = runner
+        self.node_id = runner.node_id
+        self.graph = runner.graph
+        self.log = logging.getLogger(self.node_id)
+
+    def now(self) -> int:
+        return self._r.now()
+
+    def send(self, output: str, msg: Message) -> None:
+        self._r.publish(output, msg)
+
+    def stopping(self) -> bool:
+        return self._r.stop_event.is_set()
+
+    def request_stop(self, code: int = 0) -> None:
+        self._r.exit_code = code
+        self._r.stop()
+
+
+class Runner:
+    def __init__(self, cfg: dict) -> None:
+        self.cfg = cfg
+        self.graph: str = cfg["graph"]
+        node = cfg["node"]
+        self.node_id: str = node["id"]
+        self.stop_event = threading.Event()
+        self.exit_code = 0
+        self.lockstep = bool(cfg.get("lockstep"))
+        self.clock_mode = cfg.get("clock_mode", "wall")
+        self.clock_source = cfg.get("clock_source")
+        self._sim_now = 0
+        self.inbox = Inbox()
+        self.sent: dict[str, int] = {}
+        self.errors = 0
+        self.handled = 0
+        self.pubs: dict[str, TypedPublisher] = {}
+        self.drops: dict[str, DropCounter] = {}
+        self._subs: list[Any] = []
+        self.log = logging.getLogger(self.node_id)
+
+        from .graph import _import_operator
+        self.op_cls: type[Operator] = _import_operator(node["operator"])
+        self.params = self.op_cls.parse_params(node.get("params") or {})
+        self.inputs: dict[str, dict] = node.get("inputs", {})
+        self.latched_outputs = set(node.get("latched_outputs", []))
+        periods = {}
+        for name, inp in self.inputs.items():
+            if inp["source"].startswith("timer/"):
+                kind, val = inp["source"].split("/")[1:]
+                periods[name] = int(1e9 / float(val)) if kind == "hz" else int(float(val) * 1e6)
+        self.timers = Timers(periods)
+
+    # ---- clock
+    def now(self) -> int:
+        return time.time_ns() if self.clock_mode == "wall" else self._sim_now
+
+    # ---- transport
+    def publish(self, output: str, msg: Message) -> None:
+        pub = self.pubs.get(output)
+        if pub is None:
+            raise KeyError(f"{self.node_id}: no output {output!r}")
+        if not isinstance(msg, pub.msg_type):
+            raise TypeError(f"{self.node_id}.{output}: expected {type_name(pub.msg_type)}, got {type(msg).__name__}")
+        pub.put(msg)
+        self.sent[output] = self.sent.get(output, 0) + 1
+
+    def open(self) -> None:
+        ep = Endpoints.from_json(json.dumps(self.cfg["endpoints"]))
+        self.session = open_session(ep)
+        for out, typ in self.op_cls.outputs.items():
+            self.pubs[out] = TypedPublisher(self.session, topic_key(self.graph, self.node_id, out), typ,
+                                            latched=out in self.latched_outputs, block=self.lockstep)
+            self.sent[out] = 0
+        self._diag_pub = TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_diag"), Diagnostics)
+        self._ack_pub = (TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_ack"), Ack, block=True)
+                         if self.lockstep else None)
+        for name, inp in self.inputs.items():
+            policy, size = inp.get("policy", "latest"), inp.get("size", 1)
+            if self.lockstep:  # deterministic replay: nothing may be dropped or reordered
+                policy, size = "block", 1 << 20
+            self.inbox.add_input(name, policy, size)
+            if name in self.timers.periods:
+                continue
+            typ = self.op_cls.inputs.get(name)
+            if typ is None:
+                raise KeyError(f"{self.op_cls.__name__} has no input {name!r}")
+            node, _, out = inp["source"].partition("/")
+            drops = self.drops[name] = DropCounter(f"{self.node_id}.{name}", self.log)
+            self._subs.append(subscribe_typed(
+                self.session, topic_key(self.graph, node, out), None if typ is Message else typ,
+                lambda msg, _s, n=name: self.inbox.put(n, msg), drops, latched=inp.get("latched", False)))
+        if self.clock_mode == "sim" and self.clock_source:
+            node, _, out = self.clock_source.partition("/")
+            self.inbox.add_input(CLOCK_INPUT, "block" if self.lockstep else "latest", 1 << 20 if self.lockstep else 1)
+            self.drops[CLOCK_INPUT] = DropCounter(f"{self.node_id}.clock", self.log)
+            self._subs.append(subscribe_typed(self.session, topic_key(self.graph, node, out), Clock,
+                                              lambda msg, _s: self.inbox.put(CLOCK_INPUT, msg),
+                                              self.drops[CLOCK_INPUT]))
+
+    def diagnostics(self) -> Diagnostics:
+        dropped = {n: c for n, c in self.inbox.dropped.items() if c}
+        for n, d in self.drops.items():
+            for reason, c in d.counts.items():
+                dropped[f"{n}.{reason}"] = c
+        d = Diagnostics(node=self.node_id, pid=os.getpid(), received=dict(self.inbox.received),
+                        dropped=dropped, sent=dict(self.sent), errors=self.errors)
+        d.header.stamp = self.now()
+        return d
+
+    def _diag_loop(self) -> None:
+        ppid = os.getppid()
+        while not self.stop_event.wait(1.0):
+            try:
+                self._diag_pub.put(self.diagnostics())
+            except Exception:  # session closing
+                pass
+            if os.getppid() != ppid:  # launcher gone: no orphans
+                self.log.warning("launcher exited; stopping")
+                self.stop()
+
+    def _wall_timer_loop(self) -> None:
+        while not self.stop_event.is_set():
+            now = time.time_ns()
+            for name, stamp in self.timers.due(now):
+                self.inbox.put(name, self.timers.tick(name, stamp))
+            nxt = min(self.timers.next.values(), default=now + int(1e8))
+            self.stop_event.wait(max(0.0, (nxt - time.time_ns()) / 1e9))
+
+    # ---- lifecycle
+    def stop(self) -> None:
+        self.stop_event.set()
+        self.inbox.close()
+
+    def _handle(self, name: str, msg: Any) -> None:
+        if name == CLOCK_INPUT:
+            self._sim_now = max(self._sim_now, msg.header.stamp)
+            for tname, stamp in self.timers.due(self._sim_now):
+                self.op.on_input(tname, self.timers.tick(tname, stamp))
+        else:
+            self.op.on_input(name, msg)
+        self.handled += 1
+        if self._ack_pub is not None:
+            self._ack_pub.put(Ack(node=self.node_id, received=self.handled, sent=dict(self.sent), last_input=name))
+
+    def run(self) -> int:
+        self.open()
+        ctx = RunnerContext(self)
+        self.op = self.op_cls(ctx, self.params)
+        threading.Thread(target=self._diag_loop, daemon=True, name="diag").start()
+        try:
+            self.op.setup()
+            if self.timers.periods and self.clock_mode == "wall":
+                threading.Thread(target=self._wall_timer_loop, daemon=True, name="timers").start()
+            while not self.stop_event.is_set():
+                item = self.inbox.get(0.2)
+                if item is not None:
+                    self._handle(*item)
+        except Exception:
+            self.errors += 1
+            self.log.error("operator failed:\n%s", traceback.format_exc())
+            self.exit_code = 1
+        finally:
+            self.stop_event.set()
+            try:
+                self.op.teardown()
+            except Exception:
+                self.log.error("teardown failed:\n%s", traceback.format_exc())
+                self.exit_code = self.exit_code or 1
+            try:
+                self._diag_pub.put(self.diagnostics())
+                self.session.close()
+            except Exception:
+                pass
+        return self.exit_code
+
+
+def main() -> int:
+    set_parent_death_signal()
+    cfg = json.loads(os.environ["ATLAS_FLOW_NODE"])
+    logging.basicConfig(level=os.environ.get("ATLAS_FLOW_LOG", "INFO"), stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+    runner = Runner(cfg)
+    signal.signal(signal.SIGINT, lambda *_: runner.stop())
+    signal.signal(signal.SIGTERM, lambda *_: runner.stop())
+    code = runner.run()
+    logging.shutdown()
+    sys.stdout.flush()
+    os._exit(code)  # zenoh's threads must not keep a stopped operator alive
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,187 @@
+"""zenoh sessions from a graph's network section, typed publishers and subscribers.
+
+Wire format (stable; recorder, replay and outside tools rely on it):
+- key expression ``atlas/<graph>/<node>/<output>``
+- payload: the message encoded as msgpack by msgspec
+- attachment: ``<module>:<QualName>#<schema hash>`` (see ``messages.attachment_for``)
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import msgspec
+import zenoh
+import zenoh.ext as zext
+
+from .messages import attachment_for, decode, encode, parse_attachment, resolve_type, schema_hash, type_name
+
+log = logging.getLogger("atlas.transport")
+
+PREFIX = "atlas"
+
+
+def topic_key(graph: str, node: str, output: str) -> str:
+    return f"{PREFIX}/{graph}/{node}/{output}"
+
+
+def split_key(key: str) -> tuple[str, str, str] | None:
+    """``atlas/<graph>/<node>/<output>`` -> (graph, node, output), else None."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != PREFIX:
+        return None
+    return parts[1], parts[2], parts[3]
+
+
+@dataclass
+class Endpoints:
+    """The resolved zenoh settings of one process."""
+
+    mode: str = "peer"
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    multicast: bool = False
+    gossip: bool = True
+    tls: dict | None = None              # {root_ca_certificate, listen_certificate, listen_private_key,
+                                         #  connect_certificate, connect_private_key, enable_mtls}
+    access_control: dict | None = None   # zenoh ACL section, passed through
+    extra: dict = field(default_factory=dict)  # raw zenoh config keys ("a/b/c": value)
+
+    def to_json(self) -> str:
+        return json.dumps(self.__dict__)
+
+    @classmethod
+    def from_json(cls, text: str) -> "Endpoints":
+        return cls(**json.loads(text))
+
+
+def zenoh_config(ep: Endpoints) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(ep.mode))
+    c.insert_json5("listen/endpoints", json.dumps(list(ep.listen)))
+    c.insert_json5("connect/endpoints", json.dumps(list(ep.connect)))
+    c.insert_json5("scouting/multicast/enabled", json.dumps(bool(ep.multicast)))
+    c.insert_json5("scouting/gossip/enabled", json.dumps(bool(ep.gossip)))
+    # latched topics (publisher cache + subscriber history) need timestamps
+    c.insert_json5("timestamping/enabled", json.dumps({"router": True, "peer": True, "client": True}))
+    # keep retrying endpoints: a peer on the other machine may start later
+    c.insert_json5("connect/timeout_ms", "-1")
+    c.insert_json5("connect/exit_on_failure", "false")
+    c.insert_json5("listen/exit_on_failure", "true")
+    if ep.tls:
+        for k, v in ep.tls.items():
+            c.insert_json5(f"transport/link/tls/{k}", json.dumps(v))
+    if ep.access_control:
+        c.insert_json5("access_control", json.dumps(ep.access_control))
+    for k, v in ep.extra.items():
+        c.insert_json5(k, json.dumps(v))
+    return c
+
+
+def open_session(ep: Endpoints) -> zenoh.Session:
+    return zenoh.open(zenoh_config(ep))
+
+
+class TypedPublisher:
+    """Publishes messages of one type on one key; ``latched`` keeps the last sample for late
+    or restarted subscribers (zenoh.ext publisher cache)."""
+
+    def __init__(self, session: zenoh.Session, key: str, msg_type: type, *, latched: bool = False,
+                 block: bool = False) -> None:
+        self.key = key
+        self.msg_type = msg_type
+        self.latched = latched
+        self._att = attachment_for(msg_type)
+        cc = zenoh.CongestionControl.BLOCK if block or latched else zenoh.CongestionControl.DROP
+        if latched:
+            self._pub = zext.declare_advanced_publisher(
+                session, key, cache=zext.CacheConfig(max_samples=1), publisher_detection=True,
+                congestion_control=cc)
+        else:
+            self._pub = session.declare_publisher(key, congestion_control=cc)
+        self.count = 0
+
+    def put(self, msg: msgspec.Struct) -> None:
+        self._pub.put(encode(msg), attachment=self._att)
+        self.count += 1
+
+    def put_raw(self, payload: bytes, attachment: bytes) -> None:
+        self._pub.put(payload, attachment=attachment)
+        self.count += 1
+
+    def undeclare(self) -> None:
+        try:
+            self._pub.undeclare()
+        except Exception:  # session may already be closed at shutdown
+            pass
+
+
+class DropCounter:
+    """Counts and rate-limits logging of dropped samples, per reason."""
+
+    def __init__(self, what: str, logger: logging.Logger | None = None, every_s: float = 5.0) -> None:
+        self.what = what
+        self.counts: dict[str, int] = {}
+        self._log = logger or log
+        self._every = every_s
+        self._last = 0.0
+        self._lock = threading.Lock()
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def drop(self, reason: str, detail: str = "") -> None:
+        with self._lock:
+            self.counts[reason] = self.counts.get(reason, 0) + 1
+            now = time.monotonic()
+            if now - self._last >= self._every:
+                self._last = now
+                self._log.warning("%s: dropped a sample (%s%s); dropped so far: %s",
+                                  self.what, reason, f": {detail}" if detail else "", self.counts)
+
+
+def subscribe_typed(session: zenoh.Session, key: str, msg_type: type | None,
+                    on_msg: Callable[[Any, zenoh.Sample], None], drops: DropCounter, *,
+                    latched: bool = False) -> Any:
+    """Subscribe to ``key``; decode each sample as ``msg_type`` and call ``on_msg(msg, sample)``.
+    Samples of another type, with a stale schema, or that fail to decode are dropped and counted.
+    ``msg_type=None`` accepts any type: decoded as the type the sample names when importable,
+    else passed on as raw payload bytes."""
+    want_name = type_name(msg_type) if msg_type is not None else ""
+    want_hash = schema_hash(msg_type) if msg_type is not None else ""
+
+    def cb(sample: zenoh.Sample) -> None:
+        try:
+            name, h = parse_attachment(sample.attachment.to_bytes() if sample.attachment else None)
+            if msg_type is None:  # any type: decode by the type the sample names, else raw bytes
+                data = sample.payload.to_bytes()
+                try:
+                    on_msg(decode(resolve_type(name), data) if name else data, sample)
+                except (LookupError, msgspec.DecodeError, msgspec.ValidationError):
+                    on_msg(data, sample)
+                return
+            if name != want_name:
+                drops.drop("wrong-type", f"got {name or 'no type'}, want {want_name}")
+                return
+            if h != want_hash:
+                drops.drop("schema-mismatch", f"{name} hash {h} != {want_hash}")
+                return
+            try:
+                msg = decode(msg_type, sample.payload.to_bytes())
+            except (msgspec.DecodeError, msgspec.ValidationError) as e:
+                drops.drop("malformed", str(e)[:120])
+                return
+            on_msg(msg, sample)
+        except Exception as e:  # never let a bad sample kill the zenoh callback thread
+            drops.drop("error", repr(e)[:120])
+
+    if latched:
+        return zext.declare_advanced_subscriber(
+            session, key, cb, history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+            subscriber_detection=True)
+    return session.declare_subscriber(key, cb)

@@ -1,0 +1,290 @@
+"""Differentiable rasteriser for isotropic Gaussians (colour, depth, features, silhouette).
+
+The rendering equation is the paper's front-to-back alpha compositing: for a pixel ``u`` and the
+Gaussians ``x_1..x_n`` sorted by camera depth,
+
+    out(u) = sum_i  c_i * a_i(u) * prod_{j<i} (1 - a_j(u)),
+    a_i(u) = o_i * exp(-|u - x_i,pi|^2 / (2 sigma_i,pi^2)),      sigma_i,pi = f * sigma_i / z_i
+
+and the silhouette is the accumulated alpha ``sum_i a_i prod_{j<i}(1 - a_j)``. Any number of
+channels ``c`` is composited at once (RGB, camera depth, the language features, ...).
+
+Backends, one function (:func:`rasterize`):
+
+- ``"torch"`` (default, CPU or CUDA): tile-based. Gaussians are projected, their 2-D footprint
+  (``cutoff``·sigma, a box) is binned into square tiles, and **each tile keeps only the ``k``
+  Gaussians nearest to the camera among those that touch it**. That bound is the documented
+  approximation: where more than ``k`` Gaussians overlap a tile, the farther ones are dropped for
+  the whole tile, which is harmless behind an opaque surface but can leave thin gaps where many
+  small Gaussians of one surface share a tile (then lower ``tile`` or raise ``k``;
+  :func:`tile_overflow` reports how often it happens). With ``k`` at least the largest
+  per-tile count the result equals the dense reference exactly.
+- ``"dense"``: every Gaussian against every pixel (chunked, checkpointed). Exact; the baseline
+  for benchmarks and the cross-check in tests. Slow.
+- ``"gsplat"`` (CUDA only): nerfstudio's gsplat kernels. gsplat projects with the full
+  perspective Jacobian and a 0.3 px low-pass, so it agrees with the torch path to within those
+  effects (see the CUDA parity test), not bit for bit.
+
+Both torch paths use the same per-Gaussian footprint: a box of half-width ``cutoff``·sigma_pi
+around the projected centre, alpha clamped below 0.99 (via the opacity) as in 3DGS.
+The tile path's compositing has a hand-written backward (:class:`_Composite`): it saves three
+(tiles × pixels × k) tensors and is measurably faster than autograd over the log-space scan.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import torch
+from torch import Tensor
+from torch.utils.checkpoint import checkpoint
+
+BACKENDS = ("torch", "dense", "gsplat")
+MAX_ALPHA = 0.99
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole camera, OpenCV convention (x right, y down, z forward), pixel centres at integers."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        if self.fx <= 0 or self.fy <= 0:
+            raise ValueError(f"focal lengths must be positive (got fx={self.fx}, fy={self.fy}); "
+                             "convert negative-focal datasets to the OpenCV convention first")
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"bad image size {self.width}x{self.height}")
+
+    def scaled(self, width: int, height: int) -> "Camera":
+        """The same camera at another resolution (pixel-centre preserving)."""
+        sx, sy = width / self.width, height / self.height
+        return replace(self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
+                       cy=(self.cy + 0.5) * sy - 0.5, width=int(width), height=int(height))
+
+    @property
+    def focal(self) -> float:
+        return 0.5 * (self.fx + self.fy)
+
+    def K(self) -> Tensor:
+        return torch.tensor([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], dtype=torch.float32)
+
+
+@dataclass
+class Raster:
+    """Output of :func:`rasterize`: ``image`` H×W×C composited channels, ``alpha`` H×W silhouette."""
+
+    image: Tensor
+    alpha: Tensor
+    stats: dict
+
+
+def project(means_cam: Tensor, sigma: Tensor, cam: Camera, near: float = 0.05) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Pixel centre (u, v), pixel-space std and depth of camera-frame Gaussians (differentiable)."""
+    z = means_cam[:, 2]
+    inv_z = 1.0 / z.clamp(min=near)
+    u = cam.fx * means_cam[:, 0] * inv_z + cam.cx
+    v = cam.fy * means_cam[:, 1] * inv_z + cam.cy
+    s = cam.focal * sigma * inv_z
+    return u, v, s, z
+
+
+def _check(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor) -> None:
+    n = means_cam.shape[0]
+    if means_cam.ndim != 2 or means_cam.shape[1] != 3:
+        raise ValueError(f"means must be N×3, got {tuple(means_cam.shape)}")
+    if sigma.shape != (n,) or opacity.shape != (n,):
+        raise ValueError(f"sigma and opacity must be ({n},), got {tuple(sigma.shape)}, {tuple(opacity.shape)}")
+    if channels.ndim != 2 or channels.shape[0] != n:
+        raise ValueError(f"channels must be N×C with N={n}, got {tuple(channels.shape)}")
+
+
+def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera, *,
+              backend: str = "torch", tile: int = 16, k: int = 32, cutoff: float = 3.0,
+              near: float = 0.05) -> Raster:
+    """Render camera-frame Gaussians: ``means_cam`` N×3, ``sigma`` N (metres), ``opacity`` N in
+    (0, 1), ``channels`` N×C. Differentiable w.r.t. all four tensors (backend permitting)."""
+    _check(means_cam, sigma, opacity, channels)
+    if backend == "torch":
+        return _rasterize_tiles(means_cam, sigma, opacity, channels, cam, tile, k, cutoff, near)
+    if backend == "dense":
+        return _rasterize_dense(means_cam, sigma, opacity, channels, cam, cutoff, near)
+    if backend == "gsplat":
+        from .raster_gsplat import rasterize_gsplat
+        return rasterize_gsplat(means_cam, sigma, opacity, channels, cam, tile=tile, near=near)
+    raise ValueError(f"unknown rasteriser backend {backend!r} (one of {', '.join(BACKENDS)})")
+
+
+# ------------------------------------------------------------------------------------ compositing
+
+class _Composite(torch.autograd.Function):
+    """out[b, p, :] = sum_k w[b,p,k] ch[b,k,:], w = a * prod_{j<k}(1 - a_j), alpha_acc = sum_k w.
+
+    Backward (per pixel, g = dL/dout, gc_k = g·c_k, S_k = sum_{i>k} w_i gc_i):
+        dL/da_k = T_k gc_k - S_k / (1 - a_k) + g_alpha * T_end / (1 - a_k)
+    """
+
+    @staticmethod
+    def forward(ctx, a: Tensor, ch: Tensor) -> tuple[Tensor, Tensor]:
+        # log-space scan: cumprod has a slow backward and breaks at a == 1
+        lt = torch.log1p(-a)
+        cs = torch.cumsum(lt, dim=-1)
+        t_incl = torch.exp(cs)
+        w = a * torch.exp(cs.sub_(lt))           # exclusive transmittance times alpha
+        out = torch.bmm(w, ch)
+        acc = 1.0 - t_incl[..., -1]
+        ctx.save_for_backward(a, ch, w, t_incl)
+        return out, acc
+
+    @staticmethod
+    def backward(ctx, g_out: Tensor, g_acc: Tensor) -> tuple[Tensor | None, Tensor | None]:
+        a, ch, w, t_incl = ctx.saved_tensors
+        g_ch = torch.bmm(w.transpose(1, 2), g_out) if ctx.needs_input_grad[1] else None
+        if not ctx.needs_input_grad[0]:
+            return None, g_ch
+        gc = torch.bmm(g_out, ch.transpose(1, 2))             # B×P×K
+        wg = w * gc
+        suffix = wg.sum(-1, keepdim=True) - torch.cumsum(wg, dim=-1)   # sum over i > k
+        inv1ma = 1.0 / (1.0 - a)
+        # T_k gc_k, with T_k (exclusive) = w_k / a_k recovered as t_incl_k / (1 - a_k)
+        g_a = (t_incl * gc).sub_(suffix).mul_(inv1ma)
+        if g_acc is not None:
+            g_a.add_(inv1ma * (g_acc.unsqueeze(-1) * t_incl[..., -1:]))
+        return g_a, g_ch
+
+
+def composite(a: Tensor, ch: Tensor) -> tuple[Tensor, Tensor]:
+    """Front-to-back compositing of B batches of P pixels × K sorted Gaussians: ``a`` B×P×K alpha,
+    ``ch`` B×K×C channels. Returns (B×P×C channels, B×P accumulated alpha)."""
+    return _Composite.apply(a, ch)
+
+
+def composite_reference(a: Tensor, ch: Tensor) -> tuple[Tensor, Tensor]:
+    """Same as :func:`composite` with plain autograd (used to test the hand-written backward)."""
+    t = torch.cumprod(torch.cat([torch.ones_like(a[..., :1]), 1.0 - a[..., :-1]], dim=-1), dim=-1)
+    w = a * t
+    return torch.bmm(w, ch), w.sum(-1)
+
+
+# ------------------------------------------------------------------------------------ tiles
+
+def _bin(u: Tensor, v: Tensor, r: Tensor, z: Tensor, cam: Camera, tile: int, k: int, near: float
+         ) -> tuple[Tensor, int, int, int, dict]:
+    """Per-tile table (tiles × k) of Gaussian indices, nearest first; ``n`` (= N) pads."""
+    n = u.shape[0]
+    W, H = cam.width, cam.height
+    ntx, nty = (W + tile - 1) // tile, (H + tile - 1) // tile
+    nt = ntx * nty
+    x0 = torch.ceil(u - r).clamp_(min=0)
+    x1 = torch.floor(u + r).clamp_(max=W - 1)
+    y0 = torch.ceil(v - r).clamp_(min=0)
+    y1 = torch.floor(v + r).clamp_(max=H - 1)
+    vis = (z > near) & (x0 <= x1) & (y0 <= y1) & torch.isfinite(u) & torch.isfinite(v)
+    idx = vis.nonzero().squeeze(1)
+    idx = idx[torch.argsort(z[idx])]                        # pairs come out in depth order
+    tx0 = (x0[idx] // tile).long(); tx1 = (x1[idx] // tile).long()
+    ty0 = (y0[idx] // tile).long(); ty1 = (y1[idx] // tile).long()
+    wt = tx1 - tx0 + 1
+    cnt = wt * (ty1 - ty0 + 1)
+    total = int(cnt.sum())
+    stats = {"visible": int(idx.numel()), "pairs": total}
+    if total == 0:
+        return torch.full((nt, 1), n, dtype=torch.long, device=u.device), ntx, nty, 1, stats | {"overflow_tiles": 0, "max_per_tile": 0}
+    g = torch.repeat_interleave(torch.arange(idx.numel(), device=u.device), cnt)
+    start = torch.cumsum(cnt, 0) - cnt
+    within = torch.arange(total, device=u.device) - start[g]
+    wg = wt[g]
+    tid = (ty0[g] + within // wg) * ntx + (tx0[g] + within % wg)
+    tid_sorted, perm = torch.sort(tid, stable=True)         # stable: keeps depth order inside a tile
+    counts = torch.bincount(tid_sorted, minlength=nt)
+    first = torch.cumsum(counts, 0) - counts
+    rank = torch.arange(total, device=u.device) - first[tid_sorted]
+    max_count = int(counts.max())
+    kk = max(1, min(k, max_count))
+    keep = rank < kk
+    table = torch.full((nt, kk), n, dtype=torch.long, device=u.device)
+    table[tid_sorted[keep], rank[keep]] = idx[g[perm[keep]]]
+    stats |= {"overflow_tiles": int((counts > k).sum()), "max_per_tile": max_count}
+    return table, ntx, nty, kk, stats
+
+
+def _rasterize_tiles(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera,
+                     tile: int, k: int, cutoff: float, near: float) -> Raster:
+    if tile < 1 or k < 1:
+        raise ValueError(f"tile and k must be >= 1 (got {tile}, {k})")
+    dev, dt = means_cam.device, means_cam.dtype
+    u, v, s, z = project(means_cam, sigma, cam, near)
+    with torch.no_grad():
+        table, ntx, nty, kk, stats = _bin(u.detach(), v.detach(), cutoff * s.detach(), z.detach(), cam, tile, k, near)
+    nt = ntx * nty
+    C = channels.shape[1]
+    pad = lambda t, val: torch.cat([t, t.new_full((1,) + t.shape[1:], val)])  # noqa: E731
+    ug = pad(u, -1e6)[table]                                   # nt × k
+    vg = pad(v, -1e6)[table]
+    sg = pad(s, 1.0)[table]
+    og = pad(opacity.clamp(max=MAX_ALPHA), 0.0)[table]
+    chg = pad(channels, 0.0)[table]                            # nt × k × C
+    inv = 1.0 / sg
+    lim = cutoff * cutoff
+    # separable Gaussian: the footprint is a box, so a = o * gx(px) * gy(py)
+    offs = torch.arange(tile, device=dev, dtype=dt)
+    txs = (torch.arange(nt, device=dev) % ntx).to(dt) * tile
+    tys = (torch.arange(nt, device=dev) // ntx).to(dt) * tile
+    dx = ((txs[:, None] + offs[None, :])[:, :, None] - ug[:, None, :]) * inv[:, None, :]   # nt × T × k
+    dy = ((tys[:, None] + offs[None, :])[:, :, None] - vg[:, None, :]) * inv[:, None, :]
+    dx2, dy2 = dx * dx, dy * dy
+    gx = torch.exp(-0.5 * dx2) * (dx2 <= lim)
+    gy = torch.exp(-0.5 * dy2) * (dy2 <= lim) * og[:, None, :]
+    a = (gy[:, :, None, :] * gx[:, None, :, :]).reshape(nt, tile * tile, kk)
+    out, acc = composite(a, chg)
+    img = out.reshape(nty, ntx, tile, tile, C).permute(0, 2, 1, 3, 4).reshape(nty * tile, ntx * tile, C)
+    sil = acc.reshape(nty, ntx, tile, tile).permute(0, 2, 1, 3).reshape(nty * tile, ntx * tile)
+    return Raster(img[: cam.height, : cam.width], sil[: cam.height, : cam.width], stats)
+
+
+def tile_overflow(means_cam: Tensor, sigma: Tensor, cam: Camera, *, tile: int = 16, k: int = 32,
+                  cutoff: float = 3.0, near: float = 0.05) -> dict:
+    """Binning statistics for a view: visible Gaussians, pairs, tiles over ``k``, max per tile."""
+    with torch.no_grad():
+        u, v, s, z = project(means_cam, sigma, cam, near)
+        return _bin(u, v, cutoff * s, z, cam, tile, k, near)[4]
+
+
+# ------------------------------------------------------------------------------------ dense
+
+def _dense_chunk(px: Tensor, py: Tensor, u: Tensor, v: Tensor, inv: Tensor, o: Tensor, ch: Tensor,
+                 lim: float) -> tuple[Tensor, Tensor]:
+    dx2 = ((px[:, None] - u[None, :]) * inv[None, :]) ** 2
+    dy2 = ((py[:, None] - v[None, :]) * inv[None, :]) ** 2
+    a = o[None, :] * torch.exp(-0.5 * (dx2 + dy2)) * ((dx2 <= lim) & (dy2 <= lim))
+    out, acc = composite(a[None], ch[None])
+    return out[0], acc[0]
+
+
+def _rasterize_dense(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera,
+                     cutoff: float, near: float, chunk_elems: int = 4_000_000) -> Raster:
+    dev, dt = means_cam.device, means_cam.dtype
+    u, v, s, z = project(means_cam, sigma, cam, near)
+    with torch.no_grad():
+        order = torch.nonzero(z > near).squeeze(1)
+        order = order[torch.argsort(z[order])]
+    u, v, inv = u[order], v[order], 1.0 / s[order]
+    o = opacity[order].clamp(max=MAX_ALPHA)
+    ch = channels[order]
+    ys, xs = torch.meshgrid(torch.arange(cam.height, device=dev, dtype=dt),
+                            torch.arange(cam.width, device=dev, dtype=dt), indexing="ij")
+    px, py = xs.reshape(-1), ys.reshape(-1)
+    step = max(1, chunk_elems // max(1, order.numel()))
+    outs, accs = [], []
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in (means_cam, sigma, opacity, channels))
+    for i in range(0, px.numel(), step):
+        args = (px[i:i + step], py[i:i + step], u, v, inv, o, ch, cutoff * cutoff)
+        res = checkpoint(_dense_chunk, *args, use_reentrant=False) if grad else _dense_chunk(*args)
+        outs.append(res[0]); accs.append(res[1])
+    img = torch.cat(outs).reshape(cam.height, cam.width, -1)
+    sil = torch.cat(accs).reshape(cam.height, cam.width)
+    return Raster(img, sil, {"visible": int(order.numel())})
