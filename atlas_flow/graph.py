@@ -114,6 +114,7 @@ class GraphFile(msgspec.Struct, forbid_unknown_fields=True):
 
 TIMER_RE = re.compile(r"^timer/(hz|ms)/([0-9]+(?:\.[0-9]+)?)$")
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
+EXTERNAL = "external"   # sources "external/NAME": key atlas/<graph>/external/NAME, fed from outside
 
 
 @dataclass
@@ -386,8 +387,9 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
     machines = list(gf.machines)
     for i, nf in nodes_f:
         p = ("nodes", i)
-        if not ID_RE.match(nf.id) or nf.id == "timer":
-            ck.add(p + ("id",), f"invalid node id {nf.id!r}", "letters, digits, '_' and '-', starting with a letter; not 'timer'")
+        if not ID_RE.match(nf.id) or nf.id in ("timer", EXTERNAL):
+            ck.add(p + ("id",), f"invalid node id {nf.id!r}",
+                   "letters, digits, '_' and '-', starting with a letter; not 'timer' or 'external'")
         if nf.id in seen:
             ck.add(p + ("id",), f"duplicate node id {nf.id!r}", f"first defined at nodes[{seen[nf.id]}]")
         seen.setdefault(nf.id, i)
@@ -468,8 +470,12 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
                     ck.add(ip, f"a timer delivers {type_name(Tick)} but input {name!r} expects {s.input_types[name]}")
                 continue
             node, out = inp.node_output
+            if node == EXTERNAL:  # published from outside the graph (CLI, another program)
+                if not ID_RE.match(out):
+                    ck.add(ip, f"bad external source {inp.source!r}", "external/NAME")
+                continue
             if not node or not out or "/" in out:
-                ck.add(ip, f"bad source {inp.source!r}", "node/output or timer/hz/N")
+                ck.add(ip, f"bad source {inp.source!r}", "node/output, external/NAME or timer/hz/N")
                 continue
             prod = by_id.get(node)
             if prod is None:

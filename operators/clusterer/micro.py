@@ -78,11 +78,12 @@ def _group(positions: np.ndarray, code: np.ndarray, ncode: int, voxel: float) ->
 
 
 def micro_clusters(positions: np.ndarray, unit: np.ndarray, target: int, *, codes: int = 16,
-                   seed: int = 0) -> MicroClusters:
+                   seed: int = 0, min_count: int = 1, lam: float = 0.0) -> MicroClusters:
     """Group ``N`` samples (positions N×3, unit features N×d) into at most ``target`` groups.
 
     ``codes`` = 0 (or 1) groups by space only (what λ = 0 asks for). With ``N <= target`` every
-    sample is its own group.
+    sample is its own group. Groups of fewer than ``min_count`` samples are absorbed into the
+    nearest larger group (distance with weight ``lam``), see ``absorb_small``.
     """
     p = np.asarray(positions, np.float64)
     n = p.shape[0]
@@ -108,7 +109,32 @@ def micro_clusters(positions: np.ndarray, unit: np.ndarray, target: int, *, code
                 lo = mid
             if hi / lo < 1.02:
                 break
+        if min_count > 1:
+            return absorb_small(summarise(p, unit, labels), p, unit, min_count, lam)
     return summarise(p, unit, labels)
+
+
+def absorb_small(mc: MicroClusters, positions: np.ndarray, unit: np.ndarray, min_count: int,
+                 lam: float) -> MicroClusters:
+    """Fold groups of fewer than ``min_count`` samples into their nearest larger group.
+
+    Isolated Gaussians (floaters, stray features) are far from everything, so average linkage
+    keeps them apart until the very last merges and each one would take a leaf of its own: on
+    a room with 2 % floaters about 70 of the 100 leaves were single floaters. A group that
+    small is not an object the planner could visit, so it joins its neighbour instead.
+    """
+    small = mc.count < min_count
+    if not small.any() or small.all():
+        return mc
+    big = np.flatnonzero(~small)
+    s = np.flatnonzero(small)
+    d = np.sqrt(np.maximum(((mc.centroid[s, None, :] - mc.centroid[None, big, :]) ** 2).sum(-1), 0.0))
+    if lam:
+        d += lam * (1.0 - mc.mean_unit[s] @ mc.mean_unit[big].T)
+    target = np.arange(mc.size)
+    target[s] = big[np.argmin(d, axis=1)]
+    _, labels = np.unique(target[mc.labels], return_inverse=True)
+    return summarise(positions, unit, labels.reshape(-1))
 
 
 def summarise(positions: np.ndarray, unit: np.ndarray, labels: np.ndarray) -> MicroClusters:

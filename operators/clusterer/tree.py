@@ -42,6 +42,7 @@ class TreeParams:
     method: str = "micro"
     micro_clusters: int = 600
     feature_codes: int = 16
+    min_unit_samples: int = 3
     seed: int = 0
 
     def validate(self) -> None:
@@ -121,7 +122,8 @@ def dendrogram(positions: np.ndarray, unit: np.ndarray, params: TreeParams) -> t
             d += params.lambda_sem * 0.5 * pdist(unit, "sqeuclidean")
         return scipy_linkage(d, "average"), np.arange(n)
     codes = params.feature_codes if params.lambda_sem > 0 else 0
-    mc = micro_clusters(positions, unit, params.micro_clusters, codes=codes, seed=params.seed)
+    mc = micro_clusters(positions, unit, params.micro_clusters, codes=codes, seed=params.seed,
+                        min_count=params.min_unit_samples, lam=params.lambda_sem)
     z = average_linkage(unit_distances(mc, params.lambda_sem), mc.count)
     return z, mc.labels
 
@@ -161,11 +163,12 @@ def _assemble(submap_id: int, pos: np.ndarray, feat: np.ndarray, idx: np.ndarray
     for lvl, lab in enumerate(cuts):
         k = int(lab.max()) + 1 if n else 1
         # parent (previous-level node) of each cluster; reorder clusters by parent so siblings
-        # are contiguous, keeping the size order of cut_levels inside each family
+        # are contiguous, largest first inside each family
         par = np.full(k, -1, np.int64)
         if lvl:
             par[lab] = prev_node
-        order = np.lexsort((np.arange(k), par))
+        size = np.bincount(lab, minlength=k)
+        order = np.lexsort((np.arange(k), -size, par))
         rank = np.empty(k, np.int64)
         rank[order] = np.arange(k)
         sample_node = offset + rank[lab] if n else np.zeros(0, np.int64)

@@ -1,0 +1,114 @@
+"""Task-completion backends: given a gated frame, answer yes/no with a one-sentence description.
+
+- ``relevance`` (offline default): yes when the gate stays hot over several consecutive frames.
+- ``sim-oracle`` (evaluation only): yes when enough pixels in range carry a target class label.
+- ``llava-onevision``: transformers' LLaVA-OneVision from local weights (``model_path``).
+"""
+from __future__ import annotations
+
+import os
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .gate import GateResult
+
+
+@dataclass
+class Answer:
+    done: bool
+    description: str
+    score: float
+
+
+class RelevanceJudge:
+    name = "relevance"
+
+    def __init__(self, frames: int = 3, min_hot_fraction: float = 0.02, min_valid_fraction: float = 0.05) -> None:
+        self.frames = frames
+        self.min_hot = min_hot_fraction
+        self.min_valid = min_valid_fraction
+        self.history: deque[bool] = deque(maxlen=frames)
+
+    def reset(self) -> None:
+        self.history.clear()
+
+    def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None) -> Answer:
+        hot = g.hot_fraction >= self.min_hot and g.valid_fraction >= self.min_valid
+        self.history.append(hot)
+        done = len(self.history) == self.frames and all(self.history)
+        what = f"the {label_name}" if label_name else "the most relevant region"
+        desc = (f"{what} at {g.peak_depth:.1f} m (pixel {g.peak_uv[0]},{g.peak_uv[1]}) matches {task!r}: "
+                f"{g.hot_fraction:.0%} of the view in range scores above threshold, peak {g.score:.2f}, "
+                f"{sum(self.history)}/{self.frames} recent frames.")
+        return Answer(done, desc, g.score)
+
+
+class SimOracleJudge:
+    """Uses the simulator's labels: for evaluation only, never a default."""
+
+    name = "sim-oracle"
+
+    def __init__(self, min_pixels: int = 200) -> None:
+        self.min_pixels = min_pixels
+
+    def reset(self) -> None:
+        pass
+
+    def judge_labels(self, task: str, labels: np.ndarray, classes: list[str], depth: np.ndarray,
+                     max_depth: float) -> Answer:
+        from operators.sim.groundtruth import targets_for
+
+        targets = set(targets_for(task))
+        ids = [i for i, c in enumerate(classes) if c in targets]
+        in_range = (depth > 0) & (depth <= max_depth)
+        n = int((np.isin(labels, ids) & in_range).sum()) if ids else 0
+        done = n >= self.min_pixels
+        return Answer(done, f"{n} pixels of {', '.join(sorted(targets)) or 'no known target'} within {max_depth:.0f} m.",
+                      float(n))
+
+
+class LlavaOneVisionJudge:
+    """Asks LLaVA-OneVision (transformers) whether the image shows the task done."""
+
+    name = "llava-onevision"
+    PROMPT = ("You are the task judge of a mobile robot. Task: \"{task}\". Look at the image. "
+              "Answer 'yes' or 'no' first: is the task accomplished here (the target is clearly visible and close)? "
+              "Then describe what you see in one sentence.")
+
+    def __init__(self, model_path: str, device: str = "cpu", max_new_tokens: int = 40, model=None, processor=None) -> None:
+        if model is None:
+            if not model_path or not os.path.isdir(model_path):
+                raise FileNotFoundError(
+                    f"llava-onevision: model directory {model_path!r} not found; download the weights "
+                    "(e.g. llava-hf/llava-onevision-qwen2-0.5b-ov-hf) and pass judge params model_path: DIR")
+            from transformers import AutoProcessor, LlavaOnevisionForConditionalGeneration
+            processor = AutoProcessor.from_pretrained(model_path)
+            model = LlavaOnevisionForConditionalGeneration.from_pretrained(model_path).to(device).eval()
+        self.model, self.processor = model, processor
+        self.device = device
+        self.max_new_tokens = max_new_tokens
+
+    def reset(self) -> None:
+        pass
+
+    def build_inputs(self, task: str, rgb: np.ndarray):
+        conversation = [{"role": "user", "content": [{"type": "image"}, {"type": "text", "text": self.PROMPT.format(task=task)}]}]
+        text = self.processor.apply_chat_template(conversation, add_generation_prompt=True)
+        return self.processor(images=rgb, text=text, return_tensors="pt").to(self.device)
+
+    def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None) -> Answer:
+        import torch
+
+        inputs = self.build_inputs(task, rgb)
+        with torch.no_grad():
+            out = self.model.generate(**inputs, max_new_tokens=self.max_new_tokens, do_sample=False)
+        answer = self.processor.decode(out[0, inputs["input_ids"].shape[1]:], skip_special_tokens=True).strip()
+        return Answer(parse_yes(answer), answer, g.score)
+
+
+def parse_yes(answer: str) -> bool:
+    """'Yes, ...' -> True; anything that does not start with yes -> False."""
+    words = answer.strip().lower().lstrip("\"'*(").split()
+    return bool(words) and words[0].strip(".,:;!") == "yes"

@@ -1,0 +1,56 @@
+"""The judge's relevance gate: score the pixels of a frame that lie within range.
+
+Plain numpy: features (H'×W'×d compressed) and depth (H×W) of the same frame -> a relevance
+map at feature resolution, masked beyond ``max_depth`` and where depth is missing.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from operators.common.relevance import TaskSpace, relevance
+
+
+@dataclass
+class GateResult:
+    score: float            # high quantile of the in-range relevance
+    hot_fraction: float     # fraction of in-range pixels above the threshold
+    valid_fraction: float   # fraction of pixels within range
+    peak_uv: tuple[int, int]  # image pixel (u, v) of the best-scoring in-range cell
+    peak_depth: float
+    rel: np.ndarray         # H'×W' relevance, NaN where masked
+
+
+def downsample_depth(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Nearest-neighbour resample of a depth image to the feature grid."""
+    h, w = depth.shape
+    fh, fw = shape
+    rows = (np.arange(fh) * h / fh + h / fh / 2).astype(int).clip(0, h - 1)
+    cols = (np.arange(fw) * w / fw + w / fw / 2).astype(int).clip(0, w - 1)
+    return depth[np.ix_(rows, cols)]
+
+
+def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold: float,
+         max_depth: float = 5.0, mode: str = "pairwise", quantile: float = 0.98) -> GateResult:
+    fh, fw, _ = features.shape
+    d = downsample_depth(np.asarray(depth, np.float32), (fh, fw))
+    valid = (d > 0.05) & (d <= max_depth)
+    rel = np.full((fh, fw), np.nan, np.float32)
+    if valid.any():
+        rel[valid] = relevance(np.asarray(features, np.float32)[valid], task, mode=mode)
+    n_valid = int(valid.sum())
+    if n_valid == 0:
+        return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel)
+    vals = rel[valid]
+    k = int(np.nanargmax(np.where(valid, rel, -np.inf)))
+    r, c = divmod(k, fw)
+    h, w = depth.shape
+    return GateResult(
+        score=float(np.quantile(vals, quantile)),
+        hot_fraction=float((vals > threshold).mean()),
+        valid_fraction=n_valid / valid.size,
+        peak_uv=(int((c + 0.5) * w / fw), int((r + 0.5) * h / fh)),
+        peak_depth=float(d[r, c]),
+        rel=rel,
+    )

@@ -1,0 +1,101 @@
+"""The task judge: gates each frame by task relevance, then asks a backend whether the task is
+done. A "yes" verdict ends the current task (the mission node moves on)."""
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import msgspec
+import numpy as np
+
+from atlas_flow.messages import NDArray
+from atlas_flow.operator import Operator
+from operators.common.relevance import TaskSpace
+from operators.msgs import RGBD, FeatureMap, TaskEmbedding, Verdict
+
+from .backends import LlavaOneVisionJudge, RelevanceJudge, SimOracleJudge
+from .gate import downsample_depth, gate
+
+
+class Judge(Operator):
+    class Params(msgspec.Struct, forbid_unknown_fields=True):
+        backend: str = "relevance"          # relevance | llava-onevision | sim-oracle
+        threshold: float = 0.6              # relevance above which a pixel is "hot"
+        mode: str = "pairwise"
+        max_depth: float = 3.0              # the target must be this close to count
+        frames: int = 3                     # relevance backend: consecutive hot frames
+        min_hot_fraction: float = 0.02
+        min_valid_fraction: float = 0.05
+        model_path: str = ""                # llava-onevision weights directory
+        device: str = "cpu"
+        oracle_min_pixels: int = 200
+        evidence_width: int = 160
+
+    inputs = {"rgbd": RGBD, "features": FeatureMap, "task": TaskEmbedding}
+    outputs = {"verdict": Verdict}
+
+    def setup(self) -> None:
+        p = self.params
+        if p.backend == "relevance":
+            self.backend = RelevanceJudge(p.frames, p.min_hot_fraction, p.min_valid_fraction)
+        elif p.backend == "sim-oracle":
+            self.backend = SimOracleJudge(p.oracle_min_pixels)
+        elif p.backend == "llava-onevision":
+            self.backend = LlavaOneVisionJudge(p.model_path, p.device)
+        else:
+            raise ValueError(f"unknown judge backend {p.backend!r} (relevance, llava-onevision, sim-oracle)")
+        self.frames: OrderedDict[int, RGBD] = OrderedDict()
+        self.task: TaskSpace | None = None
+        self.task_text = ""
+        self.said_yes = False
+
+    def on_input(self, name: str, msg) -> None:
+        if name == "task":
+            if msg.text != self.task_text:
+                self.backend.reset()
+                self.said_yes = False
+            self.task, self.task_text = TaskSpace.from_msg(msg), msg.text
+        elif name == "rgbd":
+            self.frames[msg.header.stamp] = msg
+            while len(self.frames) > 8:
+                self.frames.popitem(last=False)
+        elif name == "features":
+            frame = self.frames.pop(msg.header.stamp, None)
+            if frame is not None and self.task is not None and not self.said_yes:
+                self._judge(frame, msg)
+
+    def _judge(self, frame: RGBD, fm: FeatureMap) -> None:
+        p = self.params
+        depth = frame.depth.array()
+        rgb = frame.rgb.array()
+        g = gate(fm.features.array(), depth, self.task, threshold=p.threshold, max_depth=p.max_depth, mode=p.mode)
+        label_name = self._label_at(frame, g.peak_uv)
+        if isinstance(self.backend, SimOracleJudge):
+            if frame.labels is None:
+                raise ValueError("sim-oracle judge needs frames with labels (a simulator)")
+            ans = self.backend.judge_labels(self.task_text, frame.labels.array(), frame.classes, depth, p.max_depth)
+        elif g.hot_fraction < p.min_hot_fraction and isinstance(self.backend, LlavaOneVisionJudge):
+            return  # the gate keeps the VLM for frames that look relevant
+        else:
+            ans = self.backend.judge(self.task_text, g, rgb, label_name)
+        if ans.done:
+            self.said_yes = True
+            self.log.info("task %r: YES — %s", self.task_text, ans.description)
+        self.send("verdict", Verdict(done=ans.done, task=self.task_text, description=ans.description, score=ans.score,
+                                     backend=p.backend, evidence=NDArray.of(_thumbnail(rgb, p.evidence_width)) if ans.done else None,
+                                     header=self.ctx.header(stamp=frame.header.stamp)))
+
+    @staticmethod
+    def _label_at(frame: RGBD, uv: tuple[int, int]) -> str | None:
+        """Name of the sim class at the peak pixel, when the frame has (privileged) labels."""
+        if frame.labels is None or not frame.classes:
+            return None
+        lab = frame.labels.array()
+        u, v = uv
+        k = int(lab[min(v, lab.shape[0] - 1), min(u, lab.shape[1] - 1)])
+        return frame.classes[k] if 0 <= k < len(frame.classes) else None
+
+
+def _thumbnail(rgb: np.ndarray, width: int) -> np.ndarray:
+    h, w = rgb.shape[:2]
+    step = max(1, w // width)
+    return np.ascontiguousarray(rgb[::step, ::step])

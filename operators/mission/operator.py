@@ -1,0 +1,168 @@
+"""The mission node: hands the robot its task(s), watches the judge, and scores the run.
+
+It is the task source of a mission graph (output ``task``, latched; changed from outside with
+``atlas-flow task PROMPT``, which publishes on ``external/task``). Scoring uses the simulator's
+ground truth (shortest path, where the target instances are) and never feeds the robot.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import msgspec
+
+from atlas_flow.messages import Tick
+from atlas_flow.operator import Operator
+from operators.msgs import Collisions, MapStats, MissionSummary, Odometry, TaskPrompt, Verdict
+
+from .summary import MissionRecord, Summary, format_table, sp_over_pl
+
+
+class MissionMonitor(Operator):
+    class Params(msgspec.Struct, forbid_unknown_fields=True):
+        tasks: list[str] = msgspec.field(default_factory=lambda: ["find cushions"])
+        world: str = "indoor"          # must match the sim's world/seed/scale (YAML anchors)
+        seed: int = 1
+        scale: str = "full"
+        robot_radius: float = 0.3
+        success_radius: float = 2.5    # a "yes" counts when a target instance is this close
+        timeout_s: float = 600.0       # sim seconds per task
+        summary_path: str = ""         # default: <run dir>/summary.json
+        stop_when_done: bool = True
+
+    inputs = {"odom": Odometry, "collisions": Collisions, "verdict": Verdict, "map_stats": MapStats,
+              "set_task": TaskPrompt, "tick": Tick}
+    outputs = {"task": TaskPrompt, "summary": MissionSummary}
+    latched = {"task"}
+
+    def setup(self) -> None:
+        env_task = os.environ.get("ATLAS_FLOW_TASK")
+        self.queue = [env_task] if env_task else list(self.params.tasks)
+        self.world = None
+        self.collisions = 0
+        self.stats = MapStats()
+        self.segments: list[dict] = []
+        self.current: MissionRecord | None = None
+        self.xy: tuple[float, float] | None = None
+        self.t0_wall = time.monotonic()
+        self.t0_sim: int | None = None
+        self.done = False
+
+    # ---- ground truth (evaluation only)
+    def _ground_truth(self):
+        if self.world is None:
+            from operators.sim.world import generate
+            self.world = generate(self.params.world, self.params.seed, scale=self.params.scale)
+        return self.world
+
+    def _targets(self, prompt: str) -> list[str]:
+        from operators.sim.groundtruth import targets_for
+        return list(targets_for(prompt))
+
+    def _start_task(self, prompt: str) -> None:
+        from operators.sim.groundtruth import shortest_path_length
+        assert self.xy is not None
+        rec = MissionRecord(task=prompt, start_xy=self.xy, started_sim_ns=self.ctx.now(),
+                            started_wall_s=time.monotonic())
+        try:
+            rec.shortest_path_m = float(shortest_path_length(self._ground_truth(), self.xy, self._targets(prompt),
+                                                             self.params.robot_radius))
+        except Exception as e:  # an unknown prompt has no ground truth: the run still goes on
+            self.log.warning("no ground truth for %r: %s", prompt, e)
+        self.current = rec
+        self.log.info("task %r: shortest path from (%.1f, %.1f) is %.1f m", prompt, *self.xy, rec.shortest_path_m)
+        self.send("task", TaskPrompt(text=prompt, header=self.ctx.header()))
+
+    def _distance_to_target(self, prompt: str) -> float:
+        from operators.sim.groundtruth import distance_to_nearest
+        if self.xy is None:
+            return math.inf
+        try:
+            return float(distance_to_nearest(self._ground_truth(), self.xy, self._targets(prompt)))
+        except Exception:
+            return math.inf
+
+    def _end_task(self, success_claimed: bool, reason: str, verdict: str = "") -> None:
+        self._close_segment(success_claimed, reason, verdict)
+        if self.queue:
+            self._start_task(self.queue.pop(0))
+        else:
+            self._finish()
+
+    def _close_segment(self, success_claimed: bool, reason: str, verdict: str = "") -> None:
+        rec = self.current
+        assert rec is not None
+        dist = self._distance_to_target(rec.task)
+        success = success_claimed and dist <= self.params.success_radius
+        if success_claimed and not success:
+            reason = f"judge said yes {dist:.1f} m from the nearest target"
+        seg = dict(task=rec.task, success=success, reason=reason, path_length_m=rec.path_length_m,
+                   shortest_path_m=rec.shortest_path_m, sp_pl=sp_over_pl(success, rec.shortest_path_m, rec.path_length_m),
+                   distance_to_target_m=dist, sim_s=(self.ctx.now() - rec.started_sim_ns) / 1e9,
+                   wall_s=time.monotonic() - rec.started_wall_s, verdict=verdict)
+        self.segments.append(seg)
+        self.log.info("task %r ended: %s", rec.task, json.dumps(seg, default=float))
+        self.current = None
+
+    def _finish(self) -> None:
+        segs = self.segments
+        # a task replaced from outside neither fails nor passes the mission
+        scored = [s for s in segs if not s["reason"].startswith("re-tasked")]
+        ok = bool(scored) and all(s["success"] for s in scored)
+        pl = sum(s["path_length_m"] for s in scored)
+        sp = sum(s["shortest_path_m"] for s in scored if math.isfinite(s["shortest_path_m"]))
+        summary = Summary(
+            task=" -> ".join(s["task"] for s in segs), success=ok,
+            reason="; ".join(s["reason"] for s in segs if s["reason"]) or "done",
+            path_length_m=pl, shortest_path_m=sp, sp_pl=sp_over_pl(ok, sp, pl), collisions=self.collisions,
+            wall_s=time.monotonic() - self.t0_wall, sim_s=(self.ctx.now() - (self.t0_sim or 0)) / 1e9,
+            gaussians=self.stats.num_gaussians, submaps=self.stats.submaps_total,
+            verdict=segs[-1]["verdict"] if segs else "", distance_to_target_m=segs[-1]["distance_to_target_m"] if segs else math.nan,
+            segments=segs)
+        path = self.params.summary_path or os.path.join(os.environ.get("ATLAS_FLOW_RUN_DIR", "."), "summary.json")
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, "w") as f:
+            f.write(summary.to_json())
+        self.log.info("mission summary (%s):\n%s", path, format_table(summary))
+        self.send("summary", MissionSummary(
+            task=summary.task, success=summary.success, reason=summary.reason, path_length_m=pl,
+            shortest_path_m=sp, sp_pl=summary.sp_pl, collisions=self.collisions, wall_s=summary.wall_s,
+            sim_s=summary.sim_s, gaussians=summary.gaussians, submaps=summary.submaps, header=self.ctx.header()))
+        self.done = True
+        if self.params.stop_when_done:
+            self.ctx.request_stop(0)
+
+    # ---- inputs
+    def on_input(self, name: str, msg) -> None:
+        if self.done:
+            return
+        if name == "odom":
+            x = msg.true_x if msg.true_x is not None else msg.x
+            y = msg.true_y if msg.true_y is not None else msg.y
+            self.xy = (x, y)
+            if self.t0_sim is None:
+                self.t0_sim = self.ctx.now()
+            if self.current is not None:
+                self.current.add_position(x, y)
+            elif self.queue:
+                self._start_task(self.queue.pop(0))
+        elif name == "collisions":
+            self.collisions = msg.count
+        elif name == "map_stats":
+            self.stats = msg
+        elif name == "set_task":  # re-tasking from outside replaces the current task and the plan
+            if not msg.text:
+                return
+            self.queue = [msg.text]
+            if self.current is not None:
+                self._close_segment(False, f"re-tasked to {msg.text!r}")
+            if self.xy is not None:
+                self._start_task(self.queue.pop(0))
+        elif name == "verdict":
+            if self.current is not None and msg.done and msg.task == self.current.task:
+                self._end_task(True, "", msg.description)
+        elif name == "tick":
+            if self.current is not None and (self.ctx.now() - self.current.started_sim_ns) / 1e9 > self.params.timeout_s:
+                self._end_task(False, f"timed out after {self.params.timeout_s:.0f} s")

@@ -1,0 +1,70 @@
+"""Mission bookkeeping: path length, success, SP/PL — plain code, no transport."""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass
+class MissionRecord:
+    task: str
+    start_xy: tuple[float, float]
+    started_sim_ns: int
+    started_wall_s: float
+    path_length_m: float = 0.0
+    last_xy: tuple[float, float] | None = None
+    shortest_path_m: float = float("nan")
+
+    def add_position(self, x: float, y: float, min_step: float = 0.02) -> None:
+        """Integrate the travelled path; tiny steps (pose jitter) are merged."""
+        if self.last_xy is None:
+            self.last_xy = (x, y)
+            return
+        d = math.hypot(x - self.last_xy[0], y - self.last_xy[1])
+        if d >= min_step:
+            self.path_length_m += d
+            self.last_xy = (x, y)
+
+
+@dataclass
+class Summary:
+    task: str
+    success: bool
+    reason: str
+    path_length_m: float
+    shortest_path_m: float
+    sp_pl: float
+    collisions: int
+    wall_s: float
+    sim_s: float
+    gaussians: int = 0
+    submaps: int = 0
+    peak_rss_mb: float = 0.0
+    verdict: str = ""
+    distance_to_target_m: float = float("nan")
+    segments: list[dict] = field(default_factory=list)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2, default=float)
+
+
+def sp_over_pl(success: bool, shortest: float, travelled: float) -> float:
+    """Competitive ratio of one mission: SP/PL on success (capped at 1), else 0."""
+    if not success or not math.isfinite(shortest) or travelled <= 0:
+        return 0.0
+    return min(1.0, shortest / max(travelled, 1e-6))
+
+
+def format_table(s: Summary) -> str:
+    rows = [
+        ("task", s.task), ("success", "yes" if s.success else f"no ({s.reason})"),
+        ("path length PL", f"{s.path_length_m:.1f} m"), ("shortest path SP", f"{s.shortest_path_m:.1f} m"),
+        ("SP/PL", f"{s.sp_pl:.2f}"), ("collisions", str(s.collisions)),
+        ("distance to target", f"{s.distance_to_target_m:.2f} m"),
+        ("wall time", f"{s.wall_s:.0f} s"), ("sim time", f"{s.sim_s:.0f} s"),
+        ("Gaussians", f"{s.gaussians:,}"), ("submaps", str(s.submaps)),
+        ("peak memory (all operators)", f"{s.peak_rss_mb:.0f} MB"), ("judge", s.verdict),
+    ]
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
