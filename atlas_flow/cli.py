@@ -61,7 +61,9 @@ def cmd_check(args: argparse.Namespace) -> int:
         return 1
     n_in = sum(len(n.inputs) for n in spec.nodes)
     machines = f", machines {', '.join(spec.machines)}" if spec.machines else ""
-    print(f"{args.graph}: ok — graph {spec.name!r}: {len(spec.nodes)} nodes, {n_in} inputs, "
+    def n(k: int, what: str) -> str:
+        return f"{k} {what}{'' if k == 1 else 's'}"
+    print(f"{args.graph}: ok — graph {spec.name!r}: {n(len(spec.nodes), 'node')}, {n(n_in, 'input')}, "
           f"clock {spec.clock_mode}{machines}")
     return 0
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 import importlib
 import os
 import re
+import types
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -132,6 +134,8 @@ class Input:
         if not m:
             return None
         v = float(m.group(2))
+        if v <= 0:
+            return None
         return int(1e9 / v) if m.group(1) == "hz" else int(v * 1e6)
 
     @property
@@ -259,28 +263,111 @@ class _Checker:
         self.problems: list[str] = []
         self.pos = _Positions(None)
 
+    def ordered(self) -> list[str]:
+        """Problems in file order (those without a position, e.g. from --set, first)."""
+        def pos(p: str) -> tuple[int, int]:
+            m = re.match(r"(\d+):(\d+): ", p[len(self.file) + 1:]) if p.startswith(self.file + ":") else None
+            return (int(m.group(1)), int(m.group(2))) if m else (0, 0)
+        return sorted(self.problems, key=pos)
+
     def add(self, path: PathT, what: str, hint: str = "", key: bool = False) -> None:
         line, col = self.pos.at(path, key=key)
         tail = f" ({hint})" if hint else ""
         self.problems.append(f"{self.file}:{line}:{col}: {_fmt_path(path)}: {what}{tail}")
 
-    def convert(self, raw: Any, typ: type, path: PathT) -> Any:
+    def convert(self, raw: Any, typ: type, path: PathT, unknown: str = "unknown key {key!r}",
+                allowed: str = "allowed: ") -> Any:
+        """``raw`` as ``typ``, adding one problem per bad field. Structs (also inside dicts) are
+        checked field by field: msgspec alone stops at the first error and names dict entries
+        ``[...]``, which would lose the other problems and their positions. A bad field takes
+        its default, so that the checks across nodes still run on the rest (a node with a typo
+        in ``restart`` still exists for its consumers); None if a required field is bad."""
+        if not _is_struct(typ):
+            r = self._convert_leaf(raw, typ, path)
+            return None if r is _BAD else r
+        if not isinstance(raw, dict):
+            self.add(path, f"expected a mapping, got {_kind(raw)}", "keys: " + ", ".join(_field_names(typ)))
+            return None
+        fields = {f.encode_name: f for f in msgspec.structs.fields(typ)}
+        strict = typ.__struct_config__.forbid_unknown_fields
+        out: dict[str, Any] = {}
+        for k, v in raw.items():  # in file order, so problems come out in file order
+            if k in fields:
+                cv = self._convert_field(v, fields[k].type, path + (k,))
+                if cv is not _BAD:
+                    out[k] = cv
+            elif strict:
+                names = ", ".join(sorted(fields))
+                self.add(path + (k,), unknown.format(key=k), allowed + names if names else "it takes none", key=True)
+        missing = [n for n, f in fields.items() if f.required and n not in out]
+        for name in missing:
+            if name not in raw:
+                self.add(path, f"missing required key {name!r}", f"add '{name}:'")
+        if missing:
+            return None
+        try:
+            return msgspec.convert(out, typ, strict=False)
+        except msgspec.ValidationError as e:  # constraints across fields (__post_init__)
+            self.add(path, _friendly(str(e)))
+            return None
+
+    def _convert_field(self, v: Any, t: Any, path: PathT) -> Any:
+        args = typing.get_args(t)
+        if typing.get_origin(t) is dict and isinstance(v, dict) and len(args) == 2:
+            vt = args[1]
+            if _is_struct(vt) or any(_is_struct(a) for a in typing.get_args(vt)):
+                out = {k: self._convert_field(item, vt, path + (k,)) for k, item in v.items()}
+                return {k: x for k, x in out.items() if x is not _BAD}
+        structs = [a for a in args if _is_struct(a)] if typing.get_origin(t) in (typing.Union, types.UnionType) else []
+        if _is_struct(t) or (structs and isinstance(v, dict)):
+            cv = self.convert(v, t if _is_struct(t) else structs[0], path)
+            return _BAD if cv is None else cv
+        return self._convert_leaf(v, t, path)
+
+    def _convert_leaf(self, raw: Any, typ: Any, path: PathT) -> Any:
         try:
             return msgspec.convert(raw, typ, strict=False)
         except msgspec.ValidationError as e:
             text, sub = _parse_msgspec_path(str(e))
-            m = re.match(r"Object contains unknown field `(.+)`", text)
-            if m:
-                allowed = sorted(getattr(typ, "__struct_fields__", ()))
-                full = path + sub + (m.group(1),)
-                self.add(full, f"unknown key {m.group(1)!r}", "allowed: " + ", ".join(allowed) if allowed else "", key=True)
-            else:
-                m2 = re.match(r"Object missing required field `(.+)`", text)
-                if m2:
-                    self.add(path + sub, f"missing required key {m2.group(1)!r}")
-                else:
-                    self.add(path + sub, text.replace("`", ""))
-            return None
+            self.add(path + sub, _friendly(text), _hint(typ))
+            return _BAD
+
+
+_BAD = object()  # a value that failed validation (None may be a valid value)
+
+
+def _is_struct(t: Any) -> bool:
+    return isinstance(t, type) and issubclass(t, msgspec.Struct)
+
+
+def _field_names(t: type) -> list[str]:
+    return [f.encode_name for f in msgspec.structs.fields(t)]
+
+
+def _kind(v: Any) -> str:
+    return {dict: "a mapping", list: "a list", str: "a string", bool: "a boolean", int: "a number",
+            float: "a number", type(None): "nothing"}.get(type(v), type(v).__name__)
+
+
+def _friendly(text: str) -> str:
+    """msgspec's message, without markup: 'Expected `int`, got `str`' -> 'expected int, got str'."""
+    text = text.replace("`", "").replace("object", "mapping").replace("array", "list")
+    return text[:1].lower() + text[1:]
+
+
+def _hint(t: Any) -> str:
+    """What a right value of type ``t`` looks like."""
+    parts = []
+    for a in typing.get_args(t) if typing.get_origin(t) in (typing.Union, types.UnionType) else (t,):
+        if typing.get_origin(a) is Literal:
+            parts.append("one of: " + ", ".join(map(str, typing.get_args(a))))
+        elif _is_struct(a):
+            parts.append("a mapping with keys: " + ", ".join(_field_names(a)))
+        elif a is type(None):
+            continue
+        elif a is str and any(_is_struct(b) for b in typing.get_args(t)):
+            parts.append("a string")
+    return "; or ".join(parts)
 
 
 def _import_operator(ref: str) -> type:
@@ -325,7 +412,8 @@ def parse_graph(text: str, path: str = "<graph>", overrides: list[str] | None = 
         raise GraphError([f"{path}:{line}:{col}: (yaml): {problem} (check indentation and quoting)"]) from None
     ck.pos = _Positions(root)
     if not isinstance(raw, dict):
-        raise GraphError([f"{path}:1:1: (top level): expected a mapping with keys name, nodes, ... (see `atlas-flow schema`)"])
+        what = "the file is empty" if raw is None else f"expected a mapping, got {_kind(raw)}"
+        raise GraphError([f"{path}:1:1: (top level): {what} (a graph is a mapping with keys name, nodes, ...; see `atlas-flow schema`)"])
 
     # top level without nodes first, then node by node so that several problems show at once
     raw_nodes = raw.get("nodes")
@@ -344,14 +432,14 @@ def parse_graph(text: str, path: str = "<graph>", overrides: list[str] | None = 
         if nf is not None:
             nodes_f.append((i, nf))
     if gf is None:
-        raise GraphError(ck.problems)
+        raise GraphError(ck.ordered())
     gf.nodes = [n for _, n in nodes_f]
 
     _apply_overrides(ck, nodes_f, overrides or [])
     specs = _check_nodes(ck, gf, nodes_f, import_operators)
     clock_mode, clock_source = _check_clock(ck, gf, specs)
     if ck.problems:
-        raise GraphError(ck.problems)
+        raise GraphError(ck.ordered())
     return GraphSpec(name=gf.name, path=path, source_text=text, file=gf, nodes=specs,
                      clock_mode=clock_mode, clock_source=clock_source)
 
@@ -402,12 +490,16 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
         if machine is None and machines:
             machine = machines[0]
         cls: type | None = None
-        if nf.operator is not None and import_operators:
+        if nf.operator is not None and not re.match(r"^[\w.]+:[\w.]+$", nf.operator):
+            ck.add(p + ("operator",), f"operator {nf.operator!r} is not of the form package.module:Class",
+                   "e.g. atlas_flow.examples:Counter")
+        elif nf.operator is not None and import_operators:
             try:
                 cls = _import_operator(nf.operator)
                 from .operator import Operator
                 if not (isinstance(cls, type) and issubclass(cls, Operator)):
-                    ck.add(p + ("operator",), f"{nf.operator} is not an Operator subclass")
+                    ck.add(p + ("operator",), f"{nf.operator} is not an Operator subclass",
+                           "an operator class derives from atlas_flow.operator:Operator")
                     cls = None
             except Exception as e:  # any import-time failure is the user's problem to see, not a traceback
                 ck.add(p + ("operator",), f"cannot import operator {nf.operator!r}: {type(e).__name__}: {e}",
@@ -415,18 +507,10 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
         classes[nf.id] = cls
         params = dict(nf.params)
         if cls is not None:
-            try:
-                params_struct = msgspec.convert(params, cls.Params, strict=False)
+            params_struct = ck.convert(params, cls.Params, p + ("params",),
+                                       unknown=f"unknown parameter {{key!r}} of {cls.__name__}", allowed="parameters: ")
+            if params_struct is not None:
                 params = msgspec.to_builtins(params_struct)
-            except msgspec.ValidationError as e:
-                text, sub = _parse_msgspec_path(str(e))
-                m = re.match(r"Object contains unknown field `(.+)`", text)
-                if m:
-                    allowed = sorted(cls.Params.__struct_fields__)
-                    ck.add(p + ("params",) + sub + (m.group(1),), f"unknown parameter {m.group(1)!r} of {cls.__name__}",
-                           "parameters: " + ", ".join(allowed) if allowed else "it takes no parameters", key=True)
-                else:
-                    ck.add(p + ("params",) + sub, text.replace("`", ""))
         inputs: dict[str, Input] = {}
         for name, src in nf.inputs.items():
             if isinstance(src, str):
@@ -467,7 +551,8 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
                 if inp.timer_period_ns is None or inp.timer_period_ns <= 0:
                     ck.add(ip, f"bad timer source {inp.source!r}", "timer/hz/N or timer/ms/N with N > 0")
                 elif s.input_types.get(name) not in (None, type_name(Tick), type_name(Message)):
-                    ck.add(ip, f"a timer delivers {type_name(Tick)} but input {name!r} expects {s.input_types[name]}")
+                    ck.add(ip, f"a timer delivers {type_name(Tick)} but input {name!r} expects {s.input_types[name]}",
+                           "connect a node output of that type")
                 continue
             node, out = inp.node_output
             if node == EXTERNAL:  # published from outside the graph (CLI, another program)
@@ -488,10 +573,13 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
             want = s.input_types.get(name)
             got = prod.output_types.get(out)
             if want and got and want != got and want != type_name(Message):
-                ck.add(ip, f"type mismatch: {inp.source} publishes {got} but input {name!r} expects {want}")
+                same = [f"{q.id}/{o}" for q in specs for o, t in q.output_types.items() if t == want]
+                ck.add(ip, f"type mismatch: {inp.source} publishes {got} but input {name!r} expects {want}",
+                       "outputs of that type: " + ", ".join(same) if same else "no output in this graph publishes it")
             if inp.latched and out not in prod.latched_outputs:
                 prod.latched_outputs.append(out)
-    _check_cycles(ck, specs, index)
+    if len(seen) == len(specs):  # with duplicate ids the edges are ambiguous
+        _check_cycles(ck, specs, index)
     return specs
 
 
@@ -540,8 +628,8 @@ def _check_clock(ck: _Checker, gf: GraphFile, specs: list[NodeSpec]) -> tuple[st
     if source is None:
         cands = [f"{s.id}/{o}" for s in specs for o, t in s.output_types.items() if t == clock_name]
         if len(cands) != 1:
-            ck.add(("clock",), "clock: sim needs one clock source", "clock: {mode: sim, source: node/output}"
-                   + (f"; candidates: {', '.join(cands)}" if cands else ""))
+            ck.add(("clock",), f"a sim clock needs one source publishing {clock_name}",
+                   "clock: {mode: sim, source: node/output}" + (f"; candidates: {', '.join(cands)}" if cands else ""))
             return mode, None
         source = cands[0]
     node, _, out = source.partition("/")

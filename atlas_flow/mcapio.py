@@ -386,6 +386,26 @@ class McapReader:
                 return d
         return None
 
+    def channels(self) -> list[ChannelInfo]:
+        """All channels: from the summary section when the file has one, else by a full scan."""
+        try:
+            from mcap.reader import make_reader
+            with open(self.path, "rb") as f:
+                summary = make_reader(f).get_summary()
+            if summary is not None and summary.channels:
+                out = []
+                for c in summary.channels.values():
+                    s = summary.schemas.get(c.schema_id)
+                    out.append(ChannelInfo(c.id, c.topic, c.message_encoding, dict(c.metadata),
+                                           s.name if s else "", s.encoding if s else "", s.data if s else b""))
+                return sorted(out, key=lambda c: c.id)
+        except Exception:  # no or damaged summary: fall back to scanning
+            pass
+        scan = McapReader(self.path)
+        for _ in scan.records():
+            pass
+        return sorted(scan.state.channels.values(), key=lambda c: c.id)
+
     def time_range(self) -> tuple[int, int] | None:
         """(first, last) message log time from chunk headers, without decompressing; loads
         metadata records too. None when the file has no readable message."""

@@ -168,7 +168,9 @@ class RegionNode(msgspec.Struct, kw_only=True):
     position: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     extent: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     count: int = 0
-    score: float = 0.0
+    score: float = 0.0            # sum of the children's scores (leaf: relevance of its mean feature)
+    mean_score: float = 0.0       # sample-count-weighted mean leaf relevance under the node
+    max_score: float = 0.0        # best leaf relevance under the node
     feature: list[float] = []     # mean compressed feature
 
 
@@ -176,6 +178,8 @@ class SubmapNode(msgspec.Struct, kw_only=True):
     id: int
     anchor: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     score: float = 0.0
+    mean_score: float = 0.0
+    max_score: float = 0.0
     root: int = -1                # id of its level-0 RegionNode
 
 

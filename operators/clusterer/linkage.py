@@ -7,8 +7,9 @@ Given the exact mean pairwise distances between units, the size-weighted Lanceâ€
 ``d(k, iâˆªj) = (n_i d(k, i) + n_j d(k, j)) / (n_i + n_j)`` reproduces point-level average linkage
 exactly (constrained to never split a unit).
 
-The linkage matrix follows scipy's format (rows ``a, b, distance, count``; the cluster made by
-row ``s`` has id ``m + s``) so scipy's ``cophenet``/``dendrogram`` work on it.
+The linkage matrix follows scipy's format (rows ``a, b, distance, units``; the cluster made by
+row ``s`` has id ``m + s``; ``units`` counts units, not their sizes) so scipy's
+``cophenet``/``dendrogram`` work on it.
 """
 from __future__ import annotations
 
@@ -38,10 +39,11 @@ def average_linkage(dist: np.ndarray, sizes: np.ndarray | None = None) -> np.nda
     nn = np.argmin(d, axis=1)
     nd = d[np.arange(m), nn]
     cid = np.arange(m)                       # scipy cluster id living in each slot
+    units = np.ones(m, np.int64)             # scipy's count column counts units, not weight
     for step in range(m - 1):
         i = int(np.argmin(nd))
         j = int(nn[i])
-        z[step] = (min(cid[i], cid[j]), max(cid[i], cid[j]), nd[i], w[i] + w[j])
+        z[step] = (min(cid[i], cid[j]), max(cid[i], cid[j]), nd[i], units[i] + units[j])
         merged = (w[i] * d[i] + w[j] * d[j]) / (w[i] + w[j])
         merged[i] = merged[j] = np.inf
         d[i, :] = merged
@@ -49,6 +51,7 @@ def average_linkage(dist: np.ndarray, sizes: np.ndarray | None = None) -> np.nda
         d[j, :] = np.inf
         d[:, j] = np.inf
         w[i] += w[j]
+        units[i] += units[j]
         cid[i] = m + step
         nd[j] = np.inf
         nn[j] = j

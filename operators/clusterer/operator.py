@@ -13,6 +13,7 @@ import time
 
 import msgspec
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from atlas_flow.messages import NDArray
 from atlas_flow.operator import Operator
@@ -44,9 +45,12 @@ class Clusterer(Operator):
         grid_radius: float = 15.0        # ignore local-map Gaussians farther (xy) from the robot; 0 = off
         mode: str = "pairwise"           # relevance mode (operators.common.relevance)
         publish_features: bool = True    # mean compressed feature per region node
+        threads: int = 1                 # BLAS threads of this process (0 = library default);
+                                         # more threads on a busy CPU made re-scoring 10x slower
 
     inputs = {"submap_summary": SubmapSummary, "task": TaskEmbedding, "local_map": LocalMap}
     outputs = {"region_graph": RegionGraph, "local_relevance": LocalRelevance}
+    latched = {"region_graph"}        # a late or restarted planner gets the current graph
 
     def setup(self) -> None:
         p = self.params
@@ -72,6 +76,12 @@ class Clusterer(Operator):
         self.task_compact: TaskSpace | None = None
         self.grid: GridFeatures | None = None
         self.grid_stamp = 0
+        self._limits = threadpool_limits(p.threads) if p.threads > 0 else None
+
+    def teardown(self) -> None:
+        if getattr(self, "_limits", None) is not None:
+            self._limits.restore_original_limits()
+            self._limits = None
 
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:

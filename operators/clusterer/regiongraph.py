@@ -7,10 +7,15 @@ from scipy.spatial import cKDTree
 from atlas_flow.messages import Header
 from operators.msgs import RegionGraph, RegionNode, SubmapNode
 
-from .scoring import Forest
+from .scoring import Forest, NodeScores
 from .tree import Tree
 
 ID_STRIDE = 1000   # region id = submap_id * ID_STRIDE + local node index
+
+# size-free companions of the summed score (see scoring.py); filled in as soon as the message
+# types carry them (proposed fields RegionNode/SubmapNode.mean_score and .max_score)
+_NODE_EXTRA = bool({"mean_score", "max_score"} <= set(RegionNode.__struct_fields__))
+_SUBMAP_EXTRA = bool({"mean_score", "max_score"} <= set(SubmapNode.__struct_fields__))
 
 
 def region_id(submap_id: int, local: int) -> int:
@@ -52,13 +57,17 @@ class NodeCache:
         self.features = tree.feature.astype(np.float64).tolist() if include_features else [[] for _ in range(n)]
         self.submap_id = sid
 
-    def nodes(self, score: np.ndarray) -> list[RegionNode]:
+    def nodes(self, sc: NodeScores) -> list[RegionNode]:
         sid = self.submap_id
-        return [RegionNode(id=i, submap_id=sid, level=lv, parent=p, children=ch, position=pos,
-                           extent=ext, count=c, score=s, feature=f)
-                for i, lv, p, ch, pos, ext, c, s, f in zip(
-                    self.ids, self.levels, self.parents, self.children, self.positions,
-                    self.extents, self.counts, score.astype(np.float64).tolist(), self.features)]
+        nodes = [RegionNode(id=i, submap_id=sid, level=lv, parent=p, children=ch, position=pos,
+                            extent=ext, count=c, score=s, feature=f)
+                 for i, lv, p, ch, pos, ext, c, s, f in zip(
+                     self.ids, self.levels, self.parents, self.children, self.positions,
+                     self.extents, self.counts, sc.score.astype(np.float64).tolist(), self.features)]
+        if _NODE_EXTRA:
+            for node, m, x in zip(nodes, sc.mean_score.tolist(), sc.max_score.tolist()):
+                node.mean_score, node.max_score = m, x
+        return nodes
 
 
 def build_region_graph(forest: Forest, caches: dict[int, NodeCache], anchors: dict[int, np.ndarray],
@@ -66,8 +75,11 @@ def build_region_graph(forest: Forest, caches: dict[int, NodeCache], anchors: di
     submaps, regions = [], []
     for sid in sorted(forest.trees):
         sc = forest.scores(sid)
-        submaps.append(SubmapNode(id=sid, anchor=[float(v) for v in anchors[sid]],
-                                  score=float(sc.score[0]), root=region_id(sid, 0)))
-        regions.extend(caches[sid].nodes(sc.score))
+        node = SubmapNode(id=sid, anchor=[float(v) for v in anchors[sid]], score=float(sc.score[0]),
+                          root=region_id(sid, 0))
+        if _SUBMAP_EXTRA:
+            node.mean_score, node.max_score = float(sc.mean_score[0]), float(sc.max_score[0])
+        submaps.append(node)
+        regions.extend(caches[sid].nodes(sc))
     return RegionGraph(header=header, submaps=submaps, regions=regions,
                        adjacency=adjacency(anchors, adjacency_distance), task=task)

@@ -121,6 +121,7 @@ def dendrogram(positions: np.ndarray, unit: np.ndarray, params: TreeParams) -> t
             # for unit vectors 1 - cos = ½‖u - u'‖², and sqeuclidean is much faster than cosine
             d += params.lambda_sem * 0.5 * pdist(unit, "sqeuclidean")
         return scipy_linkage(d, "average"), np.arange(n)
+    # any λ > 0 asks for meaning to separate Gaussians, so groups never straddle feature codes
     codes = params.feature_codes if params.lambda_sem > 0 else 0
     mc = micro_clusters(positions, unit, params.micro_clusters, codes=codes, seed=params.seed,
                         min_count=params.min_unit_samples, lam=params.lambda_sem)

@@ -5,14 +5,32 @@ compared with the task embedding:
 - ``cosine``: cos(decode(f), t)
 - ``pairwise`` (LERF-style): min over canonical negatives n of
   exp(τ·cos(f, t)) / (exp(τ·cos(f, t)) + exp(τ·cos(f, n)))  — in (0, 1), 0.5 = no preference.
+  Since the min of those sigmoids is sigmoid(τ·(cos(f, t) − max_n cos(f, n))), τ changes only
+  the scale, never the order.
+
+Default: ``cosine`` — what the ATLAS paper scores its tree nodes with — kept after measuring
+both on the sim classes against the task catalogue (``atlas-flow relevance --catalogue``;
+table in docs/encoder.md): cosine ranks the target first as often or more often (8/8 catalogue
+prompts in their world, 9/10 held-out prompts, vs 8/8 and 8/10) and separates targets from
+non-targets with one threshold slightly better (pooled ROC AUC 0.986 vs 0.983 on the catalogue,
+0.955 vs 0.943 held out). ``pairwise`` stays available; its τ = 10 default gave the largest
+mean target-vs-best-other gap of the τ that do not saturate float32 (1, 3, 10, 30; 100 ties).
+
+Decoding is done implicitly: the PCA rows are orthonormal, so for f = z·C + μ
+  f·t = z·(C t) + μ·t   and   |f|² = |z|² + 2 z·(C μ) + |μ|²,
+which costs O(d) per feature instead of O(D) and never builds the N×D array. Bases whose rows
+are not orthonormal (to 1e-3) are decoded explicitly.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 MODES = ("cosine", "pairwise")
+DEFAULT_MODE = "cosine"
+DEFAULT_TEMPERATURE = 10.0
 
 
 @dataclass(frozen=True)
@@ -33,9 +51,31 @@ class TaskSpace:
             components=np.asarray(msg.pca_components.array(), np.float32),
         )
 
+    @property
+    def dim(self) -> int:
+        return int(self.components.shape[0])
+
     def decode(self, compressed: np.ndarray) -> np.ndarray:
         """d-dimensional features (…×d) back to the full D-dimensional space (…×D)."""
         return np.asarray(compressed, np.float32) @ self.components + self.mean
+
+    def compress(self, full: np.ndarray) -> np.ndarray:
+        """Full features (…×D) to the compressed space (…×d)."""
+        return (np.asarray(full, np.float32) - self.mean) @ self.components.T
+
+    # ---- precomputed projections for the implicit decode
+    @cached_property
+    def _orthonormal(self) -> bool:
+        c = self.components.astype(np.float64)
+        return bool(np.allclose(c @ c.T, np.eye(len(c)), atol=1e-3))
+
+    @cached_property
+    def _queries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Unit query rows Q (task first, then negatives; (1+K)×D), C·Qᵀ (d×(1+K)), μ·Qᵀ, C·μ, |μ|²."""
+        q = _unit(np.vstack([self.embedding[None], self.negatives]).astype(np.float32))
+        c = self.components.astype(np.float32)
+        return c @ q.T, (self.mean @ q.T).astype(np.float32), (c @ self.mean).astype(np.float32), \
+            float(self.mean @ self.mean)
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
@@ -43,17 +83,34 @@ def _unit(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(n, 1e-8)
 
 
-def relevance(compressed: np.ndarray, task: TaskSpace, mode: str = "pairwise",
-              temperature: float = 10.0) -> np.ndarray:
+def _cosines(compressed: np.ndarray, task: TaskSpace) -> np.ndarray:
+    """N×(1+K): cos(decode(f), task) then cos(decode(f), negative_k)."""
+    z = np.asarray(compressed, np.float32)
+    if z.shape[-1] != task.dim:
+        raise ValueError(f"features are {z.shape[-1]}-d, the task's PCA basis has {task.dim} components")
+    if not task._orthonormal:
+        f = _unit(task.decode(z))
+        q = _unit(np.vstack([task.embedding[None], task.negatives]))
+        return f @ q.T
+    cq, mq, cm, mm = task._queries
+    dots = z @ cq + mq
+    norm2 = np.einsum("nd,nd->n", z, z) + 2.0 * (z @ cm) + mm
+    return dots / np.sqrt(np.maximum(norm2, 1e-16))[:, None]
+
+
+def relevance(compressed: np.ndarray, task: TaskSpace, mode: str = DEFAULT_MODE,
+              temperature: float = DEFAULT_TEMPERATURE) -> np.ndarray:
     """Score features (…×d compressed) against the task; returns an array of shape (…)."""
     if mode not in MODES:
         raise ValueError(f"unknown relevance mode {mode!r} (one of {', '.join(MODES)})")
+    compressed = np.asarray(compressed)
     shape = compressed.shape[:-1]
-    f = _unit(task.decode(compressed.reshape(-1, compressed.shape[-1])))
-    pos = f @ _unit(task.embedding)
+    cos = _cosines(compressed.reshape(-1, compressed.shape[-1]), task)
+    pos = cos[:, 0]
     if mode == "cosine":
         return pos.reshape(shape)
-    neg = f @ _unit(task.negatives).T                         # N×K
-    # exp(a)/(exp(a)+exp(b)) = sigmoid(a-b); min over negatives
-    s = 1.0 / (1.0 + np.exp(-temperature * (pos[:, None] - neg)))
-    return s.min(axis=1).reshape(shape)
+    if cos.shape[1] == 1:
+        raise ValueError("pairwise relevance needs canonical negatives (the task has none)")
+    # exp(a)/(exp(a)+exp(b)) = sigmoid(a-b); min over negatives = sigmoid of the smallest gap
+    gap = pos - cos[:, 1:].max(axis=1)
+    return (1.0 / (1.0 + np.exp(-temperature * gap))).reshape(shape)

@@ -110,5 +110,5 @@ class LlavaOneVisionJudge:
 
 def parse_yes(answer: str) -> bool:
     """'Yes, ...' -> True; anything that does not start with yes -> False."""
-    words = answer.strip().lower().lstrip("\"'*(").split()
-    return bool(words) and words[0].strip(".,:;!") == "yes"
+    words = answer.strip().lower().split()
+    return bool(words) and words[0].strip("\"'*().,:;!") == "yes"

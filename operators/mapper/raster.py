@@ -104,13 +104,13 @@ def _check(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor) 
 
 
 def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera, *,
-              backend: str = "torch", tile: int = 16, k: int = 32, cutoff: float = 3.0,
-              near: float = 0.05) -> Raster:
+              backend: str = "torch", tile: int = 8, k: int = 32, max_k: int = 256,
+              t_min: float = 1e-3, cutoff: float = 3.0, near: float = 0.05) -> Raster:
     """Render camera-frame Gaussians: ``means_cam`` N×3, ``sigma`` N (metres), ``opacity`` N in
     (0, 1), ``channels`` N×C. Differentiable w.r.t. all four tensors (backend permitting)."""
     _check(means_cam, sigma, opacity, channels)
     if backend == "torch":
-        return _rasterize_tiles(means_cam, sigma, opacity, channels, cam, tile, k, cutoff, near)
+        return _rasterize_tiles(means_cam, sigma, opacity, channels, cam, tile, k, max_k, t_min, cutoff, near)
     if backend == "dense":
         return _rasterize_dense(means_cam, sigma, opacity, channels, cam, cutoff, near)
     if backend == "gsplat":
@@ -172,9 +172,10 @@ def composite_reference(a: Tensor, ch: Tensor) -> tuple[Tensor, Tensor]:
 
 # ------------------------------------------------------------------------------------ tiles
 
-def _bin(u: Tensor, v: Tensor, r: Tensor, z: Tensor, cam: Camera, tile: int, k: int, near: float
-         ) -> tuple[Tensor, int, int, int, dict]:
-    """Per-tile table (tiles × k) of Gaussian indices, nearest first; ``n`` (= N) pads."""
+def _bin(u: Tensor, v: Tensor, r: Tensor, z: Tensor, cam: Camera, tile: int, max_k: int, near: float
+         ) -> tuple[Tensor, Tensor, int, dict]:
+    """Per-tile lists of Gaussian indices, nearest first: ``table`` tiles × L (padded with N),
+    ``counts`` per tile (capped at ``max_k``)."""
     n = u.shape[0]
     W, H = cam.width, cam.height
     ntx, nty = (W + tile - 1) // tile, (H + tile - 1) // tile
@@ -191,67 +192,158 @@ def _bin(u: Tensor, v: Tensor, r: Tensor, z: Tensor, cam: Camera, tile: int, k: 
     wt = tx1 - tx0 + 1
     cnt = wt * (ty1 - ty0 + 1)
     total = int(cnt.sum())
-    stats = {"visible": int(idx.numel()), "pairs": total}
+    stats = {"visible": int(idx.numel()), "pairs": total, "tiles": nt, "max_per_tile": 0, "overflow_tiles": 0}
+    dev = u.device
     if total == 0:
-        return torch.full((nt, 1), n, dtype=torch.long, device=u.device), ntx, nty, 1, stats | {"overflow_tiles": 0, "max_per_tile": 0}
-    g = torch.repeat_interleave(torch.arange(idx.numel(), device=u.device), cnt)
+        return torch.full((nt, 1), n, dtype=torch.long, device=dev), torch.zeros(nt, dtype=torch.long, device=dev), ntx, stats
+    g = torch.repeat_interleave(torch.arange(idx.numel(), device=dev), cnt)
     start = torch.cumsum(cnt, 0) - cnt
-    within = torch.arange(total, device=u.device) - start[g]
+    within = torch.arange(total, device=dev) - start[g]
     wg = wt[g]
     tid = (ty0[g] + within // wg) * ntx + (tx0[g] + within % wg)
     tid_sorted, perm = torch.sort(tid, stable=True)         # stable: keeps depth order inside a tile
     counts = torch.bincount(tid_sorted, minlength=nt)
     first = torch.cumsum(counts, 0) - counts
-    rank = torch.arange(total, device=u.device) - first[tid_sorted]
+    rank = torch.arange(total, device=dev) - first[tid_sorted]
     max_count = int(counts.max())
-    kk = max(1, min(k, max_count))
-    keep = rank < kk
-    table = torch.full((nt, kk), n, dtype=torch.long, device=u.device)
+    L = max(1, min(max_k, max_count))
+    keep = rank < L
+    table = torch.full((nt, L), n, dtype=torch.long, device=dev)
     table[tid_sorted[keep], rank[keep]] = idx[g[perm[keep]]]
-    stats |= {"overflow_tiles": int((counts > k).sum()), "max_per_tile": max_count}
-    return table, ntx, nty, kk, stats
+    stats |= {"overflow_tiles": int((counts > max_k).sum()), "max_per_tile": max_count}
+    return table, counts.clamp_(max=L), ntx, stats
+
+
+class _TileRaster(torch.autograd.Function):
+    """Chunked front-to-back compositing over per-tile depth-sorted lists, with a hand-written
+    backward. Inputs are per-Gaussian (padded with one transparent Gaussian at index N): pixel
+    centre ``u``, ``v``, inverse pixel std ``inv``, opacity ``o``, channels ``ch``.
+
+    Chunk c of a tile composites its k Gaussians behind the transmittance ``T_c`` left by the
+    chunks before it. With global exclusive transmittance T_i, weights w_i = a_i T_i, the
+    backward per pixel is  dL/da_k = T_k g·c_k + (g_acc T_end − S_k) / (1 − a_k), where
+    S_k = sum_{i>k} w_i g·c_i runs across chunks (accumulated from the last chunk back).
+    The footprint is separable (a = o·gy(py)·gx(px)), so the alpha gradient reduces to
+    per-row and per-column sums before it reaches u, v, inv and o.
+    """
+
+    @staticmethod
+    def forward(ctx, u, v, inv, o, ch, table, counts, tile_x, tile_y, tile: int, k: int, t_min: float, lim: float):
+        nt, P, C = table.shape[0], tile * tile, ch.shape[1]
+        offs = torch.arange(tile, device=u.device, dtype=u.dtype)
+        out = torch.zeros(nt, P, C, device=u.device, dtype=u.dtype)
+        t_run = torch.ones(nt, P, device=u.device, dtype=u.dtype)
+        saved = []
+        active = torch.nonzero(counts > 0).squeeze(1)
+        for c0 in range(0, table.shape[1], k):
+            if active.numel() == 0:
+                break
+            ids = table.index_select(0, active)[:, c0:c0 + k].contiguous()
+            A, kc = ids.shape
+            flat = ids.view(-1)
+            inv_i = inv.index_select(0, flat).view(A, kc)
+            dx = ((tile_x[active, None] + offs)[:, :, None] - u.index_select(0, flat).view(A, 1, kc)) * inv_i[:, None, :]
+            dy = ((tile_y[active, None] + offs)[:, :, None] - v.index_select(0, flat).view(A, 1, kc)) * inv_i[:, None, :]
+            gx = torch.exp(-0.5 * dx * dx) * (dx.abs() <= lim)
+            gy = torch.exp(-0.5 * dy * dy) * (dy.abs() <= lim)
+            ogy = gy * o.index_select(0, flat).view(A, 1, kc)
+            a = (ogy[:, :, None, :] * gx[:, None, :, :]).reshape(A, P, kc)
+            lt = torch.log1p(-a)
+            cs = torch.cumsum(lt, dim=-1)
+            t_end_loc = torch.exp(cs[..., -1])
+            t_excl = torch.exp(cs.sub_(lt))
+            tc = t_run.index_select(0, active)
+            t_excl.mul_(tc.unsqueeze(-1))                    # global exclusive transmittance
+            out.index_add_(0, active, torch.bmm(a.mul_(t_excl), ch.index_select(0, flat).view(A, kc, -1)))
+            t_new = tc * t_end_loc
+            t_run[active] = t_new
+            if ctx.needs_input_grad[0] or ctx.needs_input_grad[4]:
+                saved.append((active, ids, dx, dy, gx, gy, t_excl))
+            more = (counts[active] > c0 + k) & (t_new.amax(1) > t_min)
+            active = active[more]
+        ctx.chunks = saved
+        ctx.tile = tile
+        ctx.save_for_backward(inv, o, ch, t_run)
+        ctx.n_chunks = len(saved)
+        return out, 1.0 - t_run
+
+    @staticmethod
+    def backward(ctx, g_out, g_acc):
+        inv, o, ch, t_end = ctx.saved_tensors
+        tile = ctx.tile
+        P = tile * tile
+        n1, C = ch.shape
+        dev, dt = ch.device, ch.dtype
+        gu = torch.zeros(n1, device=dev, dtype=dt)
+        gv = torch.zeros(n1, device=dev, dtype=dt)
+        ginv = torch.zeros(n1, device=dev, dtype=dt)
+        go = torch.zeros(n1, device=dev, dtype=dt)
+        gch = torch.zeros(n1, C, device=dev, dtype=dt)
+        g_out = g_out.contiguous()
+        g_acc = torch.zeros_like(t_end) if g_acc is None else g_acc
+        num = g_acc * t_end                                   # g_acc · T_end per pixel
+        s_after = torch.zeros_like(t_end)
+        for active, ids, dx, dy, gx, gy, tg in reversed(ctx.chunks):
+            A, kc = ids.shape
+            flat = ids.view(-1)
+            o_i = o.index_select(0, flat).view(A, kc)
+            inv_i = inv.index_select(0, flat).view(A, kc)
+            ogy = gy * o_i[:, None, :]
+            a = (ogy[:, :, None, :] * gx[:, None, :, :]).reshape(A, P, kc)
+            gp = g_out.index_select(0, active)
+            chs = ch.index_select(0, flat).view(A, kc, C)
+            w = a * tg
+            gch.index_add_(0, flat, torch.bmm(w.transpose(1, 2), gp).reshape(-1, C))
+            gc = torch.bmm(gp, chs.transpose(1, 2))
+            wg = w.mul_(gc)
+            cs = torch.cumsum(wg, dim=-1)
+            tot = cs[..., -1:].clone()
+            s_a = s_after.index_select(0, active)
+            # (g_acc T_end - S_k): S_k = (chunk total - cumsum) + later chunks
+            rest = cs.sub_(tot).sub_(s_a.unsqueeze(-1)).add_(num.index_select(0, active).unsqueeze(-1))
+            g_a = rest.div_(1.0 - a).add_(tg.mul_(gc))
+            s_after[active] = s_a + tot.squeeze(-1)
+            g4 = g_a.view(A, tile, tile, kc)                 # (tile, row py, col px, k)
+            g_gx = (g4 * ogy[:, :, None, :]).sum(1)          # A × px × k
+            g_ogy = (g4 * gx[:, None, :, :]).sum(2)          # A × py × k
+            g_dx = -g_gx * dx * gx
+            g_dy = -g_ogy * dy * ogy
+            go.index_add_(0, flat, (g_ogy * gy).sum(1).reshape(-1))
+            gu.index_add_(0, flat, (-g_dx.sum(1) * inv_i).reshape(-1))
+            gv.index_add_(0, flat, (-g_dy.sum(1) * inv_i).reshape(-1))
+            ginv.index_add_(0, flat, (((g_dx * dx).sum(1) + (g_dy * dy).sum(1)) / inv_i).reshape(-1))
+        ctx.chunks = None
+        return gu, gv, ginv, go, gch, None, None, None, None, None, None, None, None
 
 
 def _rasterize_tiles(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera,
-                     tile: int, k: int, cutoff: float, near: float) -> Raster:
-    if tile < 1 or k < 1:
-        raise ValueError(f"tile and k must be >= 1 (got {tile}, {k})")
+                     tile: int, k: int, max_k: int, t_min: float, cutoff: float, near: float) -> Raster:
+    if tile < 1 or k < 1 or max_k < 1:
+        raise ValueError(f"tile, k and max_k must be >= 1 (got {tile}, {k}, {max_k})")
     dev, dt = means_cam.device, means_cam.dtype
     u, v, s, z = project(means_cam, sigma, cam, near)
     with torch.no_grad():
-        table, ntx, nty, kk, stats = _bin(u.detach(), v.detach(), cutoff * s.detach(), z.detach(), cam, tile, k, near)
-    nt = ntx * nty
+        table, counts, ntx, stats = _bin(u.detach(), v.detach(), cutoff * s.detach(), z.detach(), cam, tile, max_k, near)
+    nt = table.shape[0]
+    nty = nt // ntx
     C = channels.shape[1]
     pad = lambda t, val: torch.cat([t, t.new_full((1,) + t.shape[1:], val)])  # noqa: E731
-    ug = pad(u, -1e6)[table]                                   # nt × k
-    vg = pad(v, -1e6)[table]
-    sg = pad(s, 1.0)[table]
-    og = pad(opacity.clamp(max=MAX_ALPHA), 0.0)[table]
-    chg = pad(channels, 0.0)[table]                            # nt × k × C
-    inv = 1.0 / sg
-    lim = cutoff * cutoff
-    # separable Gaussian: the footprint is a box, so a = o * gx(px) * gy(py)
-    offs = torch.arange(tile, device=dev, dtype=dt)
-    txs = (torch.arange(nt, device=dev) % ntx).to(dt) * tile
-    tys = (torch.arange(nt, device=dev) // ntx).to(dt) * tile
-    dx = ((txs[:, None] + offs[None, :])[:, :, None] - ug[:, None, :]) * inv[:, None, :]   # nt × T × k
-    dy = ((tys[:, None] + offs[None, :])[:, :, None] - vg[:, None, :]) * inv[:, None, :]
-    dx2, dy2 = dx * dx, dy * dy
-    gx = torch.exp(-0.5 * dx2) * (dx2 <= lim)
-    gy = torch.exp(-0.5 * dy2) * (dy2 <= lim) * og[:, None, :]
-    a = (gy[:, :, None, :] * gx[:, None, :, :]).reshape(nt, tile * tile, kk)
-    out, acc = composite(a, chg)
+    tile_x = (torch.arange(nt, device=dev) % ntx).to(dt) * tile
+    tile_y = (torch.arange(nt, device=dev) // ntx).to(dt) * tile
+    out, acc = _TileRaster.apply(pad(u, -1e6), pad(v, -1e6), pad(1.0 / s, 1.0),
+                                 pad(opacity.clamp(max=MAX_ALPHA), 0.0), pad(channels, 0.0),
+                                 table, counts, tile_x, tile_y, tile, k, t_min, cutoff)
     img = out.reshape(nty, ntx, tile, tile, C).permute(0, 2, 1, 3, 4).reshape(nty * tile, ntx * tile, C)
     sil = acc.reshape(nty, ntx, tile, tile).permute(0, 2, 1, 3).reshape(nty * tile, ntx * tile)
     return Raster(img[: cam.height, : cam.width], sil[: cam.height, : cam.width], stats)
 
 
-def tile_overflow(means_cam: Tensor, sigma: Tensor, cam: Camera, *, tile: int = 16, k: int = 32,
-                  cutoff: float = 3.0, near: float = 0.05) -> dict:
-    """Binning statistics for a view: visible Gaussians, pairs, tiles over ``k``, max per tile."""
+def tile_stats(means_cam: Tensor, sigma: Tensor, cam: Camera, *, tile: int = 8, max_k: int = 256,
+               cutoff: float = 3.0, near: float = 0.05) -> dict:
+    """Binning statistics for a view: visible Gaussians, pairs, tiles over ``max_k``, max per tile."""
     with torch.no_grad():
         u, v, s, z = project(means_cam, sigma, cam, near)
-        return _bin(u, v, cutoff * s, z, cam, tile, k, near)[4]
+        return _bin(u, v, cutoff * s, z, cam, tile, max_k, near)[3]
 
 
 # ------------------------------------------------------------------------------------ dense

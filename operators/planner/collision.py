@@ -25,6 +25,7 @@ mode ``max`` a Gaussian can only fail the check inside its *safe distance* ``R(s
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -181,8 +182,9 @@ class GaussianIndex:
     logarithmically with the map size.
     """
 
-    def __init__(self, xy: np.ndarray, sigma: np.ndarray, model: CollisionModel) -> None:
+    def __init__(self, xy: np.ndarray, sigma: np.ndarray, model: CollisionModel, k_near: int = 32) -> None:
         self.model = model
+        self.k_near = int(k_near)
         self.xy = np.asarray(xy, np.float64).reshape(-1, 2)
         self.sigma = np.asarray(sigma, np.float64).reshape(-1)
         if self.sigma.shape[0] != self.xy.shape[0]:
@@ -202,34 +204,62 @@ class GaussianIndex:
         return cls(xy, sig, model)
 
     def risk(self, points: np.ndarray) -> np.ndarray:
-        """Collision risk (max or summed probability) at each point (…×2 or …×3, z ignored)."""
+        """Collision risk (max or summed probability) at each point (…×2 or …×3, z ignored).
+
+        Exact for every Gaussian within the query radius; in mode ``max`` Gaussians between the
+        query radius and r* have probability <= delta and are left out (they cannot fail the check).
+        """
+        return self._eval(points, decide_only=False)
+
+    def safe(self, points: np.ndarray) -> np.ndarray:
+        """True where the chance constraint holds (risk <= delta)."""
+        pts = np.asarray(points, np.float64)
+        return self._eval(pts, decide_only=True) <= self.model.delta
+
+    def _eval(self, points: np.ndarray, decide_only: bool) -> np.ndarray:
         pts = np.asarray(points, np.float64)
         shape = pts.shape[:-1]
         pts = pts.reshape(-1, pts.shape[-1])[:, :2]
         out = np.zeros(pts.shape[0])
         if self.tree is None or pts.shape[0] == 0 or self.reach <= 0:
             return out.reshape(shape)
-        # fast path: most points of a candidate trajectory have nothing within reach at all
-        d1, _ = self.tree.query(pts, k=1, distance_upper_bound=self.reach)
-        near = np.flatnonzero(np.isfinite(d1))
-        if near.size == 0:
+        k = min(self.k_near, self.n)
+        # k nearest within reach in one vectorised call; most points of a candidate trajectory
+        # have none at all
+        d, i = self.tree.query(pts, k=k, distance_upper_bound=self.reach)
+        d = d.reshape(len(pts), k)
+        i = i.reshape(len(pts), k)
+        found = np.isfinite(d)
+        rows = np.flatnonzero(found[:, 0])
+        if rows.size == 0:
             return out.reshape(shape)
-        lists = self.tree.query_ball_point(pts[near], self.reach, return_sorted=False)
+        dd, ii, ff = d[rows], i[rows], found[rows]
+        p = np.zeros(dd.shape)
+        p[ff] = collision_probability(dd[ff], self.sigma[ii[ff]], self.model.r0, self.model.c)
+        agg = p.max(axis=1) if self.model.mode == "max" else p.sum(axis=1)
+        out[rows] = agg
+        # rows with k neighbours may have more: finish them exactly, unless already decided
+        sat = ff[:, -1]
+        if decide_only:
+            sat &= agg <= self.model.delta
+        more = rows[sat]
+        if more.size:
+            out[more] = self._ball(pts[more])
+        return out.reshape(shape)
+
+    def _ball(self, pts: np.ndarray) -> np.ndarray:
+        lists = self.tree.query_ball_point(pts, self.reach, return_sorted=False)
         lens = np.fromiter((len(x) for x in lists), np.int64, len(lists))
-        idx = np.fromiter((j for x in lists for j in x), np.int64, int(lens.sum()))
-        owner = np.repeat(np.arange(near.size), lens)
-        dist = np.linalg.norm(self.xy[idx] - pts[near][owner], axis=1)
+        idx = np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(lens.sum()))
+        owner = np.repeat(np.arange(len(pts)), lens)
+        dist = np.linalg.norm(self.xy[idx] - pts[owner], axis=1)
         p = collision_probability(dist, self.sigma[idx], self.model.r0, self.model.c)
-        agg = np.zeros(near.size)
+        agg = np.zeros(len(pts))
         if self.model.mode == "max":
             np.maximum.at(agg, owner, p)
         else:
             np.add.at(agg, owner, p)
-        out[near] = agg
-        return out.reshape(shape)
-
-    def safe(self, points: np.ndarray) -> np.ndarray:
-        return self.risk(points) <= self.model.delta
+        return agg
 
 
 def brute_force_risk(points: np.ndarray, xy: np.ndarray, sigma: np.ndarray, model: CollisionModel,

@@ -2,21 +2,25 @@
 (paper, "Discrete planner").
 
 Coarse level.  Nodes are submaps (anchor positions); two submaps are adjacent when their anchors
-are closer than ``adjacency_m`` (and, optionally, the segment between them is not blocked).  A
-path is a simple path ``s_0, s_1, ..., s_k`` in that graph starting at the submap nearest to the
-robot; its length ``l_k`` at ``s_k`` counts the robot-to-``s_0`` distance plus the anchor-to-anchor
-distances.  Its utility is the distance-weighted sum of submap utilities
+are closer than ``adjacency_m`` (and, optionally, the segment between them is not blocked).  A plan
+is a walk ``s_0, s_1, ..., s_k`` in that graph from the submap nearest to the robot (a walk, not a
+simple path: the robot may come back out of a dead-end room through the corridor it came by).
+Its length ``l`` counts the robot-to-``s_0`` distance plus the anchor-to-anchor distances, and must
+stay within ``budget``.  Each submap's utility counts once, at its first visit, weighted by the
+distance travelled to get there:
 
-    U = sum_k  u(s_k) * exp(-l_k / L)
+    U = sum over distinct submaps j on the walk of  u(j) * exp(-l_first(j) / L)
 
-and it must satisfy ``l_k <= budget``.  The search is a best-first branch and bound over partial
-paths in a priority queue: every partial path is itself a feasible answer (the incumbent is the
-best seen), and a partial path is ordered and pruned by an optimistic bound — its utility plus, for
-every not-yet-visited submap ``j`` with ``u(j) > 0`` that is still within budget along a shortest
-path, ``u(j) * exp(-(l + sp(end, j)) / L)``.  Visiting ``j`` later can only be longer than the
-shortest path, so the bound never underestimates: when the best bound in the queue is no better
-than the incumbent, the incumbent is optimal.  ``max_expansions`` makes it an anytime search for
-large graphs (the result then says ``optimal=False``).
+Only submaps with ``u > 0`` change U, and between two of them a best walk takes a shortest path, so
+the search runs over *visiting orders* of the submaps with utility on the metric closure
+(shortest-path distances of the submap graph); the walk is the concatenation of the shortest
+paths.  The search is a best-first branch and bound over partial orders in a priority queue: every
+partial order is itself a feasible answer (the incumbent is the best seen); a partial order is
+ordered by, and pruned on, an optimistic bound (its utility plus the tighter of a reach and a
+fractional-knapsack relaxation, see ``_relaxations``); one that reaches the same last submap with
+the same visited set as another, with no more utility and no less length, is dominated and
+dropped.  When the best bound in the queue is no better than the incumbent, the incumbent is
+optimal.  ``max_expansions`` makes it an anytime search for large graphs (``optimal=False``).
 
 Fine level.  The chosen submap sequence becomes a layered graph over region nodes (one layer per
 submap, in order; a submap with utility contributes only its vantage region, a transit submap
@@ -83,33 +87,20 @@ def build_submap_graph(anchors: np.ndarray, adjacency_m: float,
 
 @dataclass
 class SearchResult:
-    path: list[int]
+    path: list[int]              # the submap walk, start first (consecutive entries adjacent)
     utility: float
     length: float
     optimal: bool
     expansions: int = 0
     budget: float = 0.0
-
-
-def path_utility(graph: SubmapGraph, path: Sequence[int], utility: np.ndarray, start_dist: float,
-                 distance_scale: float) -> tuple[float, float]:
-    """(utility, length) of a simple path, as the search defines them."""
-    ell, total = start_dist, 0.0
-    for k, j in enumerate(path):
-        if k:
-            ell += float(np.linalg.norm(graph.anchors[path[k - 1]] - graph.anchors[j]))
-        total += float(utility[j]) * math.exp(-ell / distance_scale)
-    return total, ell
+    order: list[int] = field(default_factory=list)   # the submaps with utility, in visiting order
 
 
 def _better(u: float, ell: float, bu: float, bl: float) -> bool:
     return u > bu + 1e-12 or (u > bu - 1e-12 and ell < bl - 1e-12)
 
 
-def budgeted_search(graph: SubmapGraph, utility: np.ndarray, start: int, start_dist: float,
-                    budget: float, distance_scale: float, max_expansions: int = 20000) -> SearchResult:
-    """Max-utility simple path from ``start`` within ``budget`` (branch and bound, see module doc)."""
-    u = np.asarray(utility, np.float64)
+def _validate(graph: SubmapGraph, u: np.ndarray, start: int, distance_scale: float) -> None:
     m = graph.size
     if u.shape != (m,):
         raise ValueError(f"utility has shape {u.shape}, expected ({m},)")
@@ -119,92 +110,242 @@ def budgeted_search(graph: SubmapGraph, utility: np.ndarray, start: int, start_d
         raise ValueError(f"start {start} is not a submap index (0..{m - 1})")
     if not distance_scale > 0:
         raise ValueError("distance_scale must be > 0")
+
+
+class _Closure:
+    """Shortest-path distances among the start and the submaps with utility (the metric closure
+    of the submap graph restricted to the nodes that matter), with predecessors to expand a visiting
+    order back into a walk."""
+
+    def __init__(self, graph: SubmapGraph, u: np.ndarray, start: int) -> None:
+        self.start = start
+        self.kn = np.asarray([j for j in np.flatnonzero(u > 0) if j != start], np.int64)
+        src = np.concatenate([[start], self.kn]).astype(np.int64)
+        dist, self.pred = dijkstra(graph.csr(), directed=False, indices=src, return_predecessors=True)
+        self.src = src
+        self.d0 = dist[0, self.kn]                           # start -> K
+        self.dk = dist[1:][:, self.kn]                       # K -> K
+        self.uk = u[self.kn]
+
+    def walk(self, order: Sequence[int]) -> list[int]:
+        """Submap walk start -> kn[order[0]] -> kn[order[1]] -> ... along shortest paths."""
+        out = [self.start]
+        row = 0
+        for k in order:
+            target = int(self.kn[k])
+            seg = []
+            i = target
+            while i != self.src[row] and i >= 0:
+                seg.append(i)
+                i = int(self.pred[row, i])
+            out.extend(reversed(seg))
+            row = 1 + k
+        return out
+
+
+def budgeted_search(graph: SubmapGraph, utility: np.ndarray, start: int, start_dist: float,
+                    budget: float, distance_scale: float, max_expansions: int = 20000,
+                    max_targets: int | None = None) -> SearchResult:
+    """Max-utility walk from ``start`` within ``budget`` (branch and bound, see the module doc).
+
+    ``max_targets`` caps how many submaps with utility the search orders: beyond it only those
+    with the largest ``u * exp(-shortest distance / L)`` are kept (the rest can still be passed on
+    the way, they just do not steer), and the result is then not claimed optimal."""
+    u = np.asarray(utility, np.float64)
+    _validate(graph, u, start, distance_scale)
     if start_dist > budget:
         return SearchResult([], 0.0, 0.0, True, 0, budget)
     L = distance_scale
-    valuable = np.flatnonzero(u > 0)
-    if valuable.size:
-        sp = dijkstra(graph.csr(), directed=False, indices=valuable)   # |K|×M
-        spT = np.ascontiguousarray(sp.T)                                # M×|K|: row = from node
-    else:
-        spT = np.zeros((m, 0))
-    uK = u[valuable]
-    kpos = {int(j): i for i, j in enumerate(valuable)}
-
-    def bound(end: int, ell: float, visK: np.ndarray) -> float:
-        if uK.size == 0:
-            return 0.0
-        d = ell + spT[end]
-        ok = (d <= budget) & ~visK
-        return float(np.sum(uK[ok] * np.exp(-d[ok] / L)))
-
-    vis0 = np.zeros(uK.size, bool)
-    if start in kpos:
-        vis0[kpos[start]] = True
+    truncated = False
+    if max_targets is not None and np.count_nonzero(u > 0) > max_targets:
+        sp0 = dijkstra(graph.csr(), directed=False, indices=start) + start_dist
+        reach = (u > 0) & (sp0 <= budget)
+        if np.count_nonzero(reach) > max_targets:
+            pot = np.where(reach, u * np.exp(-np.minimum(sp0, 1e300) / L), -1.0)
+            keep = np.argsort(-pot)[:max_targets]
+            u2 = np.zeros_like(u)
+            u2[keep] = u[keep]
+            u2[start] = u[start]
+            u, truncated = u2, True
+    cl = _Closure(graph, u, start)
+    nk = cl.kn.size
     u0 = float(u[start]) * math.exp(-start_dist / L)
-    best = (u0, start_dist, (start,))
-    root_b = u0 + bound(start, start_dist, vis0)
-    heap = [(-root_b, 0, u0, start_dist, start, 1 << start, (start,), vis0)]
-    counter, expansions, optimal = 1, 0, True
-    adj_n, adj_l = graph.neighbors, graph.lengths
+    best = [u0, start_dist, ()]
+    if nk == 0:
+        return SearchResult([start], u0, start_dist, True, 0, budget, [start] if u0 > 0 else [])
+    uk, dk, d0 = cl.uk, cl.dk, cl.d0
+    # every newly visited submap is entered along a shortest path from a start or another submap
+    entry = np.minimum(d0, np.where(np.eye(nk, dtype=bool), np.inf, dk).min(axis=1, initial=np.inf))
+    entry = np.maximum(entry, 1e-9)
+
+    def bounds(ends: np.ndarray, ells: np.ndarray, vis: np.ndarray) -> np.ndarray:
+        """Optimistic utility still to collect after moving to each of ``ends`` (C), see
+        ``_relaxations``."""
+        d = ells[:, None] + dk[ends]                                  # C×K
+        ok = (d <= budget) & ~vis[None, :]
+        ok[np.arange(len(ends)), ends] = False
+        return _relaxations(d, ok, uk, entry, budget - ells, L)
+
+    heap: list = []
+    labels: dict[tuple[int, int], list[tuple[float, float]]] = {}
+
+    def dominated(end: int, mask: int, uc: float, ell: float) -> bool:
+        lst = labels.setdefault((end, mask), [])
+        for a, b in lst:
+            if a >= uc - 1e-12 and b <= ell + 1e-12:
+                return True
+        lst[:] = [(a, b) for a, b in lst if not (uc >= a - 1e-12 and ell <= b + 1e-12)]
+        lst.append((uc, ell))
+        return False
+
+    counter = 0
+
+    def push_children(uc: float, ell: float, end: int, mask: int, seq: tuple, vis: np.ndarray) -> None:
+        nonlocal counter
+        dist_row = d0 if end < 0 else dk[end]
+        cand = np.flatnonzero(~vis & (ell + dist_row <= budget))
+        if cand.size == 0:
+            return
+        ells = ell + dist_row[cand]
+        gains = uk[cand] * np.exp(-ells / L)
+        b = uc + gains + bounds(cand, ells, vis)
+        for c in np.argsort(-b).tolist():
+            j = int(cand[c])
+            u2, l2 = uc + float(gains[c]), float(ells[c])
+            if _better(u2, l2, best[0], best[1]):
+                best[0], best[1], best[2] = u2, l2, seq + (j,)
+            if b[c] <= best[0] + 1e-12 or dominated(j, mask | (1 << j), u2, l2):
+                continue
+            v2 = vis.copy()
+            v2[j] = True
+            heapq.heappush(heap, (-float(b[c]), counter, u2, l2, j, mask | (1 << j), seq + (j,), v2))
+            counter += 1
+
+    vis0 = np.zeros(nk, bool)
+    push_children(u0, start_dist, -1, 0, (), vis0)
+    expansions, optimal = 1, True
     while heap:
-        nb_, _, uc, ell, end, mask, path, visK = heapq.heappop(heap)
+        nb_, _, uc, ell, end, mask, seq, vis = heapq.heappop(heap)
         if -nb_ <= best[0] + 1e-12:
-            break                                   # nothing left can beat the incumbent
+            heap.clear()
+            break                                    # nothing left can beat the incumbent
         if expansions >= max_expansions:
             optimal = False
             break
         expansions += 1
-        for j, w in zip(adj_n[end], adj_l[end]):
-            if mask >> j & 1:
-                continue
-            ell2 = ell + w
-            if ell2 > budget:
-                continue
-            if j in kpos:
-                gain = float(u[j]) * math.exp(-ell2 / L)
-                vis2 = visK.copy()
-                vis2[kpos[j]] = True
-            else:
-                gain, vis2 = 0.0, visK
-            u2 = uc + gain
-            p2 = path + (j,)
-            if _better(u2, ell2, best[0], best[1]):
-                best = (u2, ell2, p2)
-            b = u2 + bound(j, ell2, vis2)
-            if b <= best[0] + 1e-12:
-                continue
-            heapq.heappush(heap, (-b, counter, u2, ell2, j, mask | (1 << j), p2, vis2))
-            counter += 1
-    return SearchResult(list(best[2]), best[0], best[1], optimal, expansions, budget)
+        push_children(uc, ell, end, mask, seq, vis)
+    order = list(best[2])
+    walk = cl.walk(order)
+    sm_order = ([start] if u[start] > 0 else []) + [int(cl.kn[k]) for k in order]
+    return SearchResult(walk, best[0], best[1], optimal and not truncated, expansions, budget, sm_order)
+
+
+def _relaxations(d: np.ndarray, ok: np.ndarray, uk: np.ndarray, entry: np.ndarray, cap: np.ndarray,
+                 L: float) -> np.ndarray:
+    """The tighter of two admissible bounds on what is still to collect (rows = partial paths):
+
+    - reach: each still reachable submap j (``ok``) counted at its earliest possible discount
+      ``exp(-d_j / L)``, ``d_j`` = length so far + shortest path to j;
+    - knapsack: each newly visited j uses at least ``entry_j`` (its shortest distance from any
+      other node) of the remaining budget ``cap``; the fractional knapsack of those values bounds
+      the integer choice.
+    """
+    v = np.where(ok, uk[None, :] * np.exp(-np.minimum(d, 1e300) / L), 0.0)
+    reach = v.sum(axis=1)
+    wk = np.where(ok, entry[None, :], 0.0)
+    if np.all(wk.sum(axis=1) <= cap):
+        return reach                                                  # the budget binds nowhere
+    n = d.shape[0]
+    order = np.argsort(-(v / entry[None, :]), axis=1)
+    vs = np.take_along_axis(v, order, axis=1)
+    ws = np.take_along_axis(wk, order, axis=1)
+    cw = np.cumsum(ws, axis=1)
+    full = cw <= cap[:, None]
+    knap = (vs * full).sum(axis=1)
+    first = np.argmin(full, axis=1)                                   # first item that does not fit
+    r = np.arange(n)
+    has = ~full[r, first]
+    prev = np.where(first > 0, cw[r, np.maximum(first - 1, 0)], 0.0)
+    w1 = ws[r, first]
+    frac = np.where(has & (w1 > 0), np.clip((cap - prev) / np.maximum(w1, 1e-300), 0.0, 1.0), 0.0)
+    knap += frac * vs[r, first]
+    return np.minimum(reach, knap)
 
 
 def exhaustive_search(graph: SubmapGraph, utility: np.ndarray, start: int, start_dist: float,
                       budget: float, distance_scale: float) -> SearchResult:
-    """Every simple path from ``start`` within budget (for checking on tiny graphs only)."""
+    """Every visiting order of the submaps with utility within budget (tiny graphs only)."""
+    u = np.asarray(utility, np.float64)
+    _validate(graph, u, start, distance_scale)
+    if start_dist > budget:
+        return SearchResult([], 0.0, 0.0, True, 0, budget)
+    L = distance_scale
+    cl = _Closure(graph, u, start)
+    best = [float(u[start]) * math.exp(-start_dist / L), start_dist, []]
+    count = 0
+
+    def dfs(seq: list[int], uc: float, ell: float) -> None:
+        nonlocal count
+        count += 1
+        row = cl.d0 if not seq else cl.dk[seq[-1]]
+        for j in range(cl.kn.size):
+            if j in seq or ell + row[j] > budget:
+                continue
+            l2 = ell + float(row[j])
+            u2 = uc + float(cl.uk[j]) * math.exp(-l2 / L)
+            seq.append(j)
+            if _better(u2, l2, best[0], best[1]):
+                best[0], best[1], best[2] = u2, l2, list(seq)
+            dfs(seq, u2, l2)
+            seq.pop()
+
+    dfs([], best[0], start_dist)
+    order = best[2]
+    return SearchResult(cl.walk(order), best[0], best[1], True, count, budget,
+                        ([start] if u[start] > 0 else []) + [int(cl.kn[k]) for k in order])
+
+
+def exhaustive_walks(graph: SubmapGraph, utility: np.ndarray, start: int, start_dist: float,
+                     budget: float, distance_scale: float) -> tuple[float, list[int]]:
+    """Brute force over every walk in the submap graph within budget (a handful of nodes only):
+    checks that searching visiting orders over shortest paths loses nothing."""
     u = np.asarray(utility, np.float64)
     L = distance_scale
     if start_dist > budget:
-        return SearchResult([], 0.0, 0.0, True, 0, budget)
-    best = [float(u[start]) * math.exp(-start_dist / L), start_dist, [start]]
-    count = 0
+        return 0.0, []
+    best = [float(u[start]) * math.exp(-start_dist / L), [start]]
 
-    def dfs(path: list[int], on: set[int], uc: float, ell: float) -> None:
-        nonlocal count
-        count += 1
-        end = path[-1]
+    def dfs(walk: list[int], got: frozenset, uc: float, ell: float) -> None:
+        end = walk[-1]
         for j, w in zip(graph.neighbors[end], graph.lengths[end]):
-            if j in on or ell + w > budget:
+            if ell + w > budget:
                 continue
-            u2 = uc + float(u[j]) * math.exp(-(ell + w) / L)
-            path.append(j); on.add(j)
-            if _better(u2, ell + w, best[0], best[1]):
-                best[0], best[1], best[2] = u2, ell + w, list(path)
-            dfs(path, on, u2, ell + w)
-            path.pop(); on.discard(j)
+            u2 = uc if j in got else uc + float(u[j]) * math.exp(-(ell + w) / L)
+            walk.append(j)
+            if u2 > best[0] + 1e-12:
+                best[0], best[1] = u2, list(walk)
+            dfs(walk, got | {j}, u2, ell + w)
+            walk.pop()
 
-    dfs([start], {start}, best[0], start_dist)
-    return SearchResult(best[2], best[0], best[1], True, count, budget)
+    dfs([start], frozenset([start]), best[0], start_dist)
+    return best[0], best[1]
+
+
+def walk_utility(graph: SubmapGraph, walk: Sequence[int], utility: np.ndarray, start_dist: float,
+                 distance_scale: float) -> tuple[float, float]:
+    """(utility, length) of a walk: each submap counts once, at its first visit; consecutive
+    entries must be adjacent."""
+    ell, total, seen = start_dist, 0.0, set()
+    for k, j in enumerate(walk):
+        if k:
+            i = walk[k - 1]
+            if j not in graph.neighbors[i]:
+                raise ValueError(f"walk steps from {i} to {j}, which are not adjacent")
+            ell += graph.lengths[i][graph.neighbors[i].index(j)]
+        if j not in seen:
+            seen.add(j)
+            total += float(utility[j]) * math.exp(-ell / distance_scale)
+    return total, ell
 
 
 # ---------------------------------------------------------------- refinement over regions

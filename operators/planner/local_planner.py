@@ -47,7 +47,7 @@ class LocalPlannerConfig:
     sample_spacing: float = 0.1
     xy_resolution: float = 0.15
     theta_bins: int = 16
-    max_expansions: int = 2500
+    max_expansions: int = 1500
     window_m: float = 8.0
     goal_tolerance: float = 0.4
     unknown_cost: float = 1.0        # extra cost per second spent over unknown coverage cells
@@ -170,7 +170,7 @@ class LocalPlanner:
         bin_w = 2 * math.pi / nb
 
         def key(x: float, y: float, th: float) -> tuple[int, int, int]:
-            return (int(math.floor(x / res)), int(math.floor(y / res)), int(round(th / bin_w)) % nb)
+            return (int(math.floor(x / res)), int(math.floor(y / res)), int(np.round(th / bin_w)) % nb)
 
         def h_of(x: float, y: float) -> float:
             return self.h_rate * max(0.0, math.hypot(x - g[0], y - g[1]) - tol)
@@ -224,21 +224,26 @@ class LocalPlanner:
                 cls = costs.classes(pts).reshape(K, S)
                 step_cost += unknown_pen * (cls == 0).sum(axis=1) + occ_pen * (cls == 2).sum(axis=1)
             base = gcost[ni]
-            for k in np.flatnonzero(ok):
-                e = ends[k]
-                th = float(wrap_angle(e[2]))
-                kk = key(e[0], e[1], th)
-                gc = base + float(step_cost[k])
+            th_all = wrap_angle(ends[:, 2])
+            kx = np.floor(ends[:, 0] / res).astype(np.int64).tolist()
+            ky = np.floor(ends[:, 1] / res).astype(np.int64).tolist()
+            kt = (np.round(th_all / bin_w).astype(np.int64) % nb).tolist()
+            h_all = (self.h_rate * np.maximum(0.0, np.hypot(ends[:, 0] - g[0], ends[:, 1] - g[1]) - tol)).tolist()
+            sc = step_cost.tolist()
+            er = end_risk.tolist()
+            for k in np.flatnonzero(ok).tolist():
+                kk = (kx[k], ky[k], kt[k])
+                gc = base + sc[k]
                 if gc >= best_g.get(kk, math.inf):
                     continue
                 best_g[kk] = gc
-                states.append(np.array([e[0], e[1], th]))
+                e = ends[k]
+                states.append(np.array([e[0], e[1], th_all[k]]))
                 gcost.append(gc)
                 parent.append(ni)
-                prim_of.append(int(k))
-                rk = float(end_risk[k])
-                node_risk.append(rk if rk > checker.delta else 0.0)
-                hc = h_of(e[0], e[1])
+                prim_of.append(k)
+                node_risk.append(er[k] if er[k] > checker.delta else 0.0)
+                hc = h_all[k]
                 heapq.heappush(open_, (gc + hc, counter, len(states) - 1))
                 counter += 1
                 if hc < best_h - 1e-12 or (abs(hc - best_h) <= 1e-12 and gc < gcost[best_node]):

@@ -54,12 +54,14 @@ def leaf_counts(regions: list) -> dict[int, int]:
 
 
 def submap_scores(graph, threshold: float, normalisation: str = "mean",
-                  visited_regions: set[int] | None = None, scores_valid: bool = True) -> SubmapScores:
+                  visited_regions: set[int] | None = None, scores_valid: bool = True,
+                  visited_submaps: set[int] | None = None) -> SubmapScores:
     """Per-submap relevance/utility of a ``RegionGraph`` message. ``scores_valid=False`` (the graph
     was scored for another task) zeroes every utility."""
     if normalisation not in NORMALISATIONS:
         raise ValueError(f"unknown score normalisation {normalisation!r} (one of {', '.join(NORMALISATIONS)})")
     visited = visited_regions or set()
+    visited_sm = visited_submaps or set()
     leaves = leaf_counts(graph.regions) if normalisation == "mean" else {}
     per_submap: dict[int, list[tuple[int, np.ndarray, float, int]]] = {}
     for r in graph.regions:
@@ -80,7 +82,7 @@ def submap_scores(graph, threshold: float, normalisation: str = "mean",
         elif nodes:                    # everything here was visited already
             r_best, p_best, id_best = -np.inf, a, -1
         else:                          # no tree: the submap's own score stands for it
-            r_best, p_best, id_best = (float(s.score) if -1 not in visited else -np.inf), a, -1
+            r_best, p_best, id_best = (float(s.score) if s.id not in visited_sm else -np.inf), a, -1
         ids.append(s.id); anchors.append(a); rel.append(r_best); vant.append(p_best); vid.append(id_best)
     relevance = np.asarray(rel, np.float64)
     util = np.where(np.isfinite(relevance), np.maximum(0.0, relevance - threshold), 0.0)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .classes import CLASS_ID, CLASSES, class_id
+from .classes import CLASS_ID, class_id
 from .textures import make_texture, png_bytes
 
 # How a geom takes part in the 2-D world: "solid" blocks the robot where it overlaps the
@@ -160,6 +160,17 @@ class Builder:
     def region(self, name: str, x0: float, y0: float, x1: float, y1: float) -> None:
         self.regions.setdefault(name, []).append((min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)))
 
+    def mark(self) -> tuple[int, int]:
+        """A point to :meth:`rollback` to (used to undo an object that does not fit)."""
+        return len(self.geoms), len(self.instances)
+
+    def rollback(self, mark: tuple[int, int]) -> None:
+        ng, ni = mark
+        del self.geoms[ng:]
+        del self.instances[ni:]
+        for inst in self.instances:
+            inst.geoms = [g for g in inst.geoms if g < ng]
+
     # ---- lookup tables
     def geom_class(self) -> np.ndarray:
         return np.array([g.cls for g in self.geoms], np.int32)
@@ -219,7 +230,3 @@ class Builder:
 </mujoco>
 """
         return xml, assets
-
-
-def class_names() -> list[str]:
-    return list(CLASSES)

@@ -45,8 +45,12 @@ def _u8(img: np.ndarray) -> np.ndarray:
 
 
 def plaster(rng, s=SIZE):
-    n = _fbm(rng, s, (8, 16, 32, 64))
-    return _u8(_rgb(0.85 + 0.15 * n, (0.86, 0.84, 0.80), (1.0, 1.0, 0.98)) * 0.97)
+    """Painted plaster: soft mottling, trowel streaks and fine grit, visible even head-on."""
+    n = _fbm(rng, s, (4, 8, 16, 32))
+    streak = cv2.resize(rng.random((s // 4, 3)).astype(np.float32), (s, s), interpolation=cv2.INTER_CUBIC)
+    grit = rng.random((s, s)).astype(np.float32)
+    g = 0.72 + 0.2 * n + 0.06 * streak + 0.05 * (grit > 0.9) - 0.05 * (grit < 0.08)
+    return _u8(_rgb(np.clip(g, 0, 1), (0.0, 0.0, 0.0), (1.0, 0.99, 0.96)))
 
 
 def wood(rng, s=SIZE):

@@ -1,0 +1,329 @@
+"""``atlas-flow record | info | replay | diff``: argparse wiring for the recorder and player.
+
+``register(sub)`` adds the subcommands to an ``argparse`` subparsers action; each sets
+``func(args) -> exit code``. Run standalone as ``python -m atlas_flow.cli_record ...``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+log = logging.getLogger("atlas.record")
+
+
+# ---------------------------------------------------------------- shared helpers
+
+def _load_graph(path: str):
+    from .graph import GraphError, load_graph
+
+    try:
+        return load_graph(path)
+    except GraphError as e:
+        for p in e.problems:
+            print(p, file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _session_and_prefix(args: argparse.Namespace) -> tuple[Any, str, Any]:
+    """(zenoh session, key prefix ``atlas/<graph>``, graph spec or None)."""
+    from .graph import endpoints_for
+    from .transport import Endpoints, open_session
+
+    spec = None
+    if args.graph:
+        spec = _load_graph(args.graph)
+        ep = endpoints_for(spec, args.machine, role="tool", connect=args.connect or None)
+        prefix = f"atlas/{spec.name}"
+    else:
+        if not args.connect:
+            raise SystemExit("record: give --graph FILE, or --connect ENDPOINT (and --prefix atlas/<graph>)")
+        ep = Endpoints(mode="peer", connect=list(args.connect))
+        prefix = args.prefix or (f"atlas/{args.name}" if args.name else "atlas/*")
+    if getattr(args, "prefix", None):
+        prefix = args.prefix.rstrip("/")
+    if not prefix.startswith("atlas/"):
+        raise SystemExit(f"--prefix must look like atlas/<graph>, got {prefix!r}")
+    return open_session(ep), prefix, spec
+
+
+def _fmt_ns(ns: int) -> str:
+    if ns > 10**17:   # looks like a wall-clock time
+        return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(ns / 1e9)) + f".{(ns // 1_000_000) % 1000:03d}"
+    return f"{ns / 1e9:.3f} s"
+
+
+def _fmt_bytes(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} GB"
+
+
+def _install_stop(stop: threading.Event) -> None:
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+
+
+# ---------------------------------------------------------------- record
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from .record import Recorder, run_metadata
+
+    session, prefix, spec = _session_and_prefix(args)
+    patterns = args.topics or (list(spec.file.record.topics) if spec is not None and spec.file.record else ["*"])
+    compression = args.compression or (spec.file.record.compression if spec is not None and spec.file.record else "zstd")
+    out = args.output
+    if not out:
+        template = spec.file.record.path if spec is not None and spec.file.record else "runs/{name}-{stamp}.mcap"
+        out = template.format(name=spec.name if spec else prefix.split("/")[1].replace("*", "all"),
+                              stamp=time.strftime("%Y%m%d-%H%M%S"), run="", machine=args.machine or "all")
+    meta = run_metadata(graph_name=spec.name if spec else (prefix.split("/")[1] if "*" not in prefix else ""),
+                        graph_path=os.path.abspath(spec.path) if spec else "",
+                        graph_text=spec.source_text if spec else "", prefix=prefix, patterns=patterns,
+                        compression=compression)
+    stop = threading.Event()
+    _install_stop(stop)
+    rec = Recorder(session, out, prefix=prefix, patterns=patterns, private=args.private,
+                   compression=compression, chunk_size=int(args.chunk_mb * (1 << 20)),
+                   flush_every_s=args.flush_s, max_queue_bytes=int(args.queue_mb * (1 << 20)), metadata=meta)
+    rec.start()
+    if not args.quiet:
+        print(f"recording {prefix}/{{{','.join(patterns)}}} -> {out} ({compression}); Ctrl-C to stop", flush=True)
+    stop.wait(args.duration if args.duration else None)
+    summary = rec.stop()
+    try:
+        session.close()
+    except Exception:
+        pass
+    print(summary.line(), flush=True)
+    if rec.error is not None:
+        print(f"record: writing failed: {rec.error!r}", file=sys.stderr)
+        return 1
+    return 0
+
+
+# ---------------------------------------------------------------- info
+
+def format_info(info: Any) -> str:
+    lines = []
+    state = "complete" if info.complete else f"NO SUMMARY ({info.stop_reason}); scanned the readable part"
+    lines.append(f"file:      {info.path} ({_fmt_bytes(info.file_size)}, {state})")
+    run = info.run or {}
+    if run:
+        g = run.get("graph_name") or "?"
+        where = f" ({run['graph_path']})" if run.get("graph_path") else ""
+        lines.append(f"graph:     {g}{where}; recorded by atlas-flow {run.get('version', '?')}"
+                     f"{', started ' + run['start_time'] if run.get('start_time') else ''}")
+    if info.messages:
+        lines.append(f"start:     {_fmt_ns(info.start_ns)}")
+        lines.append(f"end:       {_fmt_ns(info.end_ns)}")
+        lines.append(f"duration:  {info.duration_s:.3f} s")
+        if abs(info.first_publish_ns - info.start_ns) > 500_000_000:
+            lines.append(f"clock:     {_fmt_ns(info.first_publish_ns)} .. {_fmt_ns(info.last_publish_ns)} (header stamps)")
+    lines.append(f"messages:  {info.messages} in {info.chunks} chunks")
+    if info.stats:
+        lost = info.stats.get("lost_total", "0")
+        detail = ""
+        if lost not in ("0", ""):
+            detail = f" (queue full: {info.stats.get('lost_queue_full')}; vs publishers: {info.stats.get('lost_upstream')})"
+        lines.append(f"lost:      {lost}{detail}")
+    else:
+        lines.append("lost:      unknown (the recorder did not close the file)")
+    if info.topics:
+        w = max(len(t) for t in info.topics)
+        tw = max(len(s.type_name) for s in info.topics.values())
+        lines.append(f"{'topic':<{w}}  {'type':<{tw}}  {'count':>7}  {'rate':>9}  {'bytes':>9}")
+        for t in sorted(info.topics):
+            s = info.topics[t]
+            lines.append(f"{t:<{w}}  {s.type_name:<{tw}}  {s.count:>7}  {s.rate_hz:>6.1f} Hz  {_fmt_bytes(s.bytes):>9}")
+    return "\n".join(lines)
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from .mcapio import McapFormatError, read_info
+
+    try:
+        info = read_info(args.file)
+    except (OSError, McapFormatError) as e:
+        print(f"info: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(info.to_dict(), indent=1))
+    else:
+        print(format_info(info))
+        if args.graph_text and info.run and info.run.get("graph_text"):
+            print("--- graph file")
+            print(info.run["graph_text"])
+    return 0
+
+
+# ---------------------------------------------------------------- replay
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .mcapio import McapReader
+    from .replay import (REPLAY_CLOCK, CLOCK_TYPE, Player, ReplayError, ReplayOptions, parse_remaps,
+                         plan_graph_replay, recorded_graph_name, replay_into_graph)
+    from .record import TopicFilter
+
+    if not os.path.exists(args.file):
+        print(f"replay: no such file {args.file}", file=sys.stderr)
+        return 2
+    rate = args.rate if args.rate is not None else (0.0 if args.deterministic else 1.0)
+    opts = ReplayOptions(rate=rate, loop=args.loop, start_s=args.start, duration_s=args.duration,
+                         progress=args.progress if args.progress is not None else sys.stderr.isatty())
+    replace = [r for item in (args.replace or []) for r in item.split(",") if r]
+    topics = [t for item in (args.topics or []) for t in item.split(",") if t] or None
+    if args.deterministic and args.loop:
+        print("replay: --deterministic and --loop do not go together", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    try:
+        if args.graph:
+            spec = _load_graph(args.graph)
+            plan = plan_graph_replay(args.file, spec, replace, topics=topics, remap=args.remap or [],
+                                     clock=not args.no_clock)
+            for w in plan.warnings:
+                print(f"replay: warning: {w}", file=sys.stderr)
+            stats, rec = replay_into_graph(args.file, spec, opts, plan, deterministic=args.deterministic,
+                                           record_path=args.record, step_timeout_s=args.step_timeout,
+                                           linger_s=args.linger)
+            print(stats.line(), flush=True)
+            if rec is not None:
+                print(rec.line(), flush=True)
+            return 0
+        if replace or args.deterministic:
+            print("replay: --replace and --deterministic need --graph G.yaml", file=sys.stderr)
+            return 2
+        from .transport import Endpoints, open_session
+
+        reader = McapReader(args.file)
+        channels = reader.channels()
+        graph = recorded_graph_name(reader, [c.topic for c in channels]) or "replay"
+        opts.topics = topics
+        opts.remap = parse_remaps(args.remap or [], graph)
+        flt = TopicFilter("atlas/*", topics or ["*"])
+        has_clock = any(c.type_name == CLOCK_TYPE and flt(c.topic) for c in channels)
+        if not args.no_clock and not has_clock:
+            opts.clock_key = f"atlas/{graph}/{REPLAY_CLOCK}"
+        session = open_session(Endpoints(mode="peer", connect=list(args.connect or []),
+                                         listen=list(args.listen or [])))
+        player = Player(session, args.file, opts)
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, lambda *_: player.stop())
+        if args.wait:
+            time.sleep(args.wait)  # let subscribers find us
+        stats = player.run()
+        player.close()
+        session.close()
+        print(stats.line(), flush=True)
+        return 0
+    except ReplayError as e:
+        print(f"replay: {e}", file=sys.stderr)
+        return 1
+    finally:
+        stop.set()
+
+
+# ---------------------------------------------------------------- diff
+
+def cmd_diff(args: argparse.Namespace) -> int:
+    from .diff import diff_recordings
+    from .mcapio import McapFormatError
+
+    topics = [t for item in (args.topics or []) for t in item.split(",") if t] or None
+    try:
+        res = diff_recordings(args.a, args.b, topics=topics, ignore=args.ignore or [])
+    except (OSError, McapFormatError) as e:
+        print(f"diff: {e}", file=sys.stderr)
+        return 2
+    n = sum(res.compared.values())
+    if res.difference is not None:
+        print(f"differ: {res.difference.line()} (after {n} equal messages)")
+        return 1
+    if n == 0:
+        print("diff: no messages to compare (check --topics)", file=sys.stderr)
+        return 2
+    print(f"identical: {n} messages on {len(res.compared)} topics")
+    return 0
+
+
+# ---------------------------------------------------------------- argparse
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("record", help="record topics of a running graph to MCAP")
+    p.add_argument("topics", nargs="*", metavar="TOPIC_PATTERN",
+                   help="node/output globs (default: the graph's record.topics, else all); _diag/_ack only when named")
+    p.add_argument("-o", "--output", help="output .mcap (default: the graph's record.path, else runs/{name}-{stamp}.mcap)")
+    p.add_argument("--graph", "-g", help="graph file: its name and network settings")
+    p.add_argument("--machine", "-m", help="use this machine's endpoints of the graph")
+    p.add_argument("--connect", "-c", action="append", help="zenoh endpoint to connect to (repeatable)")
+    p.add_argument("--prefix", help="key prefix to record under (default atlas/<graph>)")
+    p.add_argument("--name", help="graph name (with --connect; same as --prefix atlas/NAME)")
+    p.add_argument("--compression", choices=["zstd", "lz4", "none"], help="chunk compression (default zstd)")
+    p.add_argument("--chunk-mb", type=float, default=4.0, help="close a chunk at this size (MB)")
+    p.add_argument("--flush-s", type=float, default=1.0, help="close a chunk at least this often (s)")
+    p.add_argument("--queue-mb", type=float, default=256.0, help="memory for samples waiting to be written")
+    p.add_argument("--private", action="store_true", help="also record _diag/_ack topics")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--quiet", "-q", action="store_true")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("info", help="summarise an MCAP recording (also a cut-off one)")
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--graph-text", action="store_true", help="print the recorded graph file too")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("replay", help="publish a recording (optionally into a graph in place of nodes)")
+    p.add_argument("file")
+    p.add_argument("--graph", "-g", help="launch this graph (without the --replace nodes) on the recording")
+    p.add_argument("--replace", action="append", metavar="NODE[,NODE]", help="nodes whose recorded outputs stand in for them")
+    p.add_argument("--rate", type=float, help="speed factor (default 1; 0 = as fast as possible; "
+                   "with --deterministic default 0)")
+    p.add_argument("--loop", action="store_true")
+    p.add_argument("--start", type=float, default=0.0, metavar="SECONDS", help="skip this much of the recording")
+    p.add_argument("--duration", type=float, metavar="SECONDS", help="replay only this much")
+    p.add_argument("--topics", nargs="+", metavar="PATTERN", help="node/output globs to replay")
+    p.add_argument("--remap", action="append", metavar="FROM:TO", help="publish topic FROM as TO (node/output or node)")
+    p.add_argument("--deterministic", action="store_true",
+                   help="lockstep: one sample at a time, each downstream cascade finished before the next")
+    p.add_argument("--record", metavar="OUT.mcap", help="with --graph: record the graph's topics while replaying")
+    p.add_argument("--no-clock", action="store_true", help="do not publish a clock")
+    p.add_argument("--connect", "-c", action="append", help="without --graph: zenoh endpoint to connect to")
+    p.add_argument("--listen", "-l", action="append", help="without --graph: zenoh endpoint to listen on")
+    p.add_argument("--wait", type=float, default=1.0, help="without --graph: seconds to let subscribers match first")
+    p.add_argument("--linger", type=float, default=1.0, help="with --graph: seconds the graph keeps running after the end")
+    p.add_argument("--step-timeout", type=float, default=30.0, help="--deterministic: max seconds for one cascade")
+    prog = p.add_mutually_exclusive_group()
+    prog.add_argument("--progress", dest="progress", action="store_true", default=None, help="progress bar (default: on a terminal)")
+    prog.add_argument("--no-progress", dest="progress", action="store_false")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("diff", help="compare two recordings message by message (exit 1 on a difference)")
+    p.add_argument("a")
+    p.add_argument("b")
+    p.add_argument("--topics", nargs="+", metavar="PATTERN", help="node/output globs to compare (default all)")
+    p.add_argument("--ignore", action="append", metavar="FIELD", help="field path glob to ignore (e.g. header.stamp)")
+    p.set_defaults(func=cmd_diff)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="atlas-flow")
+    ap.add_argument("--log", default="WARNING")
+    sub = ap.add_subparsers(dest="command", required=True)
+    register(sub)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=args.log.upper(), format="%(levelname)s %(name)s: %(message)s")
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

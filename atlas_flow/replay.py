@@ -1,0 +1,680 @@
+"""Replay of MCAP recordings onto zenoh, optionally in lockstep with a graph.
+
+:class:`Player` publishes the recorded samples (payload and type attachment exactly as they
+were on the wire) on their keys, with the recorded timing scaled by ``rate`` (0 = as fast as
+possible), and a graph clock (:class:`atlas_flow.messages.Clock`) that follows the recorded
+header stamps, so operators on a ``sim`` clock see the recorded time in ``ctx.now()``.
+
+:class:`Lockstep` makes a replay deterministic: after each published sample it waits until
+every downstream runner has acknowledged every sample it must receive, including the samples
+other runners sent in reaction (the whole cascade), before the next one goes out. Runners in
+lockstep (``ATLAS_FLOW_LOCKSTEP=1``) publish :class:`atlas_flow.messages.Ack` after each input.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable
+
+import zenoh
+
+from .mcapio import META_RUN, McapReader, RecordedMessage
+from .messages import Ack, Clock, Diagnostics, Message, attachment_for, decode, encode, type_name
+from .record import TopicFilter
+
+log = logging.getLogger("atlas.replay")
+
+CLOCK_TYPE = type_name(Clock)
+REPLAY_CLOCK = "_replay/clock"   # node/output of the synthesised clock when the recording has none
+_CLOCK_ATT = attachment_for(Clock)
+
+
+class ReplayError(RuntimeError):
+    pass
+
+
+# ---------------------------------------------------------------- topics and remapping
+
+def parse_remaps(items: Iterable[str], src_graph: str, dst_graph: str | None = None) -> list[tuple[str, str]]:
+    """``FROM:TO`` pairs. A side without ``atlas/`` is a topic (``node/output``, or ``node`` for
+    all its outputs): FROM of the recorded graph ``src_graph``, TO of ``dst_graph`` (default the
+    same). Matching is on whole key parts, longest FROM first."""
+    dst_graph = dst_graph or src_graph
+    out = []
+    for item in items:
+        src, sep, dst = item.partition(":")
+        if not sep or not src or not dst:
+            raise ValueError(f"--remap expects FROM:TO, got {item!r}")
+        out.append((_full_key(src, src_graph), _full_key(dst, dst_graph)))
+    return sorted(out, key=lambda p: -len(p[0]))
+
+
+def _full_key(topic: str, graph: str) -> str:
+    return topic.rstrip("/") if topic.startswith("atlas/") else f"atlas/{graph}/{topic.strip('/')}"
+
+
+def remap_key(key: str, remaps: list[tuple[str, str]]) -> str:
+    for src, dst in remaps:
+        if key == src:
+            return dst
+        if key.startswith(src + "/"):
+            return dst + key[len(src):]
+    return key
+
+
+def recorded_graph_name(reader: McapReader, keys: Iterable[str] = ()) -> str:
+    run = reader.metadata(META_RUN) or {}
+    if run.get("graph_name"):
+        return run["graph_name"]
+    for k in keys:
+        parts = k.split("/")
+        if len(parts) == 4 and parts[0] == "atlas":
+            return parts[1]
+    return ""
+
+
+# ---------------------------------------------------------------- lockstep
+
+try:  # the runtime may define the step message itself; the wire name then follows it
+    from .messages import Step  # type: ignore[attr-defined]
+except ImportError:
+    class Step(Message, kw_only=True):
+        """Gated lockstep: tells runner ``node`` to handle its next sample of ``input``
+        (``__clock__`` for the graph clock). ``count`` numbers the steps sent to that node."""
+
+        node: str = ""
+        input: str = ""
+        count: int = 0
+
+READY = "__ready__"        # Ack.last_input of a gated runner that is subscribed and waiting
+CLOCK_INPUT = "__clock__"  # the runner's name for its graph-clock input
+_STEP_ATT = attachment_for(Step)
+
+
+@dataclass
+class _NodeState:
+    inputs: list[tuple[str, str]]     # (input name, key) it consumes, the clock included
+    received: int = 0
+    sent: dict[str, int] = field(default_factory=dict)   # key -> count
+    seen: bool = False
+    gated: bool = False
+    steps: int = 0
+
+
+class Lockstep:
+    """Deterministic replay against runners started with ``ATLAS_FLOW_LOCKSTEP=1``.
+
+    Two protocols, picked by what the runners announce:
+
+    - *gated* (runners that publish ``Ack(last_input="__ready__")`` and obey :class:`Step`):
+      the player is the scheduler. Every sample — recorded, or sent by a node in reaction — is
+      an event in one FIFO; for each event the consumers are told, one at a time in node order,
+      to handle exactly that input, and their acks tell which samples they sent in turn. Every
+      node sees the same inputs in the same order with the same clock, whatever the graph shape.
+    - *cascade* (runners that only ack): after each sample, wait until every runner has handled
+      all samples it must receive (counted from the graph's edges and the acks' sent counts).
+      Deterministic when no node merges two paths that start at the same sample; a warning says
+      so otherwise.
+
+    ``consumers``: node id -> [(input name, key)]. ``watchers``: non-runner consumers (an
+    in-process recorder) as (wants(key), counts() -> {key: received}); waited for at the end.
+    """
+
+    def __init__(self, session: Any, graph: str, consumers: dict[str, list[tuple[str, str]]], *,
+                 watchers: list[tuple[Callable[[str], bool], Callable[[], dict[str, int]]]] | None = None,
+                 timeout_s: float = 30.0, optional: Iterable[str] = ()) -> None:
+        self.session = session
+        self.graph = graph
+        self.nodes = {n: _NodeState(list(ins)) for n, ins in consumers.items()}
+        self.optional = set(optional)
+        self.watchers = list(watchers or [])
+        self.timeout_s = timeout_s
+        self.published: dict[str, int] = {}
+        self.gated = False
+        self.steps = 0
+        self._events: deque[str] = deque()
+        self._by_key: dict[str, list[tuple[str, str]]] = {}
+        self._step_pubs: dict[str, Any] = {}
+        self._cv = threading.Condition()
+        self._subs = [session.declare_subscriber(f"atlas/{graph}/*/_ack", self._on_ack),
+                      session.declare_subscriber(f"atlas/{graph}/*/_diag", self._on_diag)]
+
+    def notify(self) -> None:
+        with self._cv:
+            self._cv.notify_all()
+
+    def _on_ack(self, sample: Any) -> None:
+        try:
+            a = decode(Ack, sample.payload.to_bytes())
+        except Exception:  # not an Ack: ignore
+            return
+        with self._cv:
+            st = self.nodes.get(a.node)
+            if st is not None:
+                st.seen = True
+                if a.last_input == READY:
+                    st.gated = True
+                elif a.received >= st.received:
+                    st.received = a.received
+                    st.sent = {f"atlas/{self.graph}/{a.node}/{o}": c for o, c in a.sent.items()}
+            self._cv.notify_all()
+
+    def _on_diag(self, sample: Any) -> None:
+        try:
+            d = decode(Diagnostics, sample.payload.to_bytes())
+        except Exception:
+            return
+        with self._cv:
+            st = self.nodes.get(d.node)
+            if st is not None and not st.seen:
+                st.seen = True
+                self._cv.notify_all()
+
+    def wait_ready(self, timeout_s: float = 30.0, lockstep: bool = True) -> None:
+        """Until every runner has shown up (a ready ack, or its first _diag — sent once its inputs
+        are subscribed), then (``lockstep``) pick the protocol."""
+        end = time.monotonic() + timeout_s
+        grace_end: float | None = None   # optional (command) nodes get a few seconds more, not all
+        with self._cv:
+            while True:
+                missing = [n for n, st in self.nodes.items() if not st.seen]
+                if not missing:
+                    break
+                now = time.monotonic()
+                if set(missing) <= self.optional:
+                    grace_end = grace_end or now + 5.0
+                    if now >= grace_end:
+                        log.warning("lockstep: no ack or _diag from %s (command nodes that do not speak "
+                                    "atlas-flow?); not waiting for them", ", ".join(sorted(missing)))
+                        for n in missing:
+                            del self.nodes[n]
+                        break
+                elif now >= end:
+                    raise ReplayError(f"lockstep: no sign of life from {', '.join(sorted(missing))} "
+                                      f"after {timeout_s:.0f} s (did they start? see their logs)")
+                self._cv.wait(0.1)
+            if not lockstep:
+                return
+            # a gated runner announces itself every 0.2 s until its first step: give late ones a moment
+            end = time.monotonic() + (3.0 if any(st.gated for st in self.nodes.values()) else 1.0)
+            while not all(st.gated for st in self.nodes.values()) and time.monotonic() < end:
+                self._cv.wait(0.05)
+            self.gated = bool(self.nodes) and all(st.gated for st in self.nodes.values())
+            for n in sorted(self.nodes):
+                for name, key in self.nodes[n].inputs:
+                    self._by_key.setdefault(key, []).append((n, name))
+        if not self.gated and self.nodes:
+            merges = self._merge_nodes()
+            if merges:
+                log.warning("runners do not take lockstep steps: inputs of %s can arrive in either order "
+                            "(they merge paths from one sample), so outputs may differ between runs",
+                            ", ".join(merges))
+
+    def _merge_nodes(self) -> list[str]:
+        """Nodes fed by two inputs that can both descend from one sample."""
+        producers = {f"atlas/{self.graph}/{n}/": n for n in self.nodes}
+        def node_of(key: str) -> str | None:
+            return next((n for p, n in producers.items() if key.startswith(p)), None)
+        ups: dict[str, set[str]] = {}
+        def upstream(n: str, seen: frozenset = frozenset()) -> set[str]:
+            if n in ups:
+                return ups[n]
+            out: set[str] = set()
+            for _, key in self.nodes[n].inputs:
+                out.add(key)
+                m = node_of(key)
+                if m is not None and m not in seen:
+                    out |= upstream(m, seen | {n})
+            ups[n] = out
+            return out
+        merges = []
+        for n, st in self.nodes.items():
+            sets = []
+            for _, key in st.inputs:
+                m = node_of(key)
+                sets.append({key} | (upstream(m) if m else set()))
+            if any(sets[i] & sets[j] for i in range(len(sets)) for j in range(i + 1, len(sets))):
+                merges.append(n)
+        return sorted(merges)
+
+    def note_published(self, key: str) -> None:
+        with self._cv:
+            self.published[key] = self.published.get(key, 0) + 1
+            self._events.append(key)
+
+    # ---- cascade protocol
+    def _count(self, key: str) -> int:
+        return self.published.get(key, 0) + sum(st.sent.get(key, 0) for st in self.nodes.values())
+
+    def _pending_nodes(self) -> list[str]:
+        out = []
+        for n, st in self.nodes.items():
+            want = sum(self._count(k) for _, k in st.inputs)
+            if st.received < want:
+                out.append(f"{n} (handled {st.received} of {want})")
+        return out
+
+    def _pending_watchers(self) -> list[str]:
+        out = []
+        keys = set(self.published)
+        for st in self.nodes.values():
+            keys.update(st.sent)
+        for wants, counts in self.watchers:
+            got = counts()
+            for k in sorted(keys):
+                if wants(k) and got.get(k, 0) < self._count(k):
+                    out.append(f"recorder ({k}: {got.get(k, 0)} of {self._count(k)})")
+        return out
+
+    def _wait(self, pending: Callable[[], list[str]], what: str, poll: float = 0.5) -> None:
+        end = time.monotonic() + self.timeout_s
+        with self._cv:
+            while True:
+                p = pending()
+                if not p:
+                    return
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise ReplayError(f"lockstep: still waiting after {self.timeout_s:.0f} s for {'; '.join(p)} "
+                                      f"({what}; a node dropped a sample — wrong type or schema? — or died: "
+                                      "see its log)")
+                self._cv.wait(min(left, poll))
+
+    # ---- gated protocol
+    def _step(self, node: str, name: str) -> None:
+        st = self.nodes[node]
+        pub = self._step_pubs.get(node)
+        if pub is None:
+            pub = self._step_pubs[node] = self.session.declare_publisher(
+                f"atlas/{self.graph}/{node}/_step", congestion_control=zenoh.CongestionControl.BLOCK)
+        with self._cv:
+            before = dict(st.sent)
+            want = st.received + 1
+            st.steps += 1
+            msg = Step(node=node, input=name, count=st.steps)
+        pub.put(encode(msg), attachment=_STEP_ATT)
+        self._wait(lambda: [] if st.received >= want else [f"{node} to handle {name} (step {st.steps})"],
+                   "gated step", poll=0.5)
+        with self._cv:
+            for key in sorted(st.sent):
+                for _ in range(st.sent[key] - before.get(key, 0)):
+                    self._events.append(key)
+
+    def settle(self) -> None:
+        """Block until everything published so far, and all it caused, has been handled."""
+        self.steps += 1
+        if not self.gated:
+            self._wait(self._pending_nodes, "cascade")
+            return
+        while True:
+            with self._cv:
+                if not self._events:
+                    return
+                key = self._events.popleft()
+            for node, name in self._by_key.get(key, ()):
+                self._step(node, name)
+
+    def finish(self) -> None:
+        """Wait for the watchers (the recorder) to have received everything."""
+        self._wait(self._pending_watchers, "recorder", poll=0.01)
+
+    def close(self) -> None:
+        for s in list(self._subs) + list(self._step_pubs.values()):
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+
+
+# ---------------------------------------------------------------- the player
+
+@dataclass
+class ReplayOptions:
+    rate: float = 1.0                       # 0: as fast as possible
+    loop: bool = False
+    start_s: float = 0.0                    # from the first recorded message
+    duration_s: float | None = None
+    topics: list[str] | None = None         # patterns over node/output (or full keys)
+    remap: list[tuple[str, str]] = field(default_factory=list)
+    clock_key: str | None = None            # publish a synthesised Clock here (None: do not)
+    latched: set[str] = field(default_factory=set)   # output keys to publish latched
+    progress: bool = False
+    max_loops: int | None = None            # with loop: stop after this many passes
+
+
+@dataclass
+class ReplayStats:
+    published: dict[str, int] = field(default_factory=dict)
+    clock_samples: int = 0
+    passes: int = 0
+    wall_s: float = 0.0
+    recorded_s: float = 0.0
+    max_lag_s: float = 0.0
+    skipped_private: int = 0
+
+    @property
+    def total(self) -> int:
+        return sum(self.published.values())
+
+    def line(self) -> str:
+        lag = f", max lag {self.max_lag_s * 1e3:.0f} ms" if self.max_lag_s > 0.001 else ""
+        return (f"replayed {self.total} messages on {len(self.published)} topics "
+                f"({self.recorded_s:.1f} s recorded) in {self.wall_s:.1f} s"
+                f"{f', {self.clock_samples} clock samples' if self.clock_samples else ''}{lag}")
+
+
+class _Progress:
+    def __init__(self, total_s: float, enabled: bool, stream: Any = None) -> None:
+        self.total = max(total_s, 1e-9)
+        self.enabled = enabled
+        self.stream = stream or sys.stderr
+        self._last = 0.0
+
+    def update(self, done_s: float, n: int, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if not force and now - self._last < 0.1:
+            return
+        self._last = now
+        frac = min(1.0, max(0.0, done_s / self.total))
+        width = 30
+        bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
+        self.stream.write(f"\r[{bar}] {frac * 100:5.1f}%  {done_s:7.1f}/{self.total:.1f} s  {n} msgs")
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+class Player:
+    """Publishes a recording on ``session``. ``prefix`` scopes the topic patterns (default:
+    every graph in the file)."""
+
+    def __init__(self, session: Any, path: str, opts: ReplayOptions | None = None, *,
+                 lockstep: Lockstep | None = None) -> None:
+        self.session = session
+        self.path = path
+        self.opts = opts or ReplayOptions()
+        self.lockstep = lockstep
+        self._pubs: dict[str, Any] = {}
+        self._last_clock = -1
+        self._stop = threading.Event()
+        self.filter = TopicFilter("atlas/*", self.opts.topics or ["*"])
+        self.stats = ReplayStats()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _publisher(self, key: str) -> Any:
+        pub = self._pubs.get(key)
+        if pub is None:
+            if key in self.opts.latched:
+                import zenoh.ext as zext
+                pub = zext.declare_advanced_publisher(
+                    self.session, key, cache=zext.CacheConfig(max_samples=1), publisher_detection=True,
+                    congestion_control=zenoh.CongestionControl.BLOCK)
+            else:
+                pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._pubs[key] = pub
+        return pub
+
+    def _publish_clock(self, stamp: int) -> None:
+        if self.opts.clock_key is None or stamp <= self._last_clock:
+            return
+        self._last_clock = stamp
+        c = Clock()
+        c.header.stamp = stamp
+        c.header.seq = self.stats.clock_samples + 1
+        self._publisher(self.opts.clock_key).put(encode(c), attachment=_CLOCK_ATT)
+        self.stats.clock_samples += 1
+        if self.lockstep is not None:
+            self.lockstep.note_published(self.opts.clock_key)
+            self.lockstep.settle()
+
+    def selected(self, m: RecordedMessage) -> bool:
+        return self.filter(m.channel.topic)
+
+    def matched(self, keys: Iterable[str], timeout_s: float = 5.0) -> list[str]:
+        """Declare publishers for ``keys`` and wait until each has a subscriber; returns the
+        keys still unmatched at the timeout."""
+        pending = [k for k in keys]
+        for k in pending:
+            self._publisher(k)
+        end = time.monotonic() + timeout_s
+        while pending and time.monotonic() < end:
+            pending = [k for k in pending if not self._is_matched(self._pubs[k])]
+            if pending:
+                time.sleep(0.02)
+        return pending
+
+    @staticmethod
+    def _is_matched(pub: Any) -> bool:
+        try:
+            return bool(pub.matching_status.matching)
+        except AttributeError:  # advanced publisher: no matching status; assume yes
+            return True
+
+    def run(self) -> ReplayStats:
+        o = self.opts
+        reader = McapReader(self.path)
+        rng = reader.time_range()
+        if rng is None:
+            raise ReplayError(f"{self.path}: no readable messages")
+        t_first, t_last = rng
+        start_ns = t_first + int(o.start_s * 1e9)
+        end_ns = start_ns + int(o.duration_s * 1e9) if o.duration_s is not None else None
+        span_s = ((min(end_ns, t_last + 1) if end_ns else t_last) - start_ns) / 1e9
+        progress = _Progress(span_s, o.progress)
+        wall_begin = time.monotonic()
+        passes = 0
+        while not self._stop.is_set():
+            passes += 1
+            reader = McapReader(self.path)
+            wall0: float | None = None
+            lt0 = start_ns
+            n = 0
+            for m in reader.records(start_ns=start_ns, end_ns=end_ns):
+                if self._stop.is_set():
+                    break
+                if not self.filter(m.channel.topic):
+                    continue
+                if wall0 is None:
+                    wall0 = time.monotonic()
+                    lt0 = m.log_time
+                if o.rate > 0:
+                    due = wall0 + (m.log_time - lt0) / 1e9 / o.rate
+                    delay = due - time.monotonic()
+                    if delay > 0:
+                        if self._stop.wait(delay):
+                            break
+                    else:
+                        self.stats.max_lag_s = max(self.stats.max_lag_s, -delay)
+                key = remap_key(m.channel.topic, o.remap)
+                is_clock = m.channel.type_name == CLOCK_TYPE
+                if not is_clock:
+                    self._publish_clock(m.publish_time)
+                self._publisher(key).put(m.data, attachment=m.channel.attachment)
+                self.stats.published[key] = self.stats.published.get(key, 0) + 1
+                n += 1
+                if self.lockstep is not None:
+                    self.lockstep.note_published(key)
+                    self.lockstep.settle()
+                progress.update((m.log_time - start_ns) / 1e9, self.stats.total)
+            self.stats.recorded_s = max(self.stats.recorded_s, span_s)
+            if reader.state.stop_reason and not reader.state.complete:
+                log.info("%s: replayed up to %s", self.path, reader.state.stop_reason)
+            if not o.loop or n == 0 or (o.max_loops is not None and passes >= o.max_loops):
+                break
+        progress.update(span_s, self.stats.total, force=True)
+        progress.done()
+        self.stats.passes = passes
+        self.stats.wall_s = time.monotonic() - wall_begin
+        return self.stats
+
+    def close(self) -> None:
+        for p in self._pubs.values():
+            try:
+                p.undeclare()
+            except Exception:
+                pass
+        self._pubs.clear()
+
+
+# ---------------------------------------------------------------- replaying into a graph
+
+@dataclass
+class GraphReplayPlan:
+    """What :func:`replay_into_graph` will do; built by :func:`plan_graph_replay`."""
+
+    graph: str
+    recorded_graph: str
+    replaced: list[str]
+    topics: list[str]
+    remap: list[tuple[str, str]]
+    clock_key: str | None
+    clock_override: str | None          # set the launched graph's clock to sim from this source
+    consumers: dict[str, list[tuple[str, str]]]   # runner -> (input, key) it receives
+    optional: set[str]                  # command nodes: in lockstep only if they speak it
+    latched: set[str]
+    warnings: list[str] = field(default_factory=list)
+
+
+def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topics: list[str] | None = None,
+                      remap: Iterable[str] = (), clock: bool = True) -> GraphReplayPlan:
+    from .transport import topic_key
+
+    replaced = [r for r in replace if r]
+    ids = {n.id for n in spec.nodes}
+    unknown = [r for r in replaced if r not in ids]
+    if unknown:
+        raise ReplayError(f"--replace: no node {', '.join(map(repr, unknown))} in {spec.path} "
+                          f"(nodes: {', '.join(sorted(ids))})")
+    reader = McapReader(path)
+    channels = reader.channels()
+    rec_graph = recorded_graph_name(reader, [c.topic for c in channels]) or spec.name
+    pats = list(topics) if topics else ([f"{r}/*" for r in replaced] if replaced else ["*"])
+    maps = parse_remaps(remap, rec_graph, spec.name)
+    if rec_graph != spec.name:
+        maps.append((f"atlas/{rec_graph}", f"atlas/{spec.name}"))
+    flt = TopicFilter("atlas/*", pats)
+    selected = [c for c in channels if flt(c.topic)]
+    warnings: list[str] = []
+    if not selected:
+        warnings.append(f"no recorded topic matches {' '.join(pats)} "
+                        f"(recorded: {', '.join(sorted({c.topic for c in channels})) or 'none'})")
+    out_keys = {remap_key(c.topic, maps): c for c in selected}
+
+    clock_key = override = None
+    if spec.clock_mode == "sim" and spec.clock_source:
+        src_node = spec.clock_source.partition("/")[0]
+        ck = topic_key(spec.name, *spec.clock_source.split("/", 1))
+        if src_node in replaced or src_node not in ids:
+            if not (ck in out_keys and out_keys[ck].type_name == CLOCK_TYPE) and clock:
+                clock_key = ck   # its recording is missing: derive the clock from the stamps
+        else:
+            warnings.append(f"the graph clock comes from {spec.clock_source}, which is not replaced: "
+                            "operators follow that live clock, not the recording")
+    elif clock:
+        override = REPLAY_CLOCK
+        clock_key = topic_key(spec.name, *REPLAY_CLOCK.split("/", 1))
+
+    clock_in = clock_key or (topic_key(spec.name, *spec.clock_source.split("/", 1))
+                             if spec.clock_mode == "sim" and spec.clock_source else None)
+    consumers: dict[str, list[str]] = {}
+    latched: set[str] = set()
+    for n in spec.nodes:
+        if n.id in replaced:
+            latched.update(topic_key(spec.name, n.id, o) for o in n.latched_outputs)
+            continue
+        ins = [(i.name, topic_key(spec.name, *i.node_output)) for i in n.inputs.values()
+               if i.timer_period_ns is None]
+        if clock_in:
+            ins.append((CLOCK_INPUT, clock_in))
+        consumers[n.id] = ins
+    return GraphReplayPlan(graph=spec.name, recorded_graph=rec_graph, replaced=replaced, topics=pats,
+                           remap=maps, clock_key=clock_key, clock_override=override,
+                           consumers=consumers, optional={n.id for n in spec.nodes if n.operator is None},
+                           latched=latched, warnings=warnings)
+
+
+def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphReplayPlan, *,
+                      deterministic: bool = False, record_path: str | None = None,
+                      ready_timeout_s: float = 30.0, step_timeout_s: float = 30.0, linger_s: float = 1.0,
+                      run_dir: str | None = None, console: Any = None) -> tuple[ReplayStats, Any]:
+    """Launch ``spec`` without the replaced nodes, replay the recording into it, stop it.
+    Returns (replay stats, recorder summary or None)."""
+    from .graph import endpoints_for
+    from .launcher import Launcher
+    from .record import Recorder, run_metadata
+    from .transport import open_session
+
+    if plan.clock_override:
+        spec.clock_mode, spec.clock_source = "sim", plan.clock_override
+    opts.topics, opts.remap, opts.clock_key = plan.topics, plan.remap, plan.clock_key
+    opts.latched = set(opts.latched) | plan.latched
+    env = {"ATLAS_FLOW_LOCKSTEP": "1"} if deterministic else {}
+    env["ATLAS_FLOW_REPLAY"] = path
+    launcher = Launcher(spec, exclude=frozenset(plan.replaced), extra_env=env, run_dir=run_dir, console=console)
+    session = open_session(endpoints_for(spec, role="tool"))
+    recorder = None
+    lockstep = None
+    supervisor = None
+    try:
+        if record_path:
+            recorder = Recorder(session, record_path, prefix=f"atlas/{spec.name}", patterns=["*"],
+                                metadata=run_metadata(graph_name=spec.name, graph_path=spec.path,
+                                                      graph_text=spec.source_text, prefix=f"atlas/{spec.name}",
+                                                      patterns=["*"], compression="zstd"))
+            recorder.start()
+        lockstep = Lockstep(session, spec.name, plan.consumers,
+                            watchers=[(recorder.filter, recorder.counts)] if (recorder and deterministic) else None,
+                            timeout_s=step_timeout_s, optional=plan.optional)
+        player = Player(session, path, opts, lockstep=lockstep if deterministic else None)
+        launcher.start()
+        supervisor = threading.Thread(target=launcher.wait, daemon=True, name="launcher")
+        supervisor.start()
+        lockstep.wait_ready(ready_timeout_s, lockstep=deterministic)
+        fed = {k for ins in plan.consumers.values() for _, k in ins}
+        waiting = player.matched(sorted(fed & _replayed_keys(path, plan)) + ([plan.clock_key] if plan.clock_key else []))
+        if waiting:
+            log.warning("no subscriber yet on %s", ", ".join(waiting))
+        time.sleep(0.2)   # subscriber declarations travel to every peer, not only to us
+
+        def watch() -> None:
+            while supervisor.is_alive() and not player._stop.is_set():
+                time.sleep(0.1)
+            if launcher.exit_code is not None:
+                player.stop()
+        threading.Thread(target=watch, daemon=True, name="graph-watch").start()
+        stats = player.run()
+        if deterministic:
+            lockstep.finish()
+        else:
+            time.sleep(linger_s)   # let the graph work through what it has received
+        return stats, (recorder.stop() if recorder else None)
+    finally:
+        if supervisor is not None and supervisor.is_alive():
+            launcher.stop()
+            supervisor.join(timeout=spec.file.stop_grace_s + 10)
+        else:
+            launcher.__exit__(None, None, None)   # never supervised: shut its children down here
+        if recorder is not None:
+            recorder.stop()
+        if lockstep is not None:
+            lockstep.close()
+        try:
+            session.close()
+        except Exception:
+            pass
+
+
+def _replayed_keys(path: str, plan: GraphReplayPlan) -> set[str]:
+    flt = TopicFilter("atlas/*", plan.topics)
+    return {remap_key(c.topic, plan.remap) for c in McapReader(path).channels() if flt(c.topic)}

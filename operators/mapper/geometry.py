@@ -1,0 +1,132 @@
+"""Rigid transforms, pose messages and frame preparation for the mapper (numpy / torch)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from .raster import Camera
+
+
+def quat_to_matrix(q: Sequence[float]) -> np.ndarray:
+    """3×3 rotation of a quaternion (x, y, z, w); normalised first."""
+    x, y, z, w = (float(c) for c in q)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if n < 1e-12:
+        raise ValueError(f"zero quaternion {list(q)}")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def matrix_to_quat(R: np.ndarray) -> list[float]:
+    """Quaternion (x, y, z, w), w >= 0, of a rotation matrix."""
+    R = np.asarray(R, np.float64)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
+    q = np.asarray(q) / np.linalg.norm(q)
+    return [float(c) for c in (-q if q[3] < 0 else q)]
+
+
+def pose_to_matrix(pose) -> np.ndarray:
+    """4×4 float64 from an ``operators.msgs.Pose`` (or anything with ``t`` and ``q``)."""
+    T = np.eye(4)
+    T[:3, :3] = quat_to_matrix(pose.q)
+    T[:3, 3] = [float(c) for c in pose.t]
+    return T
+
+
+def matrix_to_tq(T: np.ndarray) -> tuple[list[float], list[float]]:
+    return [float(c) for c in T[:3, 3]], matrix_to_quat(T[:3, :3])
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    Ti = np.eye(4)
+    R = T[:3, :3]
+    Ti[:3, :3] = R.T
+    Ti[:3, 3] = -R.T @ T[:3, 3]
+    return Ti
+
+
+def transform(T: np.ndarray | Tensor, x: Tensor) -> Tensor:
+    """Apply a 4×4 rigid transform to N×3 points (torch, differentiable in ``x``)."""
+    Tt = torch.as_tensor(T, dtype=x.dtype, device=x.device)
+    return x @ Tt[:3, :3].T + Tt[:3, 3]
+
+
+@dataclass
+class Keyframe:
+    """A frame at working resolution, on the mapping device.
+
+    ``rgb`` H×W×3 in [0, 1], ``depth`` H×W metres (0 where invalid or beyond max depth),
+    ``features`` H×W×d or None, ``T_wc`` 4×4 float64 camera-to-world."""
+
+    stamp: int
+    rgb: Tensor
+    depth: Tensor
+    features: Tensor | None
+    T_wc: np.ndarray
+    cam: Camera
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.T_wc[:3, 3].copy()
+
+
+def make_keyframe(rgb: np.ndarray, depth: np.ndarray, cam: Camera, T_wc: np.ndarray, *, stamp: int = 0,
+                  features: np.ndarray | None = None, width: int | None = None, height: int | None = None,
+                  max_depth: float = 5.0, device: str | torch.device = "cpu") -> Keyframe:
+    """Downscale a frame to the working resolution (colour by area, depth by nearest sample so
+    no depth is invented across edges, features bilinearly from whatever resolution they have)
+    and clip depth to ``max_depth``."""
+    H0, W0 = depth.shape[:2]
+    if rgb.shape[:2] != (H0, W0):
+        raise ValueError(f"rgb {rgb.shape[:2]} and depth {depth.shape[:2]} sizes differ")
+    if (cam.width, cam.height) != (W0, H0):
+        raise ValueError(f"intrinsics are {cam.width}x{cam.height}, images {W0}x{H0}")
+    W, H = width or W0, height or H0
+    if (W, H) != (W0, H0):
+        rgb = cv2.resize(np.ascontiguousarray(rgb), (W, H), interpolation=cv2.INTER_AREA)
+        depth = cv2.resize(np.ascontiguousarray(depth, dtype=np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
+        cam = cam.scaled(W, H)
+    d = torch.as_tensor(np.array(depth, np.float32), device=device)
+    d = torch.where(torch.isfinite(d) & (d > 0) & (d <= max_depth), d, torch.zeros_like(d))
+    c = torch.as_tensor(np.array(rgb, np.float32) / 255.0, device=device)
+    f = None
+    if features is not None:
+        ft = torch.as_tensor(np.asarray(features, np.float32), device=device)
+        if ft.ndim != 3:
+            raise ValueError(f"features must be H'×W'×d, got {tuple(ft.shape)}")
+        if ft.shape[:2] != (H, W):
+            ft = torch.nn.functional.interpolate(ft.permute(2, 0, 1)[None], size=(H, W), mode="bilinear",
+                                                 align_corners=False)[0].permute(1, 2, 0)
+        f = ft.contiguous()
+    return Keyframe(stamp, c, d, f, np.asarray(T_wc, np.float64), cam)
+
+
+def backproject(kf: Keyframe, mask: Tensor) -> tuple[Tensor, Tensor]:
+    """World points (M×3) and their pixel indices (M, flat) for pixels where ``mask`` holds."""
+    v, u = torch.nonzero(mask, as_tuple=True)
+    z = kf.depth[v, u]
+    cam = kf.cam
+    pc = torch.stack([(u.to(z.dtype) - cam.cx) / cam.fx * z, (v.to(z.dtype) - cam.cy) / cam.fy * z, z], 1)
+    return transform(kf.T_wc, pc), v * cam.width + u

@@ -1,0 +1,278 @@
+"""Online mapping step (SplaTAM-style, poses from odometry: no tracking).
+
+One :meth:`GaussianMapper.update` per keyframe (1 Hz in the graph):
+
+1. the submaps within R_map of the camera become the local map (others are offloaded);
+   the keyframe goes into the submap whose anchor is within the submap radius (spawned if none);
+2. densify: the current map is rendered from the keyframe and new Gaussians are back-projected
+   at pixels where the silhouette is below ``sil_threshold`` or where the map lies behind the
+   observed surface by more than ``depth_error_factor`` × the median depth error (SplaTAM's
+   rule), with radius depth / focal, opacity 0.5 and the pixel's colour and feature;
+3. a few Adam iterations on the visible Gaussians of the local map against the keyframe (and,
+   every other iteration, a recent keyframe of the window): L1 colour + L1 depth + L1 feature
+   over valid-depth pixels, with SplaTAM's weights and learning rates as defaults;
+4. Gaussians whose opacity fell below ``prune_opacity`` are removed.
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .gaussians import GaussianSet
+from .geometry import Keyframe, backproject, invert
+from .raster import Camera, rasterize
+from .store import SubmapStore
+
+
+@dataclass
+class MapperConfig:
+    width: int = 160                     # working resolution (320×240 on a GPU, as in the paper)
+    height: int = 120
+    iterations: int = 10
+    lr_means: float = 1e-4               # SplaTAM mapping learning rates
+    lr_colors: float = 2.5e-3
+    lr_log_sigma: float = 1e-3
+    lr_opacity: float = 5e-2
+    lr_features: float = 2.5e-3
+    w_color: float = 0.5                 # SplaTAM loss weights (im 0.5, depth 1.0)
+    w_depth: float = 1.0
+    w_features: float = 0.5
+    sil_threshold: float = 0.5
+    depth_error_factor: float = 50.0
+    max_depth: float = 5.0
+    prune_opacity: float = 0.005
+    max_sigma: float = 0.5               # metres; larger Gaussians are pruned (smear the map)
+    add_stride: int = 1                  # back-project every n-th pixel of the mask
+    feature_dim: int = 24
+    keyframe_window: int = 2             # recent keyframes revisited during optimisation
+    backend: str = "torch"
+    device: str = "cpu"
+    tile: int = 8                        # rasteriser: tile size, chunk k, per-tile bound max_k
+    k: int = 32
+    max_k: int = 256
+    t_min: float = 1e-3
+    seed: int = 0
+
+    def raster_kwargs(self) -> dict:
+        return {"backend": self.backend, "tile": self.tile, "k": self.k, "max_k": self.max_k, "t_min": self.t_min}
+
+
+@dataclass
+class UpdateResult:
+    submap: int
+    spawned: bool
+    added: int
+    pruned: int
+    optimised: int
+    losses: list[float]
+    offloaded: list[int]
+    loaded: list[int]
+    seconds: float
+
+
+def render_gaussians(g: GaussianSet, T_cw: np.ndarray | Tensor, cam: Camera, *, features: bool = True,
+                     **raster_kwargs) -> dict[str, Tensor]:
+    """Render world-frame Gaussians: colour H×W×3, depth (composited, H×W), normalised depth,
+    features H×W×d (if asked) and silhouette H×W. Differentiable."""
+    T = torch.as_tensor(T_cw, dtype=g.means.dtype, device=g.means.device)
+    return _render_cam(g.means @ T[:3, :3].T + T[:3, 3], g, cam, features, raster_kwargs)
+
+
+def _render_cam(means_cam: Tensor, g: GaussianSet, cam: Camera, features: bool, raster_kwargs: dict) -> dict[str, Tensor]:
+    parts = [g.colors, means_cam[:, 2:3]] + ([g.features] if features else [])
+    r = rasterize(means_cam, g.sigma(), g.opacity(), torch.cat(parts, 1), cam, **raster_kwargs)
+    img, sil = r.image, r.alpha
+    depth = img[..., 3]
+    out = {"color": img[..., :3], "depth": depth, "silhouette": sil,
+           "depth_norm": torch.where(sil > 1e-4, depth / sil.clamp(min=1e-4), torch.zeros_like(depth)), "stats": r.stats}
+    if features:
+        out["features"] = img[..., 4:]
+    return out
+
+
+class GaussianMapper:
+    """The mapping core: a :class:`SubmapStore` plus the densify / optimise / prune step."""
+
+    def __init__(self, cfg: MapperConfig | None = None, store: SubmapStore | None = None) -> None:
+        self.cfg = cfg or MapperConfig()
+        self.store = store or SubmapStore(self.cfg.feature_dim, device=self.cfg.device)
+        if self.store.feature_dim != self.cfg.feature_dim:
+            raise ValueError(f"store feature_dim {self.store.feature_dim} != config {self.cfg.feature_dim}")
+        self.window: deque[Keyframe] = deque(maxlen=max(0, self.cfg.keyframe_window))
+        self.rng = np.random.default_rng(self.cfg.seed)
+        self.updates = 0
+
+    # ------------------------------------------------------------------ public
+    def update(self, kf: Keyframe) -> UpdateResult:
+        t0 = time.perf_counter()
+        cfg, store = self.cfg, self.store
+        offloaded, loaded = store.update_local(kf.position)
+        sub, spawned = store.active(kf.T_wc, kf.stamp)
+        added = self._densify(kf, sub.id)
+        frames = [kf] + [w for w in self.window if w is not kf]
+        losses, optimised, pruned = self._optimise(frames)
+        store.add_keyframe(sub.id, kf.stamp, kf.T_wc)
+        if cfg.keyframe_window > 0:
+            self.window.append(kf)
+        self.updates += 1
+        return UpdateResult(sub.id, spawned, added, pruned, optimised, losses, offloaded, loaded,
+                            time.perf_counter() - t0)
+
+    @torch.no_grad()
+    def render(self, T_wc: np.ndarray, cam: Camera, sids: list[int] | None = None, features: bool = True) -> dict[str, Tensor]:
+        g, _ = self.store.world_gaussians(sids)
+        return render_gaussians(g, invert(T_wc), cam, features=features, **self.cfg.raster_kwargs())
+
+    def correct(self, since_stamp: int, delta: np.ndarray) -> list[int]:
+        """Apply a loop-closure correction to anchors (and to the poses of window keyframes)."""
+        for w in self.window:
+            if w.stamp >= since_stamp:
+                w.T_wc = delta @ w.T_wc
+        return self.store.apply_correction(since_stamp, delta)
+
+    # ------------------------------------------------------------------ steps
+    def _local_cam(self, T_wc: np.ndarray, sids: list[int]) -> list[tuple[int, Tensor]]:
+        """Per local submap, the 4×4 anchor-to-camera transform."""
+        T_cw = invert(T_wc)
+        dev = self.store.device
+        return [(i, torch.as_tensor(T_cw @ self.store.submaps[i].anchor, dtype=torch.float32, device=dev)) for i in sids]
+
+    def _densify(self, kf: Keyframe, sid: int) -> int:
+        cfg, store = self.cfg, self.store
+        valid = kf.depth > 0
+        sids = [i for i in store.local_ids() if store.submaps[i].count > 0]
+        if sids:
+            with torch.no_grad():
+                g, means_cam = self._gather(sids, kf.T_wc)
+                r = _render_cam(means_cam, g, kf.cam, False, cfg.raster_kwargs())
+            sil, dn = r["silhouette"], r["depth_norm"]
+            err = (dn - kf.depth).abs()
+            med = err[valid & (sil > cfg.sil_threshold)].median() if bool((valid & (sil > cfg.sil_threshold)).any()) else err.new_tensor(0.0)
+            behind = (dn > kf.depth) & (err > cfg.depth_error_factor * med)
+            mask = valid & ((sil < cfg.sil_threshold) | behind)
+        else:
+            mask = valid
+        if cfg.add_stride > 1:
+            keep = torch.zeros_like(mask)
+            keep[::cfg.add_stride, ::cfg.add_stride] = True
+            mask &= keep
+        n = int(mask.sum())
+        if n == 0:
+            return 0
+        pw, flat = backproject(kf, mask)
+        A_inv = torch.as_tensor(invert(store.submaps[sid].anchor), dtype=torch.float32, device=pw.device)
+        z = kf.depth.reshape(-1)[flat]
+        feats = (kf.features.reshape(-1, kf.features.shape[-1])[flat] if kf.features is not None
+                 else torch.zeros(n, cfg.feature_dim, device=pw.device))
+        if feats.shape[1] != cfg.feature_dim:
+            raise ValueError(f"feature map has dim {feats.shape[1]}, mapper feature_dim is {cfg.feature_dim}")
+        new = GaussianSet(pw @ A_inv[:3, :3].T + A_inv[:3, 3], torch.log(z / kf.cam.focal), torch.zeros(n, device=pw.device),
+                          kf.rgb.reshape(-1, 3)[flat].clone(), feats.clone())
+        old = store.load(sid)
+        store.set_gaussians(sid, GaussianSet.cat([old, new]) if len(old) else new)
+        return n
+
+    def _gather(self, sids: list[int], T_wc: np.ndarray, index: dict[int, Tensor] | None = None
+                ) -> tuple[GaussianSet, Tensor]:
+        parts, cams = [], []
+        for i, M in self._local_cam(T_wc, sids):
+            g = self.store.submaps[i].gaussians
+            if index is not None:
+                g = g.subset(index[i])
+            parts.append(g)
+            cams.append(g.means @ M[:3, :3].T + M[:3, 3])
+        return GaussianSet.cat(parts), torch.cat(cams)
+
+    def _visible(self, g: GaussianSet, means_cam: Tensor, cam: Camera) -> Tensor:
+        z = means_cam[:, 2]
+        zc = z.clamp(min=0.05)
+        r = 3.0 * cam.focal * g.sigma() / zc
+        u = cam.fx * means_cam[:, 0] / zc + cam.cx
+        v = cam.fy * means_cam[:, 1] / zc + cam.cy
+        return (z > 0.05) & (u + r >= 0) & (u - r <= cam.width - 1) & (v + r >= 0) & (v - r <= cam.height - 1)
+
+    def _optimise(self, frames: list[Keyframe]) -> tuple[list[float], int, int]:
+        cfg, store = self.cfg, self.store
+        sids = [i for i in store.local_ids() if store.submaps[i].count > 0]
+        if not sids or cfg.iterations <= 0:
+            return [], 0, 0
+        # which Gaussians any of this update's frames can see: only those are optimised
+        sel: dict[int, Tensor] = {}
+        with torch.no_grad():
+            for i, _ in self._local_cam(frames[0].T_wc, sids):
+                g = store.submaps[i].gaussians
+                vis = torch.zeros(len(g), dtype=torch.bool, device=g.device)
+                for f in frames:
+                    M = torch.as_tensor(invert(f.T_wc) @ store.submaps[i].anchor, dtype=torch.float32, device=g.device)
+                    vis |= self._visible(g, g.means @ M[:3, :3].T + M[:3, 3], f.cam)
+                sel[i] = torch.nonzero(vis).squeeze(1)
+        sids = [i for i in sids if sel[i].numel()]
+        if not sids:
+            return [], 0, 0
+        base = GaussianSet.cat([store.submaps[i].gaussians.subset(sel[i]) for i in sids])
+        sizes = [int(sel[i].numel()) for i in sids]
+        leaves = {k: v.detach().clone().requires_grad_(True) for k, v in base.tensors().items()}
+        use_feat = any(f.features is not None for f in frames) and cfg.w_features > 0
+        groups = [{"params": [leaves["means"]], "lr": cfg.lr_means},
+                  {"params": [leaves["colors"]], "lr": cfg.lr_colors},
+                  {"params": [leaves["log_sigma"]], "lr": cfg.lr_log_sigma},
+                  {"params": [leaves["logit_opacity"]], "lr": cfg.lr_opacity}]
+        if use_feat:
+            groups.append({"params": [leaves["features"]], "lr": cfg.lr_features})
+        opt = torch.optim.Adam(groups, eps=1e-15)
+        anchors = [store.submaps[i].anchor for i in sids]
+        losses = []
+        for it in range(cfg.iterations):
+            f = frames[0] if (it % 2 == 0 or len(frames) == 1) else frames[1 + int(self.rng.integers(len(frames) - 1))]
+            T_cw = invert(f.T_wc)
+            g = GaussianSet(**leaves)
+            chunks, a = [], 0
+            for A, n in zip(anchors, sizes):
+                M = torch.as_tensor(T_cw @ A, dtype=torch.float32, device=g.means.device)
+                chunks.append(g.means[a:a + n] @ M[:3, :3].T + M[:3, 3])
+                a += n
+            r = _render_cam(torch.cat(chunks), g, f.cam, use_feat and f.features is not None, cfg.raster_kwargs())
+            loss = self._loss(r, f)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        with torch.no_grad():
+            fitted = GaussianSet(**{k: v.detach() for k, v in leaves.items()})
+            keep = (fitted.opacity() >= cfg.prune_opacity) & (fitted.sigma() <= cfg.max_sigma)
+            pruned = int((~keep).sum())
+            a = 0
+            for i, n in zip(sids, sizes):
+                s = store.submaps[i]
+                part, kp = fitted.subset(torch.arange(a, a + n, device=keep.device)), keep[a:a + n]
+                a += n
+                full = s.gaussians
+                for name, t in full.tensors().items():
+                    t[sel[i]] = getattr(part, name)
+                drop = sel[i][~kp]
+                if drop.numel():
+                    mask = torch.ones(len(full), dtype=torch.bool, device=keep.device)
+                    mask[drop] = False
+                    full = full.subset(mask)
+                store.set_gaussians(i, full)
+        return losses, int(base.means.shape[0]), pruned
+
+    def _loss(self, r: dict[str, Tensor], f: Keyframe) -> Tensor:
+        cfg = self.cfg
+        valid = f.depth > 0
+        nv = valid.sum().clamp(min=1)
+        l_c = ((r["color"] - f.rgb).abs().mean(-1) * valid).sum() / nv
+        l_d = ((r["depth"] - f.depth).abs() * valid).sum() / nv
+        loss = cfg.w_color * l_c + cfg.w_depth * l_d
+        if "features" in r and f.features is not None:
+            l_f = ((r["features"] - f.features).abs().mean(-1) * valid).sum() / nv
+            loss = loss + cfg.w_features * l_f
+        return loss
+
+    def config_dict(self) -> dict:
+        return asdict(self.cfg)

@@ -1,0 +1,267 @@
+"""Frontier exploration on the mapper's 2-D coverage grid (0 unknown, 1 free, 2 occupied).
+
+Used whenever nothing scores above the relevance threshold, and in particular early in a mission
+when the region graph is still empty (submaps are clustered only once they are offloaded).
+
+How a frontier is scored.
+- Traversable cells: known free, farther than ``inflate_m`` from occupied cells; the cells under
+  the robot are always traversable (a stale or noisy grid must never trap the start).
+- Frontier cells: traversable cells with an unknown 4-neighbour, grouped into 8-connected
+  clusters; clusters smaller than ``min_cells`` are noise and dropped.
+- Distance ``D(c)``: shortest path length from the robot through traversable cells (Dijkstra,
+  8-connected), so only frontiers the robot can actually reach count, and a room behind a wall is
+  as far as the way round through the door.
+- Information ``I(c)``: unknown area (m²) in the square of half-size ``info_radius_m`` around the
+  cell — what the robot can expect to see from there.
+- Semantic prior ``S(c)``: when the region graph has submaps, the excess relevance
+  ``max(0, rel - baseline) / (1 - baseline)`` of the nearest submap within ``submap_radius_m``
+  (a *frontier submap*: explored space with unexplored space next to it); 0 elsewhere.
+- Score ``I(c) * exp(-D(c) / distance_scale_m) * (1 + semantic_weight * S(c))``.
+The best cell wins, unless the current target still scores within ``hysteresis`` of it (no
+dithering between two similar frontiers).  Nearby frontiers win over far ones, which makes the
+robot finish a room before it leaves through a door: room-by-room exploration.  Targets the robot
+has reached, or failed to approach for a while, are blacklisted by the caller (``exclude``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import binary_dilation, label
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+UNKNOWN, FREE, OCCUPIED = 0, 1, 2
+_NB8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+@dataclass(frozen=True)
+class ExplorationConfig:
+    inflate_m: float = 0.25
+    info_radius_m: float = 2.0
+    distance_scale_m: float = 8.0
+    min_cells: int = 3
+    semantic_weight: float = 1.0
+    submap_radius_m: float = 3.0
+    hysteresis: float = 0.3
+    relevance_baseline: float = 0.5
+    start_clear_m: float = 0.4
+
+
+@dataclass
+class GridInfo:
+    grid: np.ndarray
+    origin: np.ndarray          # world xy of the corner of cell (0, 0)
+    res: float
+
+    def cell(self, xy: np.ndarray) -> tuple[int, int]:
+        c = np.floor((np.asarray(xy, np.float64)[:2] - self.origin) / self.res).astype(int)
+        return int(c[1]), int(c[0])                      # row, col
+
+    def center(self, rc: np.ndarray) -> np.ndarray:
+        rc = np.asarray(rc)
+        return np.stack([self.origin[0] + (rc[..., 1] + 0.5) * self.res,
+                         self.origin[1] + (rc[..., 0] + 0.5) * self.res], axis=-1)
+
+    def inside(self, r: int, c: int) -> bool:
+        return 0 <= r < self.grid.shape[0] and 0 <= c < self.grid.shape[1]
+
+
+def _disk(radius_cells: int) -> np.ndarray:
+    k = np.arange(-radius_cells, radius_cells + 1)
+    return (k[:, None] ** 2 + k[None, :] ** 2) <= radius_cells ** 2 + 1e-9
+
+
+def traversable(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig) -> np.ndarray:
+    g = info.grid
+    occ = g == OCCUPIED
+    k = int(math.ceil(cfg.inflate_m / info.res))
+    if k > 0 and occ.any():
+        occ = binary_dilation(occ, structure=_disk(k))
+    trav = (g == FREE) & ~occ
+    r, c = info.cell(robot_xy)
+    kk = int(math.ceil(cfg.start_clear_m / info.res))
+    r0, r1 = max(0, r - kk), min(g.shape[0], r + kk + 1)
+    c0, c1 = max(0, c - kk), min(g.shape[1], c + kk + 1)
+    if r0 < r1 and c0 < c1:
+        trav[r0:r1, c0:c1] = True
+    return trav
+
+
+def grid_dijkstra(trav: np.ndarray, start: tuple[int, int], res: float) -> tuple[np.ndarray, np.ndarray]:
+    """Path lengths (m) and predecessors (flat indices, -9999 none) from ``start`` over traversable
+    cells, 8-connected (diagonals only between two traversable side cells: no corner cutting)."""
+    h, w = trav.shape
+    idx = np.arange(h * w).reshape(h, w)
+    rows, cols, wts = [], [], []
+    for dr, dc in _NB8:
+        r0, r1 = max(0, -dr), min(h, h - dr)
+        c0, c1 = max(0, -dc), min(w, w - dc)
+        a = trav[r0:r1, c0:c1] & trav[r0 + dr:r1 + dr, c0 + dc:c1 + dc]
+        if dr and dc:
+            a &= trav[r0 + dr:r1 + dr, c0:c1] & trav[r0:r1, c0 + dc:c1 + dc]
+        src = idx[r0:r1, c0:c1][a]
+        dst = idx[r0 + dr:r1 + dr, c0 + dc:c1 + dc][a]
+        rows.append(src); cols.append(dst)
+        wts.append(np.full(src.shape, res * (math.sqrt(2.0) if dr and dc else 1.0)))
+    m = coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)).tocsr()
+    s = start[0] * w + start[1]
+    d, pred = dijkstra(m, directed=True, indices=s, return_predecessors=True)
+    return d.reshape(h, w), pred
+
+
+def grid_path(pred: np.ndarray, shape: tuple[int, int], target: tuple[int, int]) -> np.ndarray:
+    """Cells (K×2 row, col) from the Dijkstra source to ``target``."""
+    w = shape[1]
+    i = target[0] * w + target[1]
+    out = []
+    while i >= 0:
+        out.append((i // w, i % w))
+        i = int(pred[i])
+    return np.asarray(out[::-1])
+
+
+def simplify_path(cells: np.ndarray, trav: np.ndarray, max_step_cells: int = 40) -> np.ndarray:
+    """Greedy line-of-sight shortcutting of a cell path (keeps it inside traversable cells)."""
+    if len(cells) <= 2:
+        return cells
+    keep = [0]
+    i = 0
+    while i < len(cells) - 1:
+        j = min(len(cells) - 1, i + max_step_cells)
+        while j > i + 1 and not _line_free(cells[i], cells[j], trav):
+            j -= 1
+        keep.append(j)
+        i = j
+    return cells[keep]
+
+
+def _line_free(a: np.ndarray, b: np.ndarray, trav: np.ndarray) -> bool:
+    n = int(max(abs(b[0] - a[0]), abs(b[1] - a[1]))) * 2 + 1
+    t = np.linspace(0.0, 1.0, n)
+    rr = np.round(a[0] + t * (b[0] - a[0])).astype(int)
+    cc = np.round(a[1] + t * (b[1] - a[1])).astype(int)
+    return bool(trav[rr, cc].all())
+
+
+def information_gain(grid: np.ndarray, radius_cells: int, res: float) -> np.ndarray:
+    """Unknown area (m²) in the (2k+1)² square around each cell (integral image)."""
+    unk = (grid == UNKNOWN).astype(np.int64)
+    ii = np.pad(unk, ((1, 0), (1, 0))).cumsum(0).cumsum(1)
+    h, w = grid.shape
+    r = np.arange(h)
+    c = np.arange(w)
+    r0, r1 = np.clip(r - radius_cells, 0, h), np.clip(r + radius_cells + 1, 0, h)
+    c0, c1 = np.clip(c - radius_cells, 0, w), np.clip(c + radius_cells + 1, 0, w)
+    s = ii[r1][:, c1] - ii[r0][:, c1] - ii[r1][:, c0] + ii[r0][:, c0]
+    return s * res * res
+
+
+def frontier_mask(grid: np.ndarray, trav: np.ndarray, min_cells: int) -> np.ndarray:
+    unk = grid == UNKNOWN
+    nb_unknown = np.zeros_like(unk)
+    nb_unknown[1:, :] |= unk[:-1, :]
+    nb_unknown[:-1, :] |= unk[1:, :]
+    nb_unknown[:, 1:] |= unk[:, :-1]
+    nb_unknown[:, :-1] |= unk[:, 1:]
+    # the outer border of the grid is unknown space too
+    nb_unknown[0, :] = nb_unknown[-1, :] = True
+    nb_unknown[:, 0] = nb_unknown[:, -1] = True
+    fr = trav & (grid == FREE) & nb_unknown
+    if min_cells > 1 and fr.any():
+        lab, n = label(fr, structure=np.ones((3, 3), bool))
+        sizes = np.bincount(lab.ravel())
+        fr &= sizes[lab] >= min_cells
+    return fr
+
+
+@dataclass
+class FrontierChoice:
+    target: np.ndarray              # world xy
+    cell: tuple[int, int]
+    score: float
+    distance: float
+    gain: float
+    semantic: float
+    path: np.ndarray                # world xy waypoints from the robot to the target
+    candidates: int
+
+
+def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig,
+                    submaps_xy: np.ndarray | None = None, submap_rel: np.ndarray | None = None,
+                    exclude: list[tuple[float, float, float]] | None = None,
+                    current: np.ndarray | None = None) -> FrontierChoice | None:
+    """Best frontier to explore (see the module docstring); None when no frontier is reachable."""
+    g = np.asarray(info.grid)
+    if g.ndim != 2 or g.size == 0:
+        raise ValueError(f"coverage grid must be a non-empty 2-D array, got shape {g.shape}")
+    trav = traversable(info, robot_xy, cfg)
+    start = info.cell(robot_xy)
+    if not info.inside(*start):
+        return None
+    fr = frontier_mask(g, trav, cfg.min_cells)
+    if not fr.any():
+        return None
+    dist, pred = grid_dijkstra(trav, start, info.res)
+    cand = fr & np.isfinite(dist)
+    rc = np.argwhere(cand)
+    if rc.size == 0:
+        return None
+    xy = info.center(rc)
+    if exclude:
+        keep = np.ones(len(rc), bool)
+        for ex, ey, er in exclude:
+            keep &= np.hypot(xy[:, 0] - ex, xy[:, 1] - ey) > er
+        rc, xy = rc[keep], xy[keep]
+        if rc.size == 0:
+            return None
+    gain = information_gain(g, max(1, int(round(cfg.info_radius_m / info.res))), info.res)[rc[:, 0], rc[:, 1]]
+    d = dist[rc[:, 0], rc[:, 1]]
+    sem = np.zeros(len(rc))
+    if submaps_xy is not None and submap_rel is not None and len(submaps_xy):
+        sxy = np.asarray(submaps_xy, np.float64)[:, :2]
+        dd = np.linalg.norm(xy[:, None, :] - sxy[None, :, :], axis=2)
+        j = np.argmin(dd, axis=1)
+        near = dd[np.arange(len(rc)), j] <= cfg.submap_radius_m
+        base = cfg.relevance_baseline
+        rel = np.nan_to_num(np.asarray(submap_rel, np.float64), nan=0.0, neginf=0.0, posinf=0.0)
+        excess = np.clip((rel[j] - base) / max(1e-9, 1.0 - base), 0.0, 1.0)
+        sem = np.where(near, excess, 0.0)
+    score = gain * np.exp(-d / cfg.distance_scale_m) * (1.0 + cfg.semantic_weight * sem)
+    b = int(np.argmax(score))
+    if current is not None:
+        near_cur = np.hypot(xy[:, 0] - current[0], xy[:, 1] - current[1]) <= 1.0
+        if near_cur.any():
+            k = int(np.flatnonzero(near_cur)[np.argmax(score[near_cur])])
+            if score[k] * (1.0 + cfg.hysteresis) >= score[b]:
+                b = k
+    target_rc = (int(rc[b, 0]), int(rc[b, 1]))
+    cells = simplify_path(grid_path(pred, g.shape, target_rc), trav)
+    path = info.center(cells)
+    path[0] = np.asarray(robot_xy, np.float64)[:2]
+    return FrontierChoice(target=xy[b], cell=target_rc, score=float(score[b]), distance=float(d[b]),
+                          gain=float(gain[b]), semantic=float(sem[b]), path=path, candidates=len(rc))
+
+
+def path_on_grid(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, cfg: ExplorationConfig,
+                 max_snap_m: float = 2.0) -> np.ndarray | None:
+    """Shortest traversable path from the robot to the traversable cell nearest ``target_xy``
+    (within ``max_snap_m``), as world waypoints; None when unreachable."""
+    trav = traversable(info, robot_xy, cfg)
+    start = info.cell(robot_xy)
+    if not info.inside(*start):
+        return None
+    dist, pred = grid_dijkstra(trav, start, info.res)
+    reach = np.argwhere(np.isfinite(dist))
+    if reach.size == 0:
+        return None
+    xy = info.center(reach)
+    dd = np.hypot(xy[:, 0] - target_xy[0], xy[:, 1] - target_xy[1])
+    k = int(np.argmin(dd))
+    if dd[k] > max_snap_m:
+        return None
+    cells = simplify_path(grid_path(pred, info.grid.shape, (int(reach[k, 0]), int(reach[k, 1]))), trav)
+    path = info.center(cells)
+    path[0] = np.asarray(robot_xy, np.float64)[:2]
+    return np.concatenate([path, np.asarray(target_xy, np.float64)[None, :2]])

@@ -1,0 +1,357 @@
+"""Operator shells of the planners: ``GlobalPlanner`` (discrete, 0.2 Hz) and ``LocalPlanner``
+(continuous, 1 Hz, with command tracking at odometry rate). The algorithms live in the sibling
+modules; this file only keeps state between messages and converts messages."""
+from __future__ import annotations
+
+import math
+import time
+
+import msgspec
+import numpy as np
+
+from atlas_flow.messages import NDArray, Tick
+from atlas_flow.operator import Operator
+from operators.msgs import (Coverage, LocalGoal, LocalMap, LocalRelevance, Odometry, Path,
+                            RegionGraph, TaskEmbedding, Trajectory, Twist)
+
+from .collision import CollisionModel, GaussianIndex, collision_radius, select_obstacles
+from .exploration import ExplorationConfig, GridInfo
+from .global_operator import GlobalConfig, GlobalPlannerCore
+from .local_planner import Checker, CostGrid, LocalPlanner as LocalPlannerCore, LocalPlannerConfig, PlanResult
+from .primitives import wrap_angle
+from .safety_grid import SafetyGrid
+
+NS = 1_000_000_000
+
+
+def _grid_info(msg: Coverage) -> GridInfo:
+    g = np.asarray(msg.grid.array())
+    if g.ndim != 2:
+        raise ValueError(f"Coverage.grid must be H×W, got shape {g.shape}")
+    return GridInfo(grid=g, origin=np.asarray(msg.origin[:2], np.float64), res=float(msg.resolution))
+
+
+def _pose(msg: Odometry) -> np.ndarray:
+    return np.array([msg.x, msg.y, msg.theta], np.float64)
+
+
+# ======================================================================= global planner
+
+class GlobalPlanner(Operator):
+    """Discrete planner. Re-plans on each tick (0.2 Hz in the graph) and at once when the task
+    text changes; moves the local goal along the reference path as odometry comes in."""
+
+    class Params(msgspec.Struct, forbid_unknown_fields=True):
+        adjacency_m: float = 4.0              # submap edge when anchors are closer than this
+        budget_m: float = 40.0                # path-length budget of the submap path
+        distance_scale_m: float = 20.0        # utility weight exp(-length / scale)
+        relevance_threshold: float = 0.6      # normalised relevance a target must exceed
+        local_relevance_threshold: float | None = None   # default: relevance_threshold
+        local_relevance_min_cells: int = 3
+        score_normalisation: str = "mean"     # mean (score / leaves) | sum
+        max_expansions: int = 20000           # branch-and-bound expansions (anytime beyond)
+        max_targets: int = 32                 # submaps with utility the search orders at most
+        local_goal_distance: float = 5.0
+        line_of_sight: bool = True            # veto submap edges through occupied coverage cells
+        reach_radius_m: float = 1.0
+        visited_radius_m: float = 1.5
+        dwell_s: float = 3.0                  # pause at a reached relevant target (for the judge)
+        stuck_timeout_s: float = 30.0
+        stuck_progress_m: float = 0.5
+        target_hysteresis: float = 0.2
+        goal_update_m: float = 0.3            # resend the local goal when it moved this much
+        explore_inflate_m: float = 0.25
+        explore_info_radius_m: float = 2.0
+        explore_distance_scale_m: float = 8.0
+        explore_min_cells: int = 3
+        explore_semantic_weight: float = 1.0
+        explore_submap_radius_m: float = 3.0
+        explore_hysteresis: float = 0.3
+        explore_relevance_baseline: float = 0.5
+
+    inputs = {"region_graph": RegionGraph, "odom": Odometry, "coverage": Coverage, "tick": Tick,
+              "task": TaskEmbedding, "local_relevance": LocalRelevance}
+    outputs = {"reference_path": Path, "local_goal": LocalGoal}
+
+    def setup(self) -> None:
+        p = self.params
+        if p.score_normalisation not in ("mean", "sum"):
+            raise ValueError(f"score_normalisation must be mean or sum, got {p.score_normalisation!r}")
+        if not (p.adjacency_m > 0 and p.budget_m > 0 and p.local_goal_distance > 0):
+            raise ValueError("adjacency_m, budget_m and local_goal_distance must be > 0")
+        ex = ExplorationConfig(inflate_m=p.explore_inflate_m, info_radius_m=p.explore_info_radius_m,
+                               distance_scale_m=p.explore_distance_scale_m, min_cells=p.explore_min_cells,
+                               semantic_weight=p.explore_semantic_weight, submap_radius_m=p.explore_submap_radius_m,
+                               hysteresis=p.explore_hysteresis, relevance_baseline=p.explore_relevance_baseline)
+        self.core = GlobalPlannerCore(GlobalConfig(
+            adjacency_m=p.adjacency_m, budget_m=p.budget_m, distance_scale_m=p.distance_scale_m,
+            relevance_threshold=p.relevance_threshold, local_relevance_threshold=p.local_relevance_threshold,
+            local_relevance_min_cells=p.local_relevance_min_cells, score_normalisation=p.score_normalisation,
+            max_expansions=p.max_expansions, max_targets=p.max_targets, local_goal_distance=p.local_goal_distance,
+            line_of_sight=p.line_of_sight, reach_radius_m=p.reach_radius_m, visited_radius_m=p.visited_radius_m,
+            dwell_s=p.dwell_s, stuck_timeout_s=p.stuck_timeout_s, stuck_progress_m=p.stuck_progress_m,
+            target_hysteresis=p.target_hysteresis, explore=ex))
+        self.graph: RegionGraph | None = None
+        self.local_rel: LocalRelevance | None = None
+        self.info: GridInfo | None = None
+        self.robot: np.ndarray | None = None
+        self.task = ""
+        self._sent_goal: tuple[float, float, str] | None = None
+        self.plans = 0
+
+    def _now_s(self) -> float:
+        return self.ctx.now() / NS
+
+    def on_input(self, name: str, msg) -> None:
+        if name == "task":
+            if msg.text != self.task:
+                self.task = msg.text
+                self.core.reset_task()
+                self._replan()
+        elif name == "region_graph":
+            self.graph = msg
+        elif name == "coverage":
+            self.info = _grid_info(msg)
+        elif name == "local_relevance":
+            self.local_rel = msg
+        elif name == "odom":
+            self.robot = _pose(msg)
+            if self.core.plan is None or self.core.on_pose(self._now_s(), self.robot):
+                self._replan()
+            else:
+                self._send_goal(force=False)
+        elif name == "tick":
+            self._replan()
+
+    def _replan(self) -> None:
+        if self.robot is None:
+            return
+        t0 = time.perf_counter()
+        plan = self.core.replan(self._now_s(), self.robot, self.graph, self.local_rel, self.info, self.task)
+        self.plans += 1
+        pts = np.zeros((len(plan.path), 3), np.float32)
+        pts[:, :2] = plan.path
+        self.send("reference_path", Path(header=self.ctx.header("world"), points=NDArray.of(pts),
+                                         task=self.task, status=plan.status, utility=float(plan.utility)))
+        self.log.debug("plan %s (%s) in %.1f ms: %s", plan.kind, plan.status,
+                       1e3 * (time.perf_counter() - t0), plan.note)
+        self._send_goal(force=True)
+
+    def _send_goal(self, force: bool) -> None:
+        if self.robot is None:
+            return
+        xy, status = self.core.local_goal(self.robot)
+        last = self._sent_goal
+        if not force and last is not None and last[2] == status and \
+                math.hypot(xy[0] - last[0], xy[1] - last[1]) < self.params.goal_update_m:
+            return
+        self._sent_goal = (float(xy[0]), float(xy[1]), status)
+        self.send("local_goal", LocalGoal(header=self.ctx.header("world"), x=float(xy[0]), y=float(xy[1]),
+                                          status=status))
+
+
+# ======================================================================= local planner
+
+class LocalPlanner(Operator):
+    """Continuous planner: A* over motion primitives against the chance-constrained Gaussian map,
+    re-planned every ``plan_period_s`` on ticks (receding horizon); between plans it tracks the
+    current trajectory and sends a fresh ``cmd_vel`` at every odometry message and tick.
+
+    Defaults are for the simulated indoor robot (footprint radius ~0.3 m, doors ~1.2 m):
+    ``r0=0.1, c=1.5, delta=1e-3`` give each Gaussian (sigma 3 cm) a safe distance of 0.43 m,
+    which clears the footprint by 13 cm and leaves ±17 cm of slack in a 1.2 m door.  The paper's
+    robot (``r0=0.7``) would need 2.9 m from every Gaussian — wider than any door (docs/planning.md).
+    """
+
+    class Params(msgspec.Struct, forbid_unknown_fields=True):
+        r0: float = 0.1                    # robot radius in the collision model (paper: 0.7)
+        c: float = 1.5                     # inflation
+        delta: float = 1e-3                # chance-constraint tolerance
+        r_star_m: float = 0.0              # > 0: fixed r*; 0: from the paper's bound per map update
+        rho: float = 1250.0                # Gaussian density for r* (per m^3)
+        collision_mode: str = "max"        # max: each Gaussian <= delta | sum: union bound <= delta
+        z_min: float = 0.1                 # obstacle height band above the floor (z = 0)
+        z_max: float = 1.5
+        min_opacity: float = 0.0
+        v_max: float = 0.5
+        w_max: float = 1.0
+        v_min: float = 0.0
+        n_v: int = 3
+        n_w: int = 5
+        dt: float = 1.0
+        lam: float = 1.0
+        sample_spacing: float = 0.1
+        xy_resolution: float = 0.15
+        theta_bins: int = 16
+        max_expansions: int = 1500
+        window_m: float = 8.0
+        goal_tolerance: float = 0.4
+        unknown_cost: float = 1.0          # per second over unknown coverage cells (soft)
+        occupied_cost: float = 0.0
+        goal_snap_m: float = 2.5
+        grid_resolution: float = 0.05      # safety-grid accelerator
+        plan_period_s: float = 1.0
+        replan_goal_shift_m: float = 1.0
+        max_tracking_error_m: float = 0.5
+        k_x: float = 1.0
+        k_y: float = 3.0
+        k_theta: float = 2.0
+
+    inputs = {"local_goal": LocalGoal, "odom": Odometry, "local_map": LocalMap, "coverage": Coverage,
+              "tick": Tick}
+    outputs = {"trajectory": Trajectory, "cmd_vel": Twist}
+
+    def setup(self) -> None:
+        p = self.params
+        if p.collision_mode not in ("max", "sum"):
+            raise ValueError(f"collision_mode must be max or sum, got {p.collision_mode!r}")
+        self.cfg = LocalPlannerConfig(
+            v_max=p.v_max, w_max=p.w_max, v_min=p.v_min, n_v=p.n_v, n_w=p.n_w, dt=p.dt, lam=p.lam,
+            sample_spacing=p.sample_spacing, xy_resolution=p.xy_resolution, theta_bins=p.theta_bins,
+            max_expansions=p.max_expansions, window_m=p.window_m, goal_tolerance=p.goal_tolerance,
+            unknown_cost=p.unknown_cost, occupied_cost=p.occupied_cost, goal_snap_m=p.goal_snap_m)
+        self.core = LocalPlannerCore(self.cfg)
+        # validates r0, c, delta, band
+        CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=p.r_star_m if p.r_star_m > 0 else 1.0,
+                       mode=p.collision_mode, z_min=p.z_min, z_max=p.z_max, min_opacity=p.min_opacity)
+        self.goal: LocalGoal | None = None
+        self.robot: np.ndarray | None = None
+        self.checker: Checker | None = None
+        self.costs: CostGrid | None = None
+        self.traj: PlanResult | None = None
+        self.traj_t0 = 0
+        self.status = "idle"
+        self.last_plan_ns: int | None = None
+        self.plan_ms: list[float] = []
+        self.r_star = p.r_star_m
+
+    # ------------------------------------------------------------------ inputs
+    def on_input(self, name: str, msg) -> None:
+        if name == "odom":
+            self.robot = _pose(msg)
+            if self.status == "ok" and self._needs_replan() and \
+                    self.ctx.now() - (self.last_plan_ns or 0) >= 0.25 * NS:
+                self._plan()
+            self._send_cmd()
+        elif name == "local_goal":
+            old = self.goal
+            self.goal = msg
+            if old is None or old.status != msg.status or \
+                    math.hypot(old.x - msg.x, old.y - msg.y) > self.params.replan_goal_shift_m:
+                self._plan()
+        elif name == "local_map":
+            self._build_index(msg)
+            if self.status == "ok" and self.traj is not None and not self._trajectory_still_safe():
+                self._plan()
+        elif name == "coverage":
+            g = np.asarray(msg.grid.array())
+            self.costs = CostGrid(g, (float(msg.origin[0]), float(msg.origin[1])), float(msg.resolution))
+        elif name == "tick":
+            now = self.ctx.now()
+            if self.last_plan_ns is None or now - self.last_plan_ns >= 0.9 * self.params.plan_period_s * NS:
+                self._plan()
+            else:
+                self._send_cmd()
+
+    def _build_index(self, msg: LocalMap) -> None:
+        p = self.params
+        pos = np.asarray(msg.positions.array(), np.float64).reshape(-1, 3)
+        sig = np.asarray(msg.sigma.array(), np.float64).reshape(-1)
+        op = np.asarray(msg.opacity.array(), np.float64).reshape(-1) if msg.opacity is not None else None
+        probe = CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=1.0, mode=p.collision_mode,
+                               z_min=p.z_min, z_max=p.z_max, min_opacity=p.min_opacity)
+        xy, s = select_obstacles(pos, sig, op, probe)
+        r_star = p.r_star_m
+        if r_star <= 0:
+            r_star = collision_radius(len(s), p.rho, p.r0, p.c, float(s.mean()) if len(s) else 0.0, p.delta)
+            r_star = max(r_star, 1e-3)
+        self.r_star = r_star
+        model = CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=r_star, mode=p.collision_mode,
+                               z_min=p.z_min, z_max=p.z_max, min_opacity=p.min_opacity)
+        index = GaussianIndex(xy, s, model)
+        center = self.robot[:2] if self.robot is not None else np.asarray(msg.robot[:2], np.float64)
+        grid = SafetyGrid(index, (float(center[0]), float(center[1])), self.cfg.window_m + 1.0,
+                          p.grid_resolution)
+        self.checker = Checker(index, grid)
+
+    # ------------------------------------------------------------------ planning
+    def _plan(self) -> None:
+        now = self.ctx.now()
+        self.last_plan_ns = now
+        g = self.goal
+        if self.robot is None or g is None or g.status == "none":
+            self._set(None, "idle", now)
+            return
+        if g.status == "reached":
+            self._set(None, "reached", now)
+            return
+        if self.checker is None:
+            self._set(None, "idle", now)              # no local map yet: nothing known to plan in
+            return
+        t0 = time.perf_counter()
+        res = self.core.plan(self.robot, np.array([g.x, g.y]), self.checker, self.costs)
+        self.plan_ms.append(1e3 * (time.perf_counter() - t0))
+        self._set(res, res.status, now)
+
+    def _set(self, res: PlanResult | None, status: str, now: int) -> None:
+        self.status = status
+        self.traj = res if status == "ok" else None
+        self.traj_t0 = now
+        if res is None:
+            st = (self.robot[None] if self.robot is not None else np.zeros((1, 3)))
+            res = PlanResult(status=status, states=st, times=np.zeros(1), controls=np.zeros((1, 2)))
+        self.send("trajectory", Trajectory(header=self.ctx.header("world", stamp=now),
+                                           states=NDArray.of(res.states.astype(np.float32)),
+                                           times=NDArray.of(res.times.astype(np.float32)),
+                                           controls=NDArray.of(res.controls.astype(np.float32)),
+                                           status=status))
+        self._send_cmd()
+
+    def _trajectory_still_safe(self) -> bool:
+        tr = self.traj
+        if tr is None or self.checker is None:
+            return True
+        t = (self.ctx.now() - self.traj_t0) / NS
+        rest = tr.states[tr.times >= t - 1e-9]
+        return bool(self.checker.index.safe(rest[:, :2]).all()) if len(rest) else True
+
+    def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        tr = self.traj
+        if tr is None or t > tr.times[-1]:
+            return None
+        i = int(np.clip(np.searchsorted(tr.times, t, side="right") - 1, 0, len(tr.times) - 2))
+        a, b = tr.states[i], tr.states[i + 1]
+        span = max(tr.times[i + 1] - tr.times[i], 1e-9)
+        f = float(np.clip((t - tr.times[i]) / span, 0.0, 1.0))
+        ref = a + f * np.array([b[0] - a[0], b[1] - a[1], float(wrap_angle(b[2] - a[2]))])
+        return ref, tr.controls[i]
+
+    def _needs_replan(self) -> bool:
+        t = (self.ctx.now() - self.traj_t0) / NS
+        r = self._reference(t)
+        if r is None:
+            return True                       # ran off the end of the trajectory
+        ref, _ = r
+        return math.hypot(ref[0] - self.robot[0], ref[1] - self.robot[1]) > self.params.max_tracking_error_m
+
+    def _send_cmd(self) -> None:
+        v = w = 0.0
+        if self.status == "ok" and self.robot is not None:
+            t = (self.ctx.now() - self.traj_t0) / NS
+            r = self._reference(t)
+            if r is not None:
+                v, w = self._track(r[0], r[1])
+        self.send("cmd_vel", Twist(header=self.ctx.header(), v=float(v), w=float(w)))
+
+    def _track(self, ref: np.ndarray, u: np.ndarray) -> tuple[float, float]:
+        """Kanayama-style tracking of the reference state with its feed-forward control."""
+        p = self.params
+        x, y, th = self.robot
+        dx, dy = ref[0] - x, ref[1] - y
+        ex = math.cos(th) * dx + math.sin(th) * dy
+        ey = -math.sin(th) * dx + math.cos(th) * dy
+        eth = float(wrap_angle(ref[2] - th))
+        vr, wr = float(u[0]), float(u[1])
+        v = vr * math.cos(eth) + p.k_x * ex
+        w = wr + vr * (p.k_y * ey + p.k_theta * math.sin(eth)) + (p.k_theta * math.sin(eth) if vr == 0 else 0.0)
+        return float(np.clip(v, p.v_min, p.v_max)), float(np.clip(w, -p.w_max, p.w_max))

@@ -1,0 +1,130 @@
+"""The sim operator: advances sim time on each tick of a wall timer and publishes the sensors.
+
+Each ``tick`` (from a graph timer, ``timer/hz/<tick_hz>``) advances sim time by
+``real_time_factor / tick_hz`` seconds in fixed physics steps. Sim time therefore only moves
+when the sim gets to run: if rendering or the rest of the graph is slow, ticks are dropped
+(give the tick input a ``latest`` queue) and sim time runs slower than wall time rather than
+skipping sensor frames. Everything the sim publishes is stamped with sim time, and ``clock``
+carries it for graphs run with ``clock: sim``.
+"""
+from __future__ import annotations
+
+import math
+
+import msgspec
+
+from atlas_flow.messages import Clock, NDArray, Tick
+from atlas_flow.operator import Operator
+from operators.msgs import (RGBD, Collisions, Intrinsics, Odometry, Pose, PoseCorrection, Twist)
+
+from .classes import CLASSES
+from .core import SimConfig, SimCore
+from .geometry import quat_from_matrix, yaw_quat
+from .odometry import DriftParams
+from .world import generate
+
+
+class Sim(Operator):
+    class Params(msgspec.Struct, forbid_unknown_fields=True):
+        world: str = "indoor"                 # indoor | outdoor
+        seed: int = 0
+        scale: float = 1.0                    # < 1: a smaller world from the same generator
+        width: int = 320
+        height: int = 240
+        fovy: float = 60.0                    # vertical field of view, degrees
+        max_depth: float = 5.0
+        depth_beyond_max: str = "zero"        # zero (no depth) | clip (= max_depth)
+        labels: bool = True                   # publish class/instance labels (privileged)
+        camera_hz: float = 10.0               # in sim time
+        physics_hz: float = 100.0
+        odom_hz: float = 50.0
+        tick_hz: float = 20.0                 # the rate of the timer wired to `tick`
+        real_time_factor: float = 1.0         # sim seconds per wall second, at full speed
+        robot_radius: float = 0.3
+        camera_height: float = 0.8
+        camera_pitch_deg: float = 10.0        # downward
+        camera_forward: float = 0.15
+        view_range: float = 0.0               # 0: the world's default culling range
+        start: str | list[float] = "auto"     # "auto" (the world's free start) or [x, y, theta]
+        drift: bool = False
+        drift_v_scale_std: float = 0.01
+        drift_w_bias_std: float = 0.0015
+        drift_v_noise: float = 0.01
+        drift_w_noise: float = 0.003
+        loop_closure_s: float = 30.0
+        loop_closure_prob: float = 0.7
+        max_sim_s: float = 0.0                # stop the graph after this much sim time (0: never)
+
+    inputs = {"cmd_vel": Twist, "tick": Tick}
+    outputs = {"rgbd": RGBD, "odom": Odometry, "clock": Clock, "collisions": Collisions,
+               "pose_correction": PoseCorrection}
+
+    def setup(self) -> None:
+        p = self.params
+        if p.tick_hz <= 0 or p.real_time_factor <= 0:
+            raise ValueError("tick_hz and real_time_factor must be > 0")
+        if isinstance(p.start, str):
+            if p.start != "auto":
+                raise ValueError(f"start must be 'auto' or [x, y, theta], got {p.start!r}")
+            start = None
+        else:
+            if len(p.start) != 3:
+                raise ValueError(f"start must be [x, y, theta], got {p.start!r}")
+            start = (float(p.start[0]), float(p.start[1]), float(p.start[2]))
+        self.world = generate(p.world, p.seed, p.scale)
+        cfg = SimConfig(width=p.width, height=p.height, fovy=p.fovy, max_depth=p.max_depth,
+                        depth_beyond_max=p.depth_beyond_max, camera_hz=p.camera_hz, physics_hz=p.physics_hz,
+                        odom_hz=p.odom_hz, robot_radius=p.robot_radius, camera_height=p.camera_height,
+                        camera_pitch_deg=p.camera_pitch_deg, camera_forward=p.camera_forward,
+                        view_range=p.view_range or None, drift=p.drift,
+                        drift_params=DriftParams(p.drift_v_scale_std, p.drift_w_bias_std, p.drift_v_noise,
+                                                 p.drift_w_noise, p.loop_closure_s, p.loop_closure_prob))
+        self.core = SimCore(self.world, cfg, start)
+        k = self.core.intrinsics
+        self._intr = Intrinsics(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height)
+        self._steps_per_tick = p.real_time_factor * p.physics_hz / p.tick_hz
+        self._acc = 0.0
+        self._classes = list(CLASSES)
+        self.log.info("sim world %s", self.world.summary())
+
+    def on_input(self, name: str, msg) -> None:
+        if name == "cmd_vel":
+            self.core.set_cmd(msg.v, msg.w)
+            return
+        if name != "tick":
+            return
+        self._acc += self._steps_per_tick
+        n = int(math.floor(self._acc + 1e-9))
+        self._acc -= n
+        out = self.core.advance(n)
+        for o in out.odom:
+            self.send("odom", Odometry(
+                header=self.ctx.header("world", o.stamp_ns),
+                pose=Pose(t=[o.x, o.y, 0.0], q=yaw_quat(o.theta)), x=o.x, y=o.y, theta=o.theta, v=o.v, w=o.w,
+                true_x=o.true_x, true_y=o.true_y, true_theta=o.true_theta))
+        for c in out.collisions:
+            self.send("collisions", Collisions(header=self.ctx.header("world", c.stamp_ns), count=c.count,
+                                               x=c.x, y=c.y, what=c.what))
+            self.log.warning("collision #%d with %s at (%.2f, %.2f)", c.count, c.what, c.x, c.y)
+        for c in out.corrections:
+            delta = Pose(t=[c.dx, c.dy, 0.0], q=yaw_quat(c.dtheta))
+            self.send("pose_correction", PoseCorrection(header=self.ctx.header("world", c.stamp_ns),
+                                                        since_stamp=c.since_ns, delta=delta))
+        for f in out.frames:
+            fr = f.frame
+            self.send("rgbd", RGBD(
+                header=self.ctx.header("camera", f.stamp_ns),
+                rgb=NDArray.of(fr.rgb), depth=NDArray.of(fr.depth), intrinsics=self._intr,
+                pose=Pose(t=[float(v) for v in f.t_wc], q=quat_from_matrix(f.R_wc)),
+                labels=NDArray.of(fr.labels) if self.params.labels else None,
+                instances=NDArray.of(fr.instances) if self.params.labels else None,
+                classes=self._classes if self.params.labels else []))
+        self.send("clock", Clock(header=self.ctx.header("sim", self.core.t_ns)))
+        if self.params.max_sim_s > 0 and self.core.t_ns >= self.params.max_sim_s * 1e9:
+            self.log.info("sim reached max_sim_s=%.1f s; stopping", self.params.max_sim_s)
+            self.ctx.request_stop(0)
+
+    def teardown(self) -> None:
+        core = getattr(self, "core", None)
+        if core is not None:
+            core.close()

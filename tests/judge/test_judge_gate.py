@@ -1,0 +1,85 @@
+"""The judge's gate and relevance backend on synthetic features with a known task space."""
+import numpy as np
+import pytest
+
+from atlas_flow.harness import Harness
+from atlas_flow.messages import NDArray
+from operators.common.relevance import TaskSpace
+from operators.judge.backends import RelevanceJudge, parse_yes
+from operators.judge.gate import gate
+from operators.judge.operator import Judge
+from operators.msgs import RGBD, FeatureMap, Intrinsics, Pose, TaskEmbedding
+
+
+def _space(rng, D=16, d=4):
+    comps = np.linalg.qr(rng.normal(size=(D, d)))[0].T.astype(np.float32)  # d×D orthonormal rows
+    target = comps[0] / np.linalg.norm(comps[0])
+    negs = np.stack([comps[1], comps[2]]).astype(np.float32)
+    return TaskSpace(embedding=target, negatives=negs / np.linalg.norm(negs, axis=1, keepdims=True),
+                     mean=np.zeros(D, np.float32), components=comps)
+
+
+def _features(h, w, d, hot_box):
+    f = np.zeros((h, w, d), np.float32)
+    f[..., 1] = 1.0                       # background looks like a negative
+    r0, r1, c0, c1 = hot_box
+    f[r0:r1, c0:c1] = 0
+    f[r0:r1, c0:c1, 0] = 1.0              # the target
+    return f
+
+
+def test_gate_masks_far_pixels_and_finds_the_target():
+    rng = np.random.default_rng(0)
+    ts = _space(rng)
+    feats = _features(12, 16, 4, (4, 8, 10, 14))
+    depth = np.full((48, 64), 2.0, np.float32)
+    g = gate(feats, depth, ts, threshold=0.6, max_depth=3.0)
+    assert g.hot_fraction == pytest.approx(16 / (12 * 16))
+    assert g.valid_fraction == 1.0
+    assert 40 <= g.peak_uv[0] < 56 and 16 <= g.peak_uv[1] < 32
+    far = depth.copy()
+    far[:, 32:] = 10.0                    # the target half is out of range
+    g2 = gate(feats, far, ts, threshold=0.6, max_depth=3.0)
+    assert g2.hot_fraction == 0.0 and g2.valid_fraction == pytest.approx(0.5)
+
+
+def test_relevance_backend_needs_consecutive_hot_frames():
+    rng = np.random.default_rng(1)
+    ts = _space(rng)
+    depth = np.full((48, 64), 2.0, np.float32)
+    hot = gate(_features(12, 16, 4, (4, 8, 10, 14)), depth, ts, threshold=0.6)
+    cold = gate(_features(12, 16, 4, (0, 0, 0, 0)), depth, ts, threshold=0.6)
+    j = RelevanceJudge(frames=3)
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    assert [j.judge("t", g, rgb, None).done for g in (hot, hot, cold, hot, hot)] == [False] * 5
+    assert j.judge("t", hot, rgb, "cushion").done
+    assert "cushion" in j.judge("t", hot, rgb, "cushion").description
+
+
+def test_parse_yes():
+    assert parse_yes("Yes, there are cushions on the couch.")
+    assert parse_yes("**yes** the lot")
+    assert not parse_yes("No. It is a corridor.")
+    assert not parse_yes("")
+
+
+def test_judge_operator_says_yes_once_with_evidence():
+    rng = np.random.default_rng(2)
+    ts = _space(rng)
+    h = Harness(Judge, {"frames": 2, "threshold": 0.6})
+    task = TaskEmbedding(text="find it", backend="test", embedding=NDArray.of(ts.embedding),
+                         negatives=NDArray.of(ts.negatives), pca_mean=NDArray.of(ts.mean),
+                         pca_components=NDArray.of(ts.components))
+    h.feed("task", task)
+    intr = Intrinsics(fx=50, fy=50, cx=32, cy=24, width=64, height=48)
+    for k in range(4):
+        frame = RGBD(rgb=NDArray.of(np.full((48, 64, 3), 100, np.uint8)),
+                     depth=NDArray.of(np.full((48, 64), 2.0, np.float32)), intrinsics=intr, pose=Pose())
+        frame.header.stamp = 1000 + k
+        fm = FeatureMap(features=NDArray.of(_features(12, 16, 4, (4, 8, 10, 14)).astype(np.float16)), dim=4, full_dim=16)
+        fm.header.stamp = 1000 + k
+        h.feed("rgbd", frame)
+        h.feed("features", fm)
+    verdicts = h.take("verdict")
+    assert [v.done for v in verdicts] == [False, True]   # then silent: the task is done
+    assert verdicts[1].evidence is not None and verdicts[1].task == "find it"
