@@ -50,7 +50,8 @@ def _session_and_prefix(args: argparse.Namespace) -> tuple[Any, str, Any]:
         prefix = args.prefix.rstrip("/")
     if not prefix.startswith("atlas/"):
         raise SystemExit(f"--prefix must look like atlas/<graph>, got {prefix!r}")
-    return open_session(ep), prefix, spec
+    from .record import eager
+    return open_session(eager(ep)), prefix, spec
 
 
 def _fmt_ns(ns: int) -> str:
@@ -213,8 +214,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         has_clock = any(c.type_name == CLOCK_TYPE and flt(c.topic) for c in channels)
         if not args.no_clock and not has_clock:
             opts.clock_key = f"atlas/{graph}/{REPLAY_CLOCK}"
-        session = open_session(Endpoints(mode="peer", connect=list(args.connect or []),
-                                         listen=list(args.listen or [])))
+        from .record import eager
+        session = open_session(eager(Endpoints(mode="peer", connect=list(args.connect or []),
+                                               listen=list(args.listen or []))))
         player = Player(session, args.file, opts)
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, lambda *_: player.stop())

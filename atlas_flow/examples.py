@@ -141,7 +141,10 @@ class Ping(Operator):
         self.plan = [(s, i) for s in self.params.sizes for i in range(self.params.warmup + self.params.rounds)]
         self.k = -1
         self.t0 = 0.0
+        self.token = 0
         self.started = False
+        self.heard = False
+        self._payloads: dict[int, NDArray] = {}
 
     def _next(self) -> None:
         self.k += 1
@@ -150,20 +153,30 @@ class Ping(Operator):
                 json.dump(self.results, f)
             self.ctx.request_stop(0)
             return
+        self._send()
+
+    def _send(self) -> None:
         size, _ = self.plan[self.k]
-        if not hasattr(self, "_payloads"):
-            self._payloads = {}
         data = self._payloads.setdefault(size, NDArray.of(np.zeros(size, np.uint8)))
         self.t0 = time.perf_counter()
-        self.send("ping", Blob(data=data))
+        self.token = time.perf_counter_ns()  # the echo must carry it: answers to a resent ping are told apart
+        self.send("ping", Blob(data=data, sent_ns=self.token))
 
     def on_input(self, name: str, msg) -> None:
         if name == "tick":
-            if not self.started:  # first tick: the pong side has had time to subscribe
+            if not self.started:  # first tick: start
                 self.started = True
                 self._next()
+            elif not self.heard and self.k < len(self.plan):
+                # nothing came back for a whole tick: the ping was lost (sent before the pong
+                # side had subscribed), so send it again
+                self._send()
+            self.heard = False
+            return
+        if msg.sent_ns != self.token:
             return
         dt = time.perf_counter() - self.t0
+        self.heard = True
         size, i = self.plan[self.k]
         if i >= self.params.warmup:
             self.results.setdefault(str(size), []).append(dt)

@@ -63,11 +63,15 @@ class NodeFile(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class TlsSpec(msgspec.Struct, forbid_unknown_fields=True):
-    root_ca_certificate: str
+    """TLS of the zenoh links (``tls/HOST:PORT`` endpoints). Under ``machines.NAME.tls`` only the
+    keys given override ``network.tls`` (typically: the CA in ``network``, each machine's own
+    certificate and key under its machine). Relative paths are relative to the graph file."""
+
+    root_ca_certificate: str | None = None
     certificate: str | None = None       # this machine's certificate (listen and connect)
     private_key: str | None = None
-    mutual: bool = True                  # require client certificates (mTLS)
-    verify_name_on_connect: bool = True
+    mutual: bool | None = None           # require client certificates (mTLS); default true
+    verify_name_on_connect: bool | None = None   # default true
 
 
 class NetworkFile(msgspec.Struct, forbid_unknown_fields=True):
@@ -660,14 +664,32 @@ def _ephemeral(ep: str) -> str:
     return f"{proto}/{host}:0"
 
 
-def _tls_config(tls: TlsSpec | None) -> dict | None:
-    if tls is None:
+def _tls_config(net: TlsSpec | None, machine: TlsSpec | None = None, base_dir: str = "") -> dict | None:
+    """zenoh's ``transport/link/tls`` keys from the network's TLS settings overridden by the
+    machine's. Raises ``ValueError`` when the merged settings cannot work."""
+    if net is None and machine is None:
         return None
-    out: dict[str, Any] = {"root_ca_certificate": tls.root_ca_certificate, "enable_mtls": tls.mutual,
-                           "verify_name_on_connect": tls.verify_name_on_connect}
-    if tls.certificate and tls.private_key:
-        out.update(listen_certificate=tls.certificate, listen_private_key=tls.private_key,
-                   connect_certificate=tls.certificate, connect_private_key=tls.private_key)
+
+    def pick(name: str) -> Any:
+        v = getattr(machine, name, None) if machine is not None else None
+        return v if v is not None else getattr(net, name, None)
+
+    def path(p: str | None) -> str | None:
+        return p if p is None or os.path.isabs(p) else os.path.normpath(os.path.join(base_dir, p))
+
+    ca, cert, key = path(pick("root_ca_certificate")), path(pick("certificate")), path(pick("private_key"))
+    mutual = pick("mutual") is not False
+    if ca is None:
+        raise ValueError("tls: root_ca_certificate is not set (network.tls or machines.NAME.tls)")
+    if (cert is None) != (key is None):
+        raise ValueError("tls: certificate and private_key go together")
+    if mutual and cert is None:
+        raise ValueError("tls: mutual TLS needs this machine's certificate and private_key")
+    out: dict[str, Any] = {"root_ca_certificate": ca, "enable_mtls": mutual,
+                           "verify_name_on_connect": pick("verify_name_on_connect") is not False}
+    if cert and key:
+        out.update(listen_certificate=cert, listen_private_key=key,
+                   connect_certificate=cert, connect_private_key=key)
     return out
 
 
@@ -687,7 +709,8 @@ def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool
     m = spec.file.machines.get(machine) if machine else None
     listen = list(m.listen) if m and m.listen is not None else list(net.listen)
     conn = list(m.connect) if m and m.connect is not None else list(net.connect)
-    tls = _tls_config(m.tls if m and m.tls else net.tls)
+    base = os.path.dirname(os.path.abspath(spec.path)) if os.path.isfile(spec.path) else ""
+    tls = _tls_config(net.tls, m.tls if m else None, base)
     acl = m.access_control if m and m.access_control else net.access_control
     extra = dict(net.zenoh)
     if role == "launcher":
@@ -696,5 +719,7 @@ def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool
     targets = connect if connect else [_local(e) for e in listen]
     own = [_ephemeral(e) for e in listen] if role == "node" else []
     mode = "peer" if net.mode != "client" else "client"
+    # nodes listen too (peers on other machines link to them directly), so they enforce the
+    # access control as their launcher does; tools only connect out
     return Endpoints(mode=mode, listen=own, connect=targets, multicast=net.multicast, tls=tls,
-                     access_control=None, extra=extra)
+                     access_control=acl if role == "node" else None, extra=extra)

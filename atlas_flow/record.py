@@ -25,6 +25,15 @@ from .messages import Diagnostics, decode
 log = logging.getLogger("atlas.record")
 
 
+def eager(ep: Any) -> Any:
+    """Endpoints of a tool that joins a graph which may not be up yet: retry the connection
+    every 0.1-0.5 s (zenoh's default backs off to 4 s, which would miss a graph's first
+    seconds). The graph file's own zenoh settings win."""
+    ep.extra.setdefault("connect/retry", {"period_init_ms": 100, "period_max_ms": 500,
+                                          "period_increase_factor": 1.5})
+    return ep
+
+
 class ByteQueue:
     """FIFO bounded by the total size of its items; ``put`` never blocks (returns False when
     full). One oversized item is still accepted into an empty queue."""
@@ -119,6 +128,8 @@ class RecordSummary:
     start_ns: int
     end_ns: int
     types: dict[str, str] = field(default_factory=dict)
+    first_rx_ns: int = 0          # first sample received
+    last_write_ns: int = 0        # last sample handed to the file (with first_rx: writer throughput)
 
     @property
     def lost(self) -> int:
@@ -149,6 +160,8 @@ class RecordSummary:
             "lost_queue_full": self.lost_queue,
             "lost_upstream": self.lost_upstream,
             "queue_peak_bytes": str(self.queue_peak_bytes),
+            "first_receive_ns": str(self.first_rx_ns),
+            "last_write_ns": str(self.last_write_ns),
         }
 
 
@@ -202,6 +215,9 @@ class Recorder:
         self._diag_first: dict[str, tuple[dict[str, int], dict[str, int]]] = {}
         self._diag_last: dict[str, dict[str, int]] = {}
         self._last_loss_log = 0.0
+        self.first_rx_ns = 0
+        self.last_write_ns = 0
+        self._token: Any = None
         self.summary: RecordSummary | None = None
         self.error: BaseException | None = None
 
@@ -214,6 +230,8 @@ class Recorder:
         payload = sample.payload.to_bytes()
         att = sample.attachment.to_bytes() if sample.attachment is not None else b""
         ok = self.queue.put((key, payload, att, t), len(payload) + 200)
+        if not self.first_rx_ns:
+            self.first_rx_ns = t
         with self._lock:
             self.received[key] = self.received.get(key, 0) + 1
             if not ok:
@@ -245,6 +263,8 @@ class Recorder:
                 batch = self.queue.get_batch(timeout=self.sink.flush_every_s / 2)
                 for key, payload, att, t in batch:
                     self.sink.write(key, payload, att, t)
+                if batch:
+                    self.last_write_ns = time.time_ns()
                 self.sink.maybe_flush()
                 if not batch and self._stop.is_set() and len(self.queue) == 0:
                     return
@@ -258,6 +278,12 @@ class Recorder:
         self._subs.append(self.session.declare_subscriber(f"{self.prefix}/**", self._on_sample))
         if self._check_upstream:
             self._subs.append(self.session.declare_subscriber(f"{self.prefix}/*/_diag", self._on_diag))
+        if "*" not in self.prefix:
+            # lets a launcher wait until the recorder listens before it starts the operators
+            try:
+                self._token = self.session.liveliness().declare_token(f"{self.prefix}/_recorder/ready")
+            except Exception as e:  # liveliness disabled in the zenoh config: not essential
+                log.debug("no liveliness token: %s", e)
         return self
 
     def counts(self) -> dict[str, int]:
@@ -287,6 +313,12 @@ class Recorder:
             except Exception:  # session already closed
                 pass
         self._subs.clear()
+        if self._token is not None:
+            try:
+                self._token.undeclare()
+            except Exception:
+                pass
+            self._token = None
         self._stop.set()
         self.queue.wake()
         self._writer.join()
@@ -297,7 +329,8 @@ class Recorder:
         summary = RecordSummary(path=self.path, received=received, written=dict(self.sink.counts),
                                 bytes=dict(self.sink.bytes), lost_queue=lost_q,
                                 lost_upstream=self._upstream_loss(), queue_peak_bytes=self.queue.peak_bytes,
-                                start_ns=self.start_ns, end_ns=end, types=dict(self.sink.types))
+                                start_ns=self.start_ns, end_ns=end, types=dict(self.sink.types),
+                                first_rx_ns=self.first_rx_ns, last_write_ns=self.last_write_ns)
         if self.error is None:
             self.sink.close(summary.to_metadata())
         self.summary = summary

@@ -612,7 +612,7 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
     Returns (replay stats, recorder summary or None)."""
     from .graph import endpoints_for
     from .launcher import Launcher
-    from .record import Recorder, run_metadata
+    from .record import Recorder, eager, run_metadata
     from .transport import open_session
 
     if plan.clock_override:
@@ -622,7 +622,7 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
     env = {"ATLAS_FLOW_LOCKSTEP": "1"} if deterministic else {}
     env["ATLAS_FLOW_REPLAY"] = path
     launcher = Launcher(spec, exclude=frozenset(plan.replaced), extra_env=env, run_dir=run_dir, console=console)
-    session = open_session(endpoints_for(spec, role="tool"))
+    session = open_session(eager(endpoints_for(spec, role="tool")))
     recorder = None
     lockstep = None
     supervisor = None

@@ -59,6 +59,13 @@ class Endpoints:
         return cls(**json.loads(text))
 
 
+def _insert(c: zenoh.Config, key: str, value: Any) -> None:
+    try:
+        c.insert_json5(key, json.dumps(value))
+    except Exception as e:  # zenoh says only "unknown key"; say which, and with what
+        raise ValueError(f"zenoh config {key!r} = {json.dumps(value)}: {e}") from None
+
+
 def zenoh_config(ep: Endpoints) -> zenoh.Config:
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(ep.mode))
@@ -74,11 +81,11 @@ def zenoh_config(ep: Endpoints) -> zenoh.Config:
     c.insert_json5("listen/exit_on_failure", "true")
     if ep.tls:
         for k, v in ep.tls.items():
-            c.insert_json5(f"transport/link/tls/{k}", json.dumps(v))
+            _insert(c, f"transport/link/tls/{k}", v)
     if ep.access_control:
-        c.insert_json5("access_control", json.dumps(ep.access_control))
+        _insert(c, "access_control", ep.access_control)
     for k, v in ep.extra.items():
-        c.insert_json5(k, json.dumps(v))
+        _insert(c, k, v)
     return c
 
 

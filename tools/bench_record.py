@@ -76,6 +76,7 @@ class BenchSensors(Operator):
     def setup(self) -> None:
         self.rgbd, self.feats = make_frames(fh=self.params.feature_h, fw=self.params.feature_w)
         self.n = {"rgbd": 0, "odom": 0, "features": 0}
+        self.seqs: dict[str, list[int]] = {k: [] for k in self.n}   # header.seq of each sample sent
 
     def on_input(self, name: str, msg: Tick) -> None:
         out = name[: -len("_tick")]
@@ -89,11 +90,12 @@ class BenchSensors(Operator):
         m.header = self.ctx.header("world")
         self.send(out, m)
         self.n[out] = i + 1
+        self.seqs[out].append(m.header.seq)
 
     def teardown(self) -> None:
         if self.params.counts_file:
             with open(self.params.counts_file, "w") as f:
-                json.dump(self.n, f)
+                json.dump(self.seqs, f)
 
 
 # ---------------------------------------------------------------- helpers
@@ -138,6 +140,25 @@ def recorded_counts(path: str) -> tuple[dict[str, int], int, float]:
 
     info = read_info(path)
     return {t.rsplit("/", 1)[-1]: s.count for t, s in info.topics.items()}, info.file_size, info.duration_s
+
+
+def recorded_seqs(path: str) -> dict[str, list[int]]:
+    from atlas_flow.mcapio import McapReader
+
+    out: dict[str, list[int]] = {}
+    for m in McapReader(path).records():
+        out.setdefault(m.topic.rsplit("/", 1)[-1], []).append(m.sequence)
+    return out
+
+
+def writer_throughput(path: str) -> float:
+    """Seconds the recorder's writer was busy: first sample received -> last sample written."""
+    from atlas_flow.mcapio import META_STATS, McapReader
+
+    r = McapReader(path)
+    r.time_range()
+    st = r.metadata(META_STATS) or {}
+    return (int(st.get("last_write_ns", 0)) - int(st.get("first_receive_ns", 0))) / 1e9
 
 
 # ---------------------------------------------------------------- phases
@@ -187,9 +208,17 @@ nodes:
     time.sleep(1.0)
     rss, line = stop_recorder(rec)
     with open(counts_file) as f:
-        published = json.load(f)
-    recorded, size, dur = recorded_counts(out)
-    return {"published": published, "recorded": {k: recorded.get(k, 0) for k in published},
+        sent = json.load(f)
+    got = recorded_seqs(out)
+    _, size, dur = recorded_counts(out)
+    # the recorder joins a running graph: compare over the span it was listening (header.seq
+    # numbers every sample of the node), so samples before it connected do not count as lost
+    lo = min((min(v) for v in got.values() if v), default=0)
+    hi = max((max(v) for v in got.values() if v), default=-1)
+    published = {k: sum(1 for q in v if lo <= q <= hi) for k, v in sent.items()}
+    recorded = {k: sum(1 for q in got.get(k, []) if lo <= q <= hi) for k in sent}
+    return {"published": published, "recorded": recorded,
+            "published_total": {k: len(v) for k, v in sent.items()},
             "file_mb": size / 1e6, "duration_s": dur, "write_mb_s": size / 1e6 / max(dur, 1e-9),
             "peak_rss_mb": rss, "recorder_line": line}
 
@@ -238,12 +267,12 @@ def phase_flood(seconds: float, tmp: str, fh: int, fw: int) -> dict:
     rss, line = stop_recorder(rec)
     with open(counts_file) as f:
         published = json.load(f)
-    recorded, size, dur = recorded_counts(out)
-    rate = recorded.get("rgbd", 0) / max(dur, 1e-9)
+    recorded, size, _ = recorded_counts(out)
+    busy = max(writer_throughput(out), 1e-9)
     lost = sum(published.values()) - sum(recorded.get(k, 0) for k in published)
     return {"published": published, "recorded": {k: recorded.get(k, 0) for k in published},
-            "rgbd_hz": rate, "write_mb_s": size / 1e6 / max(dur, 1e-9), "peak_rss_mb": rss,
-            "lost": lost, "recorder_limited": lost > 0, "recorder_line": line}
+            "rgbd_hz": recorded.get("rgbd", 0) / busy, "write_mb_s": size / 1e6 / busy, "writer_busy_s": busy,
+            "peak_rss_mb": rss, "lost": lost, "recorder_limited": lost > 0, "recorder_line": line}
 
 
 

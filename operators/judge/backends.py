@@ -2,11 +2,11 @@
 
 - ``relevance`` (offline default): yes when the gate stays hot over several consecutive frames.
 - ``sim-oracle`` (evaluation only): yes when enough pixels in range carry a target class label.
-- ``llava-onevision``: transformers' LLaVA-OneVision from local weights (``model_path``).
+- ``llava-onevision``: transformers' LLaVA-OneVision from a local directory (``model_path``); see
+  ``llava_inputs`` for how it runs without torchvision.
 """
 from __future__ import annotations
 
-import os
 from collections import deque
 from dataclasses import dataclass
 
@@ -78,14 +78,10 @@ class LlavaOneVisionJudge:
               "Then describe what you see in one sentence.")
 
     def __init__(self, model_path: str, device: str = "cpu", max_new_tokens: int = 40, model=None, processor=None) -> None:
-        if model is None:
-            if not model_path or not os.path.isdir(model_path):
-                raise FileNotFoundError(
-                    f"llava-onevision: model directory {model_path!r} not found; download the weights "
-                    "(e.g. llava-hf/llava-onevision-qwen2-0.5b-ov-hf) and pass judge params model_path: DIR")
-            from transformers import AutoProcessor, LlavaOnevisionForConditionalGeneration
-            processor = AutoProcessor.from_pretrained(model_path)
-            model = LlavaOnevisionForConditionalGeneration.from_pretrained(model_path).to(device).eval()
+        if model is None or processor is None:
+            from .llava_inputs import load_llava
+
+            model, processor = load_llava(model_path, device)
         self.model, self.processor = model, processor
         self.device = device
         self.max_new_tokens = max_new_tokens
@@ -93,10 +89,13 @@ class LlavaOneVisionJudge:
     def reset(self) -> None:
         pass
 
-    def build_inputs(self, task: str, rgb: np.ndarray):
+    def prompt(self, task: str) -> str:
+        """The chat text sent with the image (one image placeholder, expanded when encoding)."""
         conversation = [{"role": "user", "content": [{"type": "image"}, {"type": "text", "text": self.PROMPT.format(task=task)}]}]
-        text = self.processor.apply_chat_template(conversation, add_generation_prompt=True)
-        return self.processor(images=rgb, text=text, return_tensors="pt").to(self.device)
+        return self.processor.apply_chat_template(conversation, add_generation_prompt=True)
+
+    def build_inputs(self, task: str, rgb: np.ndarray):
+        return self.processor(images=rgb, text=self.prompt(task), return_tensors="pt").to(self.device)
 
     def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None) -> Answer:
         import torch

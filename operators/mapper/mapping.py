@@ -76,20 +76,26 @@ class UpdateResult:
 
 
 def render_gaussians(g: GaussianSet, T_cw: np.ndarray | Tensor, cam: Camera, *, features: bool = True,
-                     **raster_kwargs) -> dict[str, Tensor]:
-    """Render world-frame Gaussians: colour H×W×3, depth (composited, H×W), normalised depth,
-    features H×W×d (if asked) and silhouette H×W. Differentiable."""
+                     median: bool = False, **raster_kwargs) -> dict[str, Tensor]:
+    """Render world-frame Gaussians. Returns ``color`` H×W×3, ``depth`` (composited, H×W),
+    ``depth_norm`` (composited / silhouette), ``silhouette`` H×W, ``features`` H×W×d (if asked),
+    ``depth_median`` (if asked and the backend gives it: the depth where transmittance crosses
+    0.5, which does not blend foreground and background at edges). Differentiable."""
     T = torch.as_tensor(T_cw, dtype=g.means.dtype, device=g.means.device)
-    return _render_cam(g.means @ T[:3, :3].T + T[:3, 3], g, cam, features, raster_kwargs)
+    return _render_cam(g.means @ T[:3, :3].T + T[:3, 3], g, cam, features, raster_kwargs, median)
 
 
-def _render_cam(means_cam: Tensor, g: GaussianSet, cam: Camera, features: bool, raster_kwargs: dict) -> dict[str, Tensor]:
+def _render_cam(means_cam: Tensor, g: GaussianSet, cam: Camera, features: bool, raster_kwargs: dict,
+                median: bool = False) -> dict[str, Tensor]:
     parts = [g.colors, means_cam[:, 2:3]] + ([g.features] if features else [])
-    r = rasterize(means_cam, g.sigma(), g.opacity(), torch.cat(parts, 1), cam, **raster_kwargs)
+    extra = {"median_of": 3} if median and raster_kwargs.get("backend", "torch") == "torch" else {}
+    r = rasterize(means_cam, g.sigma(), g.opacity(), torch.cat(parts, 1), cam, **raster_kwargs, **extra)
     img, sil = r.image, r.alpha
     depth = img[..., 3]
     out = {"color": img[..., :3], "depth": depth, "silhouette": sil,
            "depth_norm": torch.where(sil > 1e-4, depth / sil.clamp(min=1e-4), torch.zeros_like(depth)), "stats": r.stats}
+    if r.median is not None:
+        out["depth_median"] = r.median
     if features:
         out["features"] = img[..., 4:]
     return out
@@ -124,9 +130,10 @@ class GaussianMapper:
                             time.perf_counter() - t0)
 
     @torch.no_grad()
-    def render(self, T_wc: np.ndarray, cam: Camera, sids: list[int] | None = None, features: bool = True) -> dict[str, Tensor]:
+    def render(self, T_wc: np.ndarray, cam: Camera, sids: list[int] | None = None, features: bool = True,
+               median: bool = True) -> dict[str, Tensor]:
         g, _ = self.store.world_gaussians(sids)
-        return render_gaussians(g, invert(T_wc), cam, features=features, **self.cfg.raster_kwargs())
+        return render_gaussians(g, invert(T_wc), cam, features=features, median=median, **self.cfg.raster_kwargs())
 
     def correct(self, since_stamp: int, delta: np.ndarray) -> list[int]:
         """Apply a loop-closure correction to anchors (and to the poses of window keyframes)."""

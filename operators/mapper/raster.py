@@ -81,6 +81,7 @@ class Raster:
     image: Tensor
     alpha: Tensor
     stats: dict
+    median: Tensor | None = None   # H×W channel ``median_of`` of the Gaussian where T falls below 0.5
 
 
 def project(means_cam: Tensor, sigma: Tensor, cam: Camera, near: float = 0.05) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -105,12 +106,18 @@ def _check(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor) 
 
 def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera, *,
               backend: str = "torch", tile: int = 8, k: int = 32, max_k: int = 256,
-              t_min: float = 1e-3, cutoff: float = 3.0, near: float = 0.05) -> Raster:
+              t_min: float = 1e-3, cutoff: float = 3.0, near: float = 0.05, median_of: int | None = None) -> Raster:
     """Render camera-frame Gaussians: ``means_cam`` N×3, ``sigma`` N (metres), ``opacity`` N in
-    (0, 1), ``channels`` N×C. Differentiable w.r.t. all four tensors (backend permitting)."""
+    (0, 1), ``channels`` N×C. Differentiable w.r.t. all four tensors (backend permitting).
+
+    ``tile``: tile size in pixels; ``k``: Gaussians composited per chunk; ``max_k``: the per-tile
+    bound (nearest first); ``t_min``: a tile stops once all its pixels' transmittance is below.
+    ``median_of`` (torch backend): also return, per pixel, that channel of the Gaussian at which
+    the transmittance crosses 0.5 (e.g. the "median depth", which does not blend across edges)."""
     _check(means_cam, sigma, opacity, channels)
     if backend == "torch":
-        return _rasterize_tiles(means_cam, sigma, opacity, channels, cam, tile, k, max_k, t_min, cutoff, near)
+        return _rasterize_tiles(means_cam, sigma, opacity, channels, cam, tile, k, max_k, t_min, cutoff, near,
+                                -1 if median_of is None else int(median_of))
     if backend == "dense":
         return _rasterize_dense(means_cam, sigma, opacity, channels, cam, cutoff, near)
     if backend == "gsplat":
@@ -228,11 +235,14 @@ class _TileRaster(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, u, v, inv, o, ch, table, counts, tile_x, tile_y, tile: int, k: int, t_min: float, lim: float):
+    def forward(ctx, u, v, inv, o, ch, table, counts, tile_x, tile_y, tile: int, k: int, t_min: float, lim: float,
+                median_ch: int = -1):
         nt, P, C = table.shape[0], tile * tile, ch.shape[1]
         offs = torch.arange(tile, device=u.device, dtype=u.dtype)
         out = torch.zeros(nt, P, C, device=u.device, dtype=u.dtype)
         t_run = torch.ones(nt, P, device=u.device, dtype=u.dtype)
+        med = torch.zeros(nt, P, device=u.device, dtype=u.dtype) if median_ch >= 0 else None
+        med_done = torch.zeros(nt, P, device=u.device, dtype=torch.bool) if median_ch >= 0 else None
         saved = []
         active = torch.nonzero(counts > 0).squeeze(1)
         for c0 in range(0, table.shape[1], k):
@@ -251,8 +261,15 @@ class _TileRaster(torch.autograd.Function):
             lt = torch.log1p(-a)
             cs = torch.cumsum(lt, dim=-1)
             t_end_loc = torch.exp(cs[..., -1])
-            t_excl = torch.exp(cs.sub_(lt))
             tc = t_run.index_select(0, active)
+            if med is not None:
+                cross = cs < torch.log(0.5 / tc.clamp(min=1e-30)).unsqueeze(-1)
+                first = cross.to(torch.uint8).argmax(-1)
+                hit = cross.any(-1) & ~med_done.index_select(0, active)
+                zc = ch.index_select(0, flat).view(A, kc, -1)[..., median_ch].gather(1, first)
+                med[active] = torch.where(hit, zc, med.index_select(0, active))
+                med_done[active] = med_done.index_select(0, active) | hit
+            t_excl = torch.exp(cs.sub_(lt))
             t_excl.mul_(tc.unsqueeze(-1))                    # global exclusive transmittance
             out.index_add_(0, active, torch.bmm(a.mul_(t_excl), ch.index_select(0, flat).view(A, kc, -1)))
             t_new = tc * t_end_loc
@@ -265,10 +282,13 @@ class _TileRaster(torch.autograd.Function):
         ctx.tile = tile
         ctx.save_for_backward(inv, o, ch, t_run)
         ctx.n_chunks = len(saved)
-        return out, 1.0 - t_run
+        if med is None:
+            med = torch.zeros(0, device=u.device, dtype=u.dtype)
+        ctx.mark_non_differentiable(med)
+        return out, 1.0 - t_run, med
 
     @staticmethod
-    def backward(ctx, g_out, g_acc):
+    def backward(ctx, g_out, g_acc, g_med=None):
         inv, o, ch, t_end = ctx.saved_tensors
         tile = ctx.tile
         P = tile * tile
@@ -313,11 +333,12 @@ class _TileRaster(torch.autograd.Function):
             gv.index_add_(0, flat, (-g_dy.sum(1) * inv_i).reshape(-1))
             ginv.index_add_(0, flat, (((g_dx * dx).sum(1) + (g_dy * dy).sum(1)) / inv_i).reshape(-1))
         ctx.chunks = None
-        return gu, gv, ginv, go, gch, None, None, None, None, None, None, None, None
+        return gu, gv, ginv, go, gch, None, None, None, None, None, None, None, None, None
 
 
 def _rasterize_tiles(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera,
-                     tile: int, k: int, max_k: int, t_min: float, cutoff: float, near: float) -> Raster:
+                     tile: int, k: int, max_k: int, t_min: float, cutoff: float, near: float,
+                     median_ch: int = -1) -> Raster:
     if tile < 1 or k < 1 or max_k < 1:
         raise ValueError(f"tile, k and max_k must be >= 1 (got {tile}, {k}, {max_k})")
     dev, dt = means_cam.device, means_cam.dtype
@@ -330,12 +351,15 @@ def _rasterize_tiles(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels
     pad = lambda t, val: torch.cat([t, t.new_full((1,) + t.shape[1:], val)])  # noqa: E731
     tile_x = (torch.arange(nt, device=dev) % ntx).to(dt) * tile
     tile_y = (torch.arange(nt, device=dev) // ntx).to(dt) * tile
-    out, acc = _TileRaster.apply(pad(u, -1e6), pad(v, -1e6), pad(1.0 / s, 1.0),
-                                 pad(opacity.clamp(max=MAX_ALPHA), 0.0), pad(channels, 0.0),
-                                 table, counts, tile_x, tile_y, tile, k, t_min, cutoff)
+    out, acc, med = _TileRaster.apply(pad(u, -1e6), pad(v, -1e6), pad(1.0 / s, 1.0),
+                                      pad(opacity.clamp(max=MAX_ALPHA), 0.0), pad(channels, 0.0),
+                                      table, counts, tile_x, tile_y, tile, k, t_min, cutoff, median_ch)
     img = out.reshape(nty, ntx, tile, tile, C).permute(0, 2, 1, 3, 4).reshape(nty * tile, ntx * tile, C)
     sil = acc.reshape(nty, ntx, tile, tile).permute(0, 2, 1, 3).reshape(nty * tile, ntx * tile)
-    return Raster(img[: cam.height, : cam.width], sil[: cam.height, : cam.width], stats)
+    median = None
+    if median_ch >= 0:
+        median = med.reshape(nty, ntx, tile, tile).permute(0, 2, 1, 3).reshape(nty * tile, ntx * tile)[: cam.height, : cam.width]
+    return Raster(img[: cam.height, : cam.width], sil[: cam.height, : cam.width], stats, median)
 
 
 def tile_stats(means_cam: Tensor, sigma: Tensor, cam: Camera, *, tile: int = 8, max_k: int = 256,

@@ -262,15 +262,17 @@ class GaussianIndex:
         return agg
 
 
-def brute_force_risk(points: np.ndarray, xy: np.ndarray, sigma: np.ndarray, model: CollisionModel,
-                     chunk: int = 1 << 22, device: str = "cpu") -> np.ndarray:
-    """Reference check with torch: every point against every obstacle Gaussian (float64)."""
+def brute_force_risk(points: np.ndarray, xy, sigma, model: CollisionModel,
+                     chunk: int = 1 << 22, device: str = "cpu", dtype=None) -> np.ndarray:
+    """Reference check with torch: every point against every obstacle Gaussian (default float64;
+    ``xy``/``sigma`` may already be torch tensors, so a benchmark can leave them on the device)."""
     import torch
 
-    pts = torch.as_tensor(np.asarray(points, np.float64).reshape(-1, np.shape(points)[-1])[:, :2], device=device)
-    g = torch.as_tensor(np.asarray(xy, np.float64).reshape(-1, 2), device=device)
-    sig = torch.as_tensor(np.asarray(sigma, np.float64).reshape(-1), device=device)
-    out = torch.zeros(pts.shape[0], dtype=torch.float64, device=device)
+    dt = dtype or torch.float64
+    pts = torch.as_tensor(np.asarray(points, np.float64).reshape(-1, np.shape(points)[-1])[:, :2], device=device).to(dt)
+    g = torch.as_tensor(xy, device=device).reshape(-1, 2).to(dt)
+    sig = torch.as_tensor(sigma, device=device).reshape(-1).to(dt)
+    out = torch.zeros(pts.shape[0], dtype=dt, device=device)
     if g.shape[0] == 0:
         return out.cpu().numpy()
     step = max(1, chunk // max(1, pts.shape[0]))
@@ -281,12 +283,20 @@ def brute_force_risk(points: np.ndarray, xy: np.ndarray, sigma: np.ndarray, mode
         s = torch.sqrt(ss * ss + r0 * r0)
         lam = torch.clamp(d / s, min=_LAM_EPS)
         a = c * r0 / s
-        ndtr_t = lambda x: 0.5 * torch.erfc(-x / math.sqrt(2.0))   # noqa: E731
-        phi_t = lambda x: _INV_SQRT_2PI * torch.exp(-0.5 * x * x)   # noqa: E731
-        p = ndtr_t(a - lam) - ndtr_t(-a - lam) - (phi_t(a - lam) - phi_t(a + lam)) / lam
+        p = _ndtr_t(a - lam) - _ndtr_t(-a - lam) - (_phi_t(a - lam) - _phi_t(a + lam)) / lam
         p = torch.clamp(p, 0.0, 1.0) * (d <= model.r_star)
         if model.mode == "max":
             out = torch.maximum(out, p.max(dim=1).values)
         else:
             out = out + p.sum(dim=1)
-    return out.cpu().numpy()
+    return out.cpu().numpy().astype(np.float64)
+
+
+def _ndtr_t(x):
+    import torch
+    return 0.5 * torch.erfc(-x / math.sqrt(2.0))
+
+
+def _phi_t(x):
+    import torch
+    return _INV_SQRT_2PI * torch.exp(-0.5 * x * x)

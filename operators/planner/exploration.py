@@ -73,13 +73,16 @@ def _disk(radius_cells: int) -> np.ndarray:
     return (k[:, None] ** 2 + k[None, :] ** 2) <= radius_cells ** 2 + 1e-9
 
 
-def traversable(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig) -> np.ndarray:
+def traversable(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig,
+                clear_start: bool = True) -> np.ndarray:
     g = info.grid
     occ = g == OCCUPIED
     k = int(math.ceil(cfg.inflate_m / info.res))
     if k > 0 and occ.any():
         occ = binary_dilation(occ, structure=_disk(k))
     trav = (g == FREE) & ~occ
+    if not clear_start:
+        return trav
     r, c = info.cell(robot_xy)
     kk = int(math.ceil(cfg.start_clear_m / info.res))
     r0, r1 = max(0, r - kk), min(g.shape[0], r + kk + 1)

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter
 from scipy.sparse.csgraph import dijkstra
 
-from .exploration import ExplorationConfig, GridInfo, OCCUPIED, choose_frontier, path_on_grid
+from .exploration import ExplorationConfig, GridInfo, OCCUPIED, choose_frontier, path_on_grid, traversable
 from .global_planner import (Layer, build_submap_graph, budgeted_search, local_goal_on_path,
                              refine_over_regions)
 from .scores import submap_scores
@@ -35,7 +35,8 @@ class GlobalConfig:
     max_targets: int = 32
     local_goal_distance: float = 5.0
     line_of_sight: bool = True
-    reach_radius_m: float = 1.0
+    reach_radius_m: float = 1.5
+    approach_margin_m: float = 0.6
     visited_radius_m: float = 1.5
     dwell_s: float = 3.0
     stuck_timeout_s: float = 30.0
@@ -53,6 +54,7 @@ class Plan:
     utility: float = 0.0
     vantage: list[tuple[int, int, np.ndarray]] = field(default_factory=list)  # (region id, submap id, xy)
     note: str = ""
+    approach: float = 0.0               # distance from the target to where the robot can stand
 
 
 def _none_plan(robot: np.ndarray, note: str = "") -> Plan:
@@ -95,7 +97,8 @@ class GlobalPlannerCore:
             return None
         valid = not (graph.task and task and graph.task != task)
         sc = submap_scores(graph, cfg.relevance_threshold, cfg.score_normalisation,
-                           self.visited_regions, valid, self.visited_submaps)
+                           self.visited_regions, valid, self.visited_submaps,
+                           self.visited_points + self.blacklist)
         if not np.any(sc.utility > 0):
             return None
         edge_ok = self._edge_ok(info)
@@ -176,7 +179,8 @@ class GlobalPlannerCore:
         if graph is not None and graph.submaps:
             valid = not (graph.task and task and graph.task != task)
             sc = submap_scores(graph, self.cfg.relevance_threshold, self.cfg.score_normalisation,
-                               self.visited_regions, valid, self.visited_submaps)
+                               self.visited_regions, valid, self.visited_submaps,
+                               self.visited_points + self.blacklist)
             sxy = sc.anchors[:, :2]
             srel = sc.relevance if valid else np.zeros(len(sc.ids))
         cur = self.plan.target if self.plan is not None and self.plan.kind == "explore" else None
@@ -222,8 +226,22 @@ class GlobalPlannerCore:
         if self.plan is None or self.plan.kind != best.kind or \
                 np.linalg.norm(self.plan.target - best.target) > self.cfg.reach_radius_m:
             self._progress = (float(np.linalg.norm(best.target - robot[:2])), now)
+        best.approach = self._approach(best.target, info) if best.kind in ("relevance", "local") else 0.0
         self.plan = best
         return best
+
+    def _approach(self, target: np.ndarray, info: GridInfo | None) -> float:
+        """How close the robot can get to a target: distance to the nearest traversable coverage
+        cell (a relevant object's centre is inside the object; the robot stops at its edge)."""
+        if info is None:
+            return 0.0
+        trav = traversable(info, target, self.cfg.explore, clear_start=False)
+        if not trav.any():
+            return 0.0
+        r, c = info.cell(target)
+        rc = np.argwhere(trav)
+        xy = info.center(rc)
+        return float(np.min(np.hypot(xy[:, 0] - target[0], xy[:, 1] - target[1])))
 
     def _bias(self, p: Plan) -> float:
         """Hysteresis: the current target keeps its place unless beaten by a margin."""
@@ -250,7 +268,7 @@ class GlobalPlannerCore:
                 else:
                     self.visited_submaps.add(sid)
         d = float(np.linalg.norm(p.target - robot[:2]))
-        if d <= cfg.reach_radius_m:
+        if d <= max(cfg.reach_radius_m, p.approach + cfg.approach_margin_m):
             return self._reached(now, robot)
         best, t0 = self._progress
         if d < best - cfg.stuck_progress_m:
@@ -271,17 +289,17 @@ class GlobalPlannerCore:
             self.blacklist.append((float(p.target[0]), float(p.target[1]), self.cfg.reach_radius_m))
             self.plan = None
             return True
-        if p.kind == "local":
-            self.visited_points.append((float(p.target[0]), float(p.target[1]), self.cfg.visited_radius_m))
+        # the same thing may appear in several submaps and in the local map: remember the place
+        self.visited_points.append((float(p.target[0]), float(p.target[1]), self.cfg.visited_radius_m))
         # relevance targets: stay a moment so the judge can look, then go on
         self.dwell_until = now + self.cfg.dwell_s
         self.plan = Plan(p.kind, "reached", robot[None, :2].copy(), robot[:2].copy(), p.utility, [], "reached")
-        return False
+        return True                      # publish the 'reached' path now
 
-    def local_goal(self, robot: np.ndarray) -> tuple[np.ndarray, str]:
+    def local_goal(self, robot: np.ndarray, info: GridInfo | None = None) -> tuple[np.ndarray, str]:
         p = self.plan
         if p is None:
             return robot[:2].copy(), "none"
         if p.status in ("reached", "none"):
             return robot[:2].copy(), p.status
-        return local_goal_on_path(p.path, robot[:2], self.cfg.local_goal_distance), p.status
+        return local_goal_on_path(p.path, robot[:2], self.cfg.local_goal_distance, self._edge_ok(info)), p.status

@@ -419,38 +419,44 @@ def refine_over_regions(robot_xy: np.ndarray, layers: Sequence[Layer]) -> Refine
 
 # ---------------------------------------------------------------- local goal
 
-def local_goal_on_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: float) -> np.ndarray:
-    """The point of the polyline ``distance`` ahead of the robot: project the robot on the path,
-    then walk forward to the first point that is ``distance`` away from the robot (Euclidean, so
-    the goal is never farther than ``distance``); the path's end when it is nearer."""
+def local_goal_on_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: float,
+                       visible: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+                       step: float = 0.25) -> np.ndarray:
+    """The local goal: project the robot on the polyline, walk ``distance`` along it (arc length,
+    so the goal is never farther than ``distance`` in a straight line either), or to its end.
+    With ``visible(a, b)`` the goal backs off along the path until the robot can see it, so a path
+    that bends round a wall never puts the goal behind the wall."""
     p = np.asarray(path_xy, np.float64)[:, :2]
     r = np.asarray(robot_xy, np.float64)[:2]
     if p.shape[0] == 0:
         return r.copy()
     if p.shape[0] == 1:
-        v = p[0] - r
-        n = np.linalg.norm(v)
-        return p[0].copy() if n <= distance else r + v * (distance / n)
+        p = np.concatenate([r[None], p])
     a, b = p[:-1], p[1:]
     ab = b - a
     L2 = np.maximum((ab ** 2).sum(1), 1e-18)
     t = np.clip(((r - a) * ab).sum(1) / L2, 0.0, 1.0)
     proj = a + t[:, None] * ab
     seg = int(np.argmin(np.linalg.norm(proj - r, axis=1)))
-    start = proj[seg]
-    if np.linalg.norm(start - r) >= distance:
-        v = start - r
-        return r + v * (distance / np.linalg.norm(v))
-    pts = [start] + list(p[seg + 1:])
-    for q0, q1 in zip(pts[:-1], pts[1:]):
-        if np.linalg.norm(q1 - r) >= distance:
-            # first crossing of the circle |x - r| = distance on segment q0 -> q1
-            d = q1 - q0
-            f = q0 - r
-            A = float(d @ d)
-            B = 2 * float(f @ d)
-            C = float(f @ f) - distance ** 2
-            disc = max(0.0, B * B - 4 * A * C)
-            s = (-B + math.sqrt(disc)) / (2 * A) if A > 0 else 1.0
-            return q0 + min(max(s, 0.0), 1.0) * d
-    return np.asarray(pts[-1]).copy()
+    pts = np.concatenate([proj[seg][None], p[seg + 1:]])
+    # the robot may be off the path: the part from the robot to its projection counts too
+    lead = float(np.linalg.norm(pts[0] - r))
+    pts = np.concatenate([r[None], pts])
+    seglen = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seglen)])
+    total = float(cum[-1])
+
+    def at(s_: float) -> np.ndarray:
+        k = int(np.clip(np.searchsorted(cum, s_, side="right") - 1, 0, len(seglen) - 1))
+        f = 0.0 if seglen[k] <= 0 else (s_ - cum[k]) / seglen[k]
+        return pts[k] + min(max(f, 0.0), 1.0) * (pts[k + 1] - pts[k])
+
+    s_goal = min(distance, total)
+    g = at(s_goal)
+    if visible is None:
+        return g
+    s_ = s_goal
+    while s_ > min(lead, s_goal) + 1e-9 and not visible(r, g):
+        s_ = max(min(lead, s_goal), s_ - step)
+        g = at(s_)
+    return g

@@ -53,7 +53,8 @@ class GlobalPlanner(Operator):
         max_targets: int = 32                 # submaps with utility the search orders at most
         local_goal_distance: float = 5.0
         line_of_sight: bool = True            # veto submap edges through occupied coverage cells
-        reach_radius_m: float = 1.0
+        reach_radius_m: float = 1.5           # a target is reached this close (its vantage)
+        approach_margin_m: float = 0.6        # ... or this close to where the robot can get nearest
         visited_radius_m: float = 1.5
         dwell_s: float = 3.0                  # pause at a reached relevant target (for the judge)
         stuck_timeout_s: float = 30.0
@@ -88,7 +89,7 @@ class GlobalPlanner(Operator):
             relevance_threshold=p.relevance_threshold, local_relevance_threshold=p.local_relevance_threshold,
             local_relevance_min_cells=p.local_relevance_min_cells, score_normalisation=p.score_normalisation,
             max_expansions=p.max_expansions, max_targets=p.max_targets, local_goal_distance=p.local_goal_distance,
-            line_of_sight=p.line_of_sight, reach_radius_m=p.reach_radius_m, visited_radius_m=p.visited_radius_m,
+            line_of_sight=p.line_of_sight, reach_radius_m=p.reach_radius_m, approach_margin_m=p.approach_margin_m, visited_radius_m=p.visited_radius_m,
             dwell_s=p.dwell_s, stuck_timeout_s=p.stuck_timeout_s, stuck_progress_m=p.stuck_progress_m,
             target_hysteresis=p.target_hysteresis, explore=ex))
         self.graph: RegionGraph | None = None
@@ -140,7 +141,7 @@ class GlobalPlanner(Operator):
     def _send_goal(self, force: bool) -> None:
         if self.robot is None:
             return
-        xy, status = self.core.local_goal(self.robot)
+        xy, status = self.core.local_goal(self.robot, self.info)
         last = self._sent_goal
         if not force and last is not None and last[2] == status and \
                 math.hypot(xy[0] - last[0], xy[1] - last[1]) < self.params.goal_update_m:

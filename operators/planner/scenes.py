@@ -90,10 +90,12 @@ def two_rooms(door_width: float = 1.2) -> World:
 
 
 def three_rooms(door_width: float = 1.2) -> World:
-    """Three rooms in a row, [0,5], [5,10], [10,15] × [0,5], doors at y = 1.0 and y = 4.0."""
+    """Three rooms in a row, [0,5], [5,10], [10,15] × [0,5], doors at y = 1.0 and y = 4.0; a box
+    in the first room and a table in the last."""
     segs = _rect(0, 0, 15, 5) + wall_with_door(5.0, 0.0, 5.0, 1.0, door_width) + \
         wall_with_door(10.0, 0.0, 5.0, 4.0, door_width)
-    return World(np.asarray(segs, np.float64), np.array([[2.0, 3.2, 3.0, 4.0]]), (-0.5, -0.5, 15.5, 5.5))
+    return World(np.asarray(segs, np.float64), np.array([[2.0, 3.2, 3.0, 4.0], [12.5, 1.0, 13.5, 1.8]]),
+                 (-0.5, -0.5, 15.5, 5.5))
 
 
 def scatter_gaussians(n: int, rng: np.random.Generator, density_xy: float = 2500.0,

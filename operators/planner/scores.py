@@ -35,6 +35,10 @@ class SubmapScores:
     regions: dict[int, list[tuple[int, np.ndarray, float]]]   # submap id -> (region id, xyz, relevance)
 
 
+def _excluded(p: np.ndarray, excl: list[tuple[float, float, float]] | None) -> bool:
+    return bool(excl) and any(np.hypot(p[0] - x, p[1] - y) <= r for x, y, r in excl)
+
+
 def leaf_counts(regions: list) -> dict[int, int]:
     by_id = {r.id: r for r in regions}
     memo: dict[int, int] = {}
@@ -55,9 +59,11 @@ def leaf_counts(regions: list) -> dict[int, int]:
 
 def submap_scores(graph, threshold: float, normalisation: str = "mean",
                   visited_regions: set[int] | None = None, scores_valid: bool = True,
-                  visited_submaps: set[int] | None = None) -> SubmapScores:
+                  visited_submaps: set[int] | None = None,
+                  excluded_xy: list[tuple[float, float, float]] | None = None) -> SubmapScores:
     """Per-submap relevance/utility of a ``RegionGraph`` message. ``scores_valid=False`` (the graph
-    was scored for another task) zeroes every utility."""
+    was scored for another task) zeroes every utility.  Nodes within ``(x, y, radius)`` of
+    ``excluded_xy`` (places already looked at, or given up) count as visited."""
     if normalisation not in NORMALISATIONS:
         raise ValueError(f"unknown score normalisation {normalisation!r} (one of {', '.join(NORMALISATIONS)})")
     visited = visited_regions or set()
@@ -74,7 +80,7 @@ def submap_scores(graph, threshold: float, normalisation: str = "mean",
         a = np.asarray((list(s.anchor) + [0.0, 0.0, 0.0])[:3], np.float64)
         nodes = per_submap.get(s.id, [])
         below = [n for n in nodes if n[3] > 0]
-        cand = [n for n in (below or nodes) if n[0] not in visited]
+        cand = [n for n in (below or nodes) if n[0] not in visited and not _excluded(n[1], excluded_xy)]
         regions_out[s.id] = [(n[0], n[1], n[2]) for n in (below or nodes)]
         if cand:
             best = max(cand, key=lambda n: n[2])

@@ -49,7 +49,7 @@ def plaster(rng, s=SIZE):
     n = _fbm(rng, s, (4, 8, 16, 32))
     streak = cv2.resize(rng.random((s // 4, 3)).astype(np.float32), (s, s), interpolation=cv2.INTER_CUBIC)
     grit = rng.random((s, s)).astype(np.float32)
-    g = 0.72 + 0.2 * n + 0.06 * streak + 0.05 * (grit > 0.9) - 0.05 * (grit < 0.08)
+    g = 0.74 + 0.2 * n + 0.03 * streak + 0.05 * (grit > 0.9) - 0.05 * (grit < 0.08)
     return _u8(_rgb(np.clip(g, 0, 1), (0.0, 0.0, 0.0), (1.0, 0.99, 0.96)))
 
 

@@ -13,14 +13,20 @@ class Source(Operator):
 
     class Params(msgspec.Struct, forbid_unknown_fields=True):
         limit: int = 0           # stop the node after this many samples (0: never)
+        delay_s: float = 0.0     # publish nothing during the first seconds (a recorder connects)
 
     inputs = {"tick": Tick}
     outputs = {"odom": Odometry}
 
     def setup(self) -> None:
         self.n = 0
+        self.t0: int | None = None
 
     def on_input(self, name, msg) -> None:
+        if self.t0 is None:
+            self.t0 = self.ctx.now()
+        if self.ctx.now() - self.t0 < self.params.delay_s * 1e9:
+            return
         self.n += 1
         now = self.ctx.now()
         self.send("odom", Odometry(header=self.ctx.header("world"), pose=Pose(t=[float(self.n), 0.0, 0.0]),

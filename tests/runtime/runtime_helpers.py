@@ -35,12 +35,13 @@ def graph_env(**extra: str) -> dict[str, str]:
     return env
 
 
-def write_graph(tmp_path: Path, body: str, name: str = "g", port: int | None = None) -> tuple[Path, int]:
+def write_graph(tmp_path: Path, body: str, name: str = "g", port: int | None = None,
+                grace: float = 2.0) -> tuple[Path, int]:
     """Write a graph named ``name`` listening on a free port; ``body`` is the ``nodes:`` list
     and any other top-level keys. Returns (path, port)."""
     port = port or free_port()
     path = tmp_path / f"{name}.yaml"
-    path.write_text(f"name: {name}\nnetwork: {{mode: peer, listen: [tcp/127.0.0.1:{port}]}}\nstop_grace_s: 2.0\n{body}")
+    path.write_text(f"name: {name}\nnetwork: {{mode: peer, listen: [tcp/127.0.0.1:{port}]}}\nstop_grace_s: {grace}\n{body}")
     return path, port
 
 

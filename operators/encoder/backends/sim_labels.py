@@ -1,10 +1,12 @@
 """``sim-labels``: the simulator's per-pixel class label turned into the text embedding of that
 class's description (MiniLM, 384-d). A privileged sensor: it reads ground-truth labels.
 
-A cell of the output grid covers ``stride``×``stride`` pixels; its feature is the normalised
-area-weighted mean of the class embeddings under it, so object boundaries blend as a coarse
-dense feature extractor's would. Optional imperfections (all seeded per frame from ``seed`` and
-the frame stamp, so replay is deterministic):
+A cell of the output grid covers ``stride``×``stride`` pixels; its feature is the embedding of
+the class covering most of it (ties: the lower class id), or with ``mix_cells`` the normalised
+area-weighted mean of the embeddings under it. Mixing is off by default because the mean of two
+related classes can score higher for a task than either class alone (cushion + couch beats
+cushion for "find cushions"), which would move relevance peaks onto boundaries. Optional
+imperfections (all seeded per frame from ``seed`` and the frame stamp, so replay is deterministic):
 
 - ``blur_sigma``: Gaussian blur of the class weights, in output cells (spatial bleeding);
 - ``noise_std``: additive Gaussian noise of expected norm ``noise_std`` per feature, then
@@ -32,7 +34,7 @@ class SimLabelsBackend(Backend):
     privileged = True
 
     def __init__(self, output_stride: int = 4, blur_sigma: float = 0.0, noise_std: float = 0.0,
-                 label_dropout: float = 0.0, seed: int = 0,
+                 label_dropout: float = 0.0, seed: int = 0, mix_cells: bool = False,
                  descriptions: Mapping[str, Sequence[str] | str] | None = None,
                  model_path: str = "", device: str = "cpu") -> None:
         if output_stride < 1:
@@ -46,6 +48,7 @@ class SimLabelsBackend(Backend):
         self.noise_std = float(noise_std)
         self.label_dropout = float(label_dropout)
         self.seed = int(seed)
+        self.mix_cells = bool(mix_cells)
         self.descriptions = {k: (v,) if isinstance(v, str) else tuple(v)
                              for k, v in (descriptions or {}).items()}
         self._model = minilm.load(model_path, device)
@@ -111,7 +114,11 @@ class SimLabelsBackend(Backend):
         k = present.size
         counts = np.bincount(cell * k + compact.reshape(gh, s, gw, s).reshape(-1),
                              minlength=gh * gw * k).reshape(gh * gw, k).astype(np.float32)
-        weights = counts / float(s * s)
+        if self.mix_cells:
+            weights = counts / float(s * s)
+        else:
+            weights = np.zeros_like(counts)
+            weights[np.arange(len(counts)), counts.argmax(1)] = 1.0
         if self.blur_sigma > 0:
             weights = gaussian_filter(weights.reshape(gh, gw, k), sigma=(self.blur_sigma, self.blur_sigma, 0),
                                       mode="nearest").reshape(gh * gw, k)

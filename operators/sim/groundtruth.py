@@ -1,0 +1,403 @@
+"""Ground truth for evaluation: targets, distances, shortest paths, and the task catalogue.
+
+For tools and tests only — never for the robot. A *target* is a class name (every instance of
+it counts) or a region name of the world ("outside", "parking lot", a room kind, ...). A
+target is reached from any cell within ``reach`` of its footprint (inside counts as 0).
+
+Shortest paths are computed on the world's occupancy grid inflated by the robot radius:
+Dijkstra over the 8-connected free cells, then the grid path is pulled taut by line-of-sight
+shortcuts, which brings the length within about a percent of the Euclidean shortest path
+(plain 8-connected lengths overestimate by up to 8 %).
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .classes import CLASS_ID
+from .footprint import Shapes
+from .world import World
+
+DEFAULT_REACH = 1.0
+
+
+# ---------------------------------------------------------------- task catalogue
+
+@dataclass(frozen=True)
+class Task:
+    prompt: str
+    targets: tuple[str, ...]
+    worlds: tuple[str, ...]
+    success_radius: float = 1.5      # metres from the target's footprint
+
+
+TASKS: tuple[Task, ...] = (
+    Task("find cushions", ("cushion",), ("indoor",)),
+    Task("find plants", ("plant",), ("indoor",)),
+    Task("exit the building", ("outside",), ("indoor",), 0.0),
+    Task("find the tv", ("tv",), ("indoor",)),
+    Task("find the refrigerator", ("refrigerator",), ("indoor",)),
+    Task("find a bed", ("bed",), ("indoor",)),
+    Task("find a couch", ("couch",), ("indoor",)),
+    Task("find a chair", ("chair",), ("indoor",)),
+    Task("find a table", ("table",), ("indoor",)),
+    Task("find a shelf", ("shelf",), ("indoor",)),
+    Task("find the kitchen", ("kitchen",), ("indoor",), 0.0),
+    Task("find the parking lot", ("parking lot",), ("outdoor",), 0.0),
+    Task("navigate to the entrance of the pier", ("pier entrance",), ("outdoor",)),
+    Task("inspect road blockage", ("traffic cone", "barrier"), ("outdoor",), 2.0),
+    Task("find white minivan", ("minivan",), ("outdoor",), 2.0),
+    Task("find river near road", ("river",), ("outdoor",), 2.0),
+    Task("find boardwalk near road", ("boardwalk",), ("outdoor",), 0.0),
+    Task("find a bench", ("bench",), ("outdoor",)),
+    Task("find the entrance of a building", ("entrance",), ("outdoor",), 2.0),
+    Task("find a tree", ("tree",), ("outdoor",)),
+)
+
+SYNONYMS: dict[str, str] = {
+    "cushion": "cushion", "cushions": "cushion", "pillow": "cushion", "pillows": "cushion",
+    "plant": "plant", "plants": "plant", "couch": "couch", "couches": "couch", "sofa": "couch",
+    "chair": "chair", "chairs": "chair", "table": "table", "tables": "table", "tv": "tv",
+    "television": "tv", "refrigerator": "refrigerator", "fridge": "refrigerator", "bed": "bed",
+    "beds": "bed", "shelf": "shelf", "shelves": "shelf", "bookshelf": "shelf", "door": "door",
+    "kitchen": "kitchen", "bedroom": "bedroom", "office": "office", "corridor": "corridor",
+    "outside": "outside", "exit": "outside", "parking lot": "parking lot", "parking": "parking lot",
+    "pier entrance": "pier entrance", "entrance of the pier": "pier entrance", "pier": "pier",
+    "minivan": "minivan", "van": "minivan", "car": "car", "cars": "car", "river": "river",
+    "boardwalk": "boardwalk", "bench": "bench", "benches": "bench", "tree": "tree", "trees": "tree",
+    "traffic cone": "traffic cone", "cones": "traffic cone", "barrier": "barrier", "barriers": "barrier",
+    "road blockage": "road blockage", "bush": "bush", "bushes": "bush", "road": "road",
+    "pavement": "pavement", "sidewalk": "pavement", "grass": "grass", "building": "building",
+    "entrance": "entrance", "lamp post": "lamp post", "fence": "fence",
+}
+
+
+def normalize_prompt(text: str) -> str:
+    words = re.sub(r"[^a-z0-9 ]+", " ", text.lower()).split()
+    return " ".join(w for w in words if w not in ("the", "a", "an", "please"))
+
+
+_BY_PROMPT = {normalize_prompt(t.prompt): t for t in TASKS}
+
+
+def task_for(prompt: str) -> Task | None:
+    return _BY_PROMPT.get(normalize_prompt(prompt))
+
+
+def targets_for(prompt: str) -> tuple[str, ...]:
+    """Target names of a task prompt: the catalogue entry, else the object words in it.
+
+    Raises ``KeyError`` when the prompt names nothing the worlds contain.
+    """
+    task = task_for(prompt)
+    if task is not None:
+        return task.targets
+    text = " " + normalize_prompt(prompt) + " "
+    found: list[str] = []
+    # longest phrases first, so "pier entrance" wins over "pier" and "entrance"
+    for phrase in sorted(SYNONYMS, key=len, reverse=True):
+        if f" {phrase} " in text:
+            name = SYNONYMS[phrase]
+            if name not in found:
+                found.append(name)
+            text = text.replace(f" {phrase} ", " | ")
+    if not found:
+        raise KeyError(f"no known target in task prompt {prompt!r}")
+    if found == ["road blockage"]:
+        return ("traffic cone", "barrier")
+    return tuple(found)
+
+
+# ---------------------------------------------------------------- targets in a world
+
+def _target_parts(world: World, targets) -> tuple[Shapes, Shapes]:
+    """(object footprints of the target classes, rects of the target regions)."""
+    targets = (targets,) if isinstance(targets, str) else tuple(targets)
+    geom_ids: list[int] = []
+    rects: list[tuple[float, float, float, float, float]] = []
+    for name in targets:
+        if name in CLASS_ID and world.instances_of(name):
+            for inst in world.instances_of(name):
+                geom_ids += inst.geoms
+        elif name in world.regions:
+            for x0, y0, x1, y1 in world.regions[name]:
+                rects.append(((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0))
+        elif name not in CLASS_ID:
+            raise KeyError(f"{name!r} is neither a class nor a region of the {world.kind} world "
+                           f"(regions: {sorted(world.regions)})")
+    regions = Shapes(np.array(rects) if rects else None, np.full(len(rects), -1, np.int64))
+    return world.shapes_of(geom_ids), regions
+
+
+def target_shapes(world: World, targets) -> Shapes:
+    """Footprints of every instance of the target classes and every rect of the target regions."""
+    objects, regions = _target_parts(world, targets)
+    return Shapes(np.concatenate([objects.rects, regions.rects]),
+                  np.concatenate([objects.rect_ids, regions.rect_ids]), objects.circles, objects.circle_ids)
+
+
+_WALL_CLASSES = ("wall", "building", "fence", "door")
+
+
+def _walls(world: World) -> np.ndarray:
+    cache = world.__dict__.setdefault("_gt_walls", [])
+    if not cache:
+        ids = [i for i in world.solid_ids if world.classes[world.geoms[i].cls] in _WALL_CLASSES]
+        cache.append(world.shapes_of(ids).rasterize(world.grid))
+    return cache[0]
+
+
+def _goal_mask(world: World, targets, free: np.ndarray, reach: float) -> np.ndarray:
+    """Free cells from which a target is reached: inside a target region, or within ``reach``
+    of a target object with no wall between (reaching through a wall is not reaching)."""
+    spec = world.grid
+    objects, regions = _target_parts(world, targets)
+    goal = regions.rasterize(spec) & free
+    if not len(objects):
+        return goal
+    near = objects.rasterize(spec, grow=reach) & free & ~goal
+    rr, cc = np.nonzero(near)
+    if not len(rr):
+        return goal
+    pts = np.stack([spec.origin[0] + (cc + 0.5) * spec.resolution, spec.origin[1] + (rr + 0.5) * spec.resolution], 1)
+    walls = _walls(world)
+    ok = np.zeros(len(pts), bool)
+    for lo in range(0, len(pts), 4096):
+        p = pts[lo:lo + 4096]
+        q = _closest_points(objects, p)
+        n = max(2, int(math.ceil(reach / (spec.resolution * 0.5))) + 1)
+        t = np.linspace(0.0, 1.0, n)[None, :, None]
+        seg = p[:, None, :] * (1 - t) + q[:, None, :] * t
+        sc = np.clip(np.floor((seg[..., 0] - spec.origin[0]) / spec.resolution).astype(int), 0, spec.shape[1] - 1)
+        sr = np.clip(np.floor((seg[..., 1] - spec.origin[1]) / spec.resolution).astype(int), 0, spec.shape[0] - 1)
+        ok[lo:lo + 4096] = ~walls[sr, sc].any(axis=1)
+    goal[rr[ok], cc[ok]] = True
+    return goal
+
+
+def _closest_points(shapes: Shapes, pts: np.ndarray) -> np.ndarray:
+    """For each point, the nearest point on the nearest shape."""
+    d = shapes.distances(pts)
+    k = np.argmin(d, axis=1)
+    out = np.empty_like(pts)
+    nr = len(shapes.rects)
+    isr = k < nr
+    if isr.any():
+        r = shapes.rects[k[isr]]
+        p = pts[isr]
+        c, s = np.cos(r[:, 4]), np.sin(r[:, 4])
+        dx, dy = p[:, 0] - r[:, 0], p[:, 1] - r[:, 1]
+        lx = np.clip(dx * c + dy * s, -r[:, 2], r[:, 2])
+        ly = np.clip(-dx * s + dy * c, -r[:, 3], r[:, 3])
+        out[isr] = np.stack([r[:, 0] + lx * c - ly * s, r[:, 1] + lx * s + ly * c], 1)
+    if (~isr).any():
+        cc = shapes.circles[k[~isr] - nr]
+        p = pts[~isr]
+        v = p - cc[:, :2]
+        n = np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)
+        scale = np.minimum(1.0, cc[:, 2] / n)
+        out[~isr] = cc[:, :2] + v * scale[:, None]
+    return out
+
+
+def distance_to_target(world: World, xy, targets) -> float:
+    """Euclidean distance from xy to the nearest target footprint (0 inside; inf if none)."""
+    shapes = target_shapes(world, targets)
+    if not len(shapes):
+        return math.inf
+    return float(shapes.distances(np.asarray(xy, np.float64)[None, :2]).min())
+
+
+def target_class_ids(targets) -> list[int]:
+    targets = (targets,) if isinstance(targets, str) else tuple(targets)
+    return [CLASS_ID[t] for t in targets if t in CLASS_ID]
+
+
+def visible_fraction(labels: np.ndarray, targets) -> float | None:
+    """Fraction of a label image showing a target class; None for region-only targets."""
+    ids = target_class_ids(targets)
+    if not ids:
+        return None
+    return float(np.isin(np.asarray(labels), ids).mean())
+
+
+def target_reached(world: World, xy, targets, radius: float = 1.5, labels: np.ndarray | None = None,
+                   min_fraction: float = 0.005) -> bool:
+    """Within ``radius`` of a target and (given a label image, for class targets) seeing it."""
+    if distance_to_target(world, xy, targets) > radius:
+        return False
+    if labels is None:
+        return True
+    frac = visible_fraction(labels, targets)
+    return frac is None or frac >= min_fraction
+
+
+# ---------------------------------------------------------------- shortest paths
+
+@dataclass
+class PathResult:
+    length: float                  # metres; inf when no path
+    points: np.ndarray             # N×2 world xy, start to goal (taut)
+    grid_length: float             # length of the raw 8-connected grid path
+
+
+def _free_inflated(world: World, robot_radius: float) -> np.ndarray:
+    cache = world.__dict__.setdefault("_gt_free", {})
+    key = round(float(robot_radius), 4)
+    if key not in cache:
+        dist = ndimage.distance_transform_edt(~world.occupancy) * world.grid.resolution
+        cache[key] = dist > robot_radius
+    return cache[key]
+
+
+def _graph(world: World, free: np.ndarray, key: float):
+    cache = world.__dict__.setdefault("_gt_graph", {})
+    if key in cache:
+        return cache[key]
+    rows, cols = free.shape
+    index = np.full(free.shape, -1, np.int64)
+    index[free] = np.arange(int(free.sum()))
+    res = world.grid.resolution
+    src, dst, wts = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        # pairs (r, c) -> (r + dr, c + dc), both inside the grid
+        a = index[max(0, -dr):rows - max(0, dr), max(0, -dc):cols - max(0, dc)]
+        b = index[max(0, dr):rows + min(0, dr), max(0, dc):cols + min(0, dc)]
+        ok = (a >= 0) & (b >= 0)
+        if dr and dc:  # no cutting corners between two blocked cells
+            side1 = index[max(0, dr):rows + min(0, dr), max(0, -dc):cols - max(0, dc)] >= 0
+            side2 = index[max(0, -dr):rows - max(0, dr), max(0, dc):cols + min(0, dc)] >= 0
+            ok &= side1 & side2
+        src.append(a[ok])
+        dst.append(b[ok])
+        wts.append(np.full(int(ok.sum()), res * (math.sqrt(2) if dr and dc else 1.0)))
+    n = int(free.sum())
+    g = coo_matrix((np.concatenate(wts), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
+    cache[key] = (g, index, np.argwhere(index >= 0))   # node id -> (row, col), row-major like index
+    return cache[key]
+
+
+def _segment_free(free: np.ndarray, world: World, p: np.ndarray, q: np.ndarray) -> bool:
+    spec = world.grid
+    n = max(2, int(math.ceil(np.hypot(*(q - p)) / (spec.resolution * 0.5))) + 1)
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    pts = p[None] * (1 - t) + q[None] * t
+    c = np.floor((pts[:, 0] - spec.origin[0]) / spec.resolution).astype(int)
+    r = np.floor((pts[:, 1] - spec.origin[1]) / spec.resolution).astype(int)
+    if (r < 0).any() or (c < 0).any() or (r >= spec.shape[0]).any() or (c >= spec.shape[1]).any():
+        return False
+    return bool(free[r, c].all())
+
+
+def _taut(free: np.ndarray, world: World, pts: np.ndarray) -> np.ndarray:
+    """Greedy string pulling: keep a point only where the straight line from the last kept fails."""
+    if len(pts) <= 2:
+        return pts
+    out = [pts[0]]
+    anchor = 0
+    k = anchor + 1
+    while k < len(pts):
+        if not _segment_free(free, world, pts[anchor], pts[k]):
+            anchor = k - 1
+            out.append(pts[anchor])
+        k += 1
+    out.append(pts[-1])
+    return np.array(out)
+
+
+def shortest_path(world: World, start_xy, targets, robot_radius: float = 0.3,
+                  reach: float = DEFAULT_REACH) -> PathResult:
+    """Collision-free shortest path for a disc robot from ``start_xy`` to the nearest target."""
+    free = _free_inflated(world, robot_radius)
+    spec = world.grid
+    none = PathResult(math.inf, np.zeros((0, 2)), math.inf)
+    goal = _goal_mask(world, targets, free, reach)
+    if not goal.any():
+        return none
+    start = np.asarray(start_xy, np.float64)[:2]
+    r, c = spec.cell_of(*start)
+    if not spec.inside(r, c) or not free[r, c]:
+        # the start cell may be just inside the inflated margin: take the nearest free cell close by
+        rr, cc = np.nonzero(free[max(0, r - 5):r + 6, max(0, c - 5):c + 6])
+        if not len(rr):
+            return none
+        k = int(np.argmin((rr + max(0, r - 5) - r) ** 2 + (cc + max(0, c - 5) - c) ** 2))
+        r, c = int(rr[k] + max(0, r - 5)), int(cc[k] + max(0, c - 5))
+    key = round(float(robot_radius), 4)
+    g, index, node_rc = _graph(world, free, key)
+    s = int(index[r, c])
+    dist, pred = dijkstra(g, directed=False, indices=s, return_predecessors=True)
+    goal_idx = index[goal]
+    gd = dist[goal_idx]
+    if not np.isfinite(gd).any():
+        return none
+    end = int(goal_idx[int(np.argmin(gd))])
+    cells = []
+    node = end
+    while node >= 0:
+        cells.append(node_rc[node])
+        if node == s:
+            break
+        node = int(pred[node])
+    cells = np.array(cells[::-1])
+    pts = np.stack([spec.origin[0] + (cells[:, 1] + 0.5) * spec.resolution,
+                    spec.origin[1] + (cells[:, 0] + 0.5) * spec.resolution], axis=1)
+    sr, sc = spec.cell_of(*start)
+    if spec.inside(sr, sc) and free[sr, sc]:
+        pts[0] = start
+    taut = _taut(free, world, pts)
+    length = float(np.hypot(*np.diff(taut, axis=0).T).sum()) if len(taut) > 1 else 0.0
+    return PathResult(length, taut, float(gd.min()))
+
+
+def shortest_path_length(world: World, start_xy, target_classes, robot_radius: float = 0.3,
+                         reach: float = DEFAULT_REACH) -> float:
+    """Length (m) of the shortest collision-free path to the nearest target; inf if unreachable."""
+    return shortest_path(world, start_xy, target_classes, robot_radius, reach).length
+
+
+def view_pose(world: World, targets, distance: float = 3.0, robot_radius: float = 0.3,
+              instance: int = 0) -> tuple[float, float, float] | None:
+    """A free base pose about ``distance`` from a target object, facing it, with no wall between.
+
+    ``instance`` picks among the target's instances (in id order). For montages and tests.
+    """
+    objects, _ = _target_parts(world, targets)
+    names = (targets,) if isinstance(targets, str) else tuple(targets)
+    insts = [i for n in names if n in CLASS_ID for i in world.instances_of(n)]
+    if not insts:
+        return None
+    inst = insts[instance % len(insts)]
+    shapes = world.shapes_of(inst.geoms)
+    b = shapes.bounds()
+    cx, cy = float((b[:, 0].min() + b[:, 2].max()) / 2), float((b[:, 1].min() + b[:, 3].max()) / 2)
+    free = _free_inflated(world, robot_radius)
+    walls = _walls(world)
+    spec = world.grid
+    best = None
+    for d in (distance, distance * 0.75, distance * 1.3, distance * 0.5, distance * 1.7):
+        for k in range(24):
+            a = 2 * math.pi * k / 24
+            x, y = cx + d * math.cos(a), cy + d * math.sin(a)
+            r, c = spec.cell_of(x, y)
+            if not spec.inside(r, c) or not free[r, c] or not world.free(x, y, robot_radius):
+                continue
+            n = int(d / (spec.resolution * 0.5)) + 2
+            t = np.linspace(0, 1, n)
+            sc = np.floor((x + (cx - x) * t - spec.origin[0]) / spec.resolution).astype(int)
+            sr = np.floor((y + (cy - y) * t - spec.origin[1]) / spec.resolution).astype(int)
+            if walls[sr, sc].any():
+                continue
+            # prefer views from open space: count free cells around the spot
+            score = float(free[max(0, r - 8):r + 9, max(0, c - 8):c + 9].mean())
+            if best is None or score > best[0]:
+                best = (score, x, y, math.atan2(cy - y, cx - x))
+        if best is not None and best[0] > 0.6:
+            break
+    return None if best is None else (best[1], best[2], best[3])

@@ -1,0 +1,95 @@
+"""The live viewer: an operator that logs whatever it is wired to into Rerun.
+
+All inputs are optional: connect the ones the graph has. Where the data goes (any
+combination): ``save`` an ``.rrd`` (default ``<run dir>/viewer.rrd``), ``spawn`` a native
+viewer, ``serve`` gRPC for ``rerun --connect``, or ``connect`` to a running viewer.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+import msgspec
+import rerun as rr
+
+from atlas_flow.operator import Operator
+from operators.msgs import (RGBD, LocalMap, LocalRelevance, Odometry, Path, RegionGraph,
+                            SubmapSummary, Trajectory, Verdict)
+
+from .rerun_log import RerunLogger
+
+
+def default_rrd_path(graph: str) -> str:
+    run_dir = os.environ.get("ATLAS_FLOW_RUN_DIR") or os.path.join(
+        "runs", f"{graph or 'atlas'}-{time.strftime('%Y%m%d-%H%M%S')}")
+    return os.path.join(run_dir, "viewer.rrd")
+
+
+def open_stream(application_id: str, *, save: str = "", spawn: bool = False, serve: bool = False,
+                port: int = 9876, connect: str = "", recording_id: str | None = None) -> tuple[rr.RecordingStream, list[str]]:
+    """A recording stream with the requested sinks; returns (stream, what it sends where)."""
+    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    sinks: list = []
+    where: list[str] = []
+    if save:
+        os.makedirs(os.path.dirname(os.path.abspath(save)), exist_ok=True)
+        sinks.append(rr.FileSink(save))
+        where.append(f"file {save}")
+    if spawn:
+        rr.spawn(port=port, connect=False, recording=rec)
+        connect = connect or f"rerun+http://127.0.0.1:{port}/proxy"
+    if connect:
+        sinks.append(rr.GrpcSink(connect))
+        where.append(f"viewer {connect}")
+    if serve:
+        server = rr.GrpcServerSink(port=port)
+        sinks.append(server)
+        where.append(f"serving {server.uri}")
+    if not sinks:
+        raise ValueError("viewer: nothing to do — set save (a path or 'auto'), spawn, serve or connect")
+    rec.set_sinks(*sinks)
+    return rec, where
+
+
+class Viewer(Operator):
+    class Params(msgspec.Struct, forbid_unknown_fields=True):
+        save: str = "auto"          # .rrd path; "auto": <run dir>/viewer.rrd; "": do not save
+        spawn: bool = False         # start a native Rerun viewer
+        serve: bool = False         # host a gRPC server (rerun --connect rerun+http://HOST:PORT/proxy)
+        connect: str = ""           # stream to a running viewer at this gRPC url
+        port: int = 9876            # for spawn / serve
+        max_points: int = 20000     # Gaussians drawn per map update
+        image_every: int = 1        # log every n-th camera frame
+        application_id: str = "atlas-flow"
+
+    inputs = {
+        "rgbd": RGBD,
+        "odom": Odometry,
+        "local_map": LocalMap,
+        "submaps": SubmapSummary,
+        "region_graph": RegionGraph,
+        "reference_path": Path,
+        "trajectory": Trajectory,
+        "verdict": Verdict,
+        "local_relevance": LocalRelevance,
+    }
+    outputs = {}
+
+    def setup(self) -> None:
+        p = self.params
+        save = default_rrd_path(self.ctx.graph) if p.save == "auto" else p.save
+        self.rec, where = open_stream(p.application_id, save=save, spawn=p.spawn, serve=p.serve,
+                                      port=p.port, connect=p.connect)
+        self.rrd_path = save
+        self.logger = RerunLogger(self.rec, max_points=p.max_points, image_every=p.image_every)
+        self.log.info("viewer: %s", "; ".join(where))
+
+    def on_input(self, name: str, msg) -> None:
+        self.logger.set_time(msg.header.stamp or self.ctx.now())
+        self.logger.log(msg)
+
+    def teardown(self) -> None:
+        rec = getattr(self, "rec", None)
+        if rec is not None:
+            rec.flush(timeout_sec=10.0)
+            rec.disconnect()   # closes the file sink (writes the .rrd footer)
