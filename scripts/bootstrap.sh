@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES="libegl1 libgl1 libgles2 libegl-mesa0 libgl1-mesa-dri libosmesa6 iproute2 openssl"
+APT_PACKAGES="libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libosmesa6 iproute2 openssl"
 need_apt=""
 for p in $APT_PACKAGES; do
   dpkg -s "$p" >/dev/null 2>&1 || need_apt="$need_apt $p"

@@ -26,6 +26,12 @@ from .world import World
 
 DEFAULT_REACH = 1.0
 
+# every region name a generator may emit; one missing from a given world is simply absent there
+REGION_NAMES = frozenset({
+    "outside", "corridor", "building", "kitchen", "office", "lounge", "dining room", "bedroom", "living room",
+    "river", "parking lot", "boardwalk", "pier", "pier entrance", "road blockage", "park",
+})
+
 
 # ---------------------------------------------------------------- task catalogue
 
@@ -128,9 +134,9 @@ def _target_parts(world: World, targets) -> tuple[Shapes, Shapes]:
         elif name in world.regions:
             for x0, y0, x1, y1 in world.regions[name]:
                 rects.append(((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0))
-        elif name not in CLASS_ID:
-            raise KeyError(f"{name!r} is neither a class nor a region of the {world.kind} world "
-                           f"(regions: {sorted(world.regions)})")
+        elif name not in CLASS_ID and name not in REGION_NAMES:
+            raise KeyError(f"{name!r} is neither a class nor a region name (regions of this world: "
+                           f"{sorted(world.regions)})")
     regions = Shapes(np.array(rects) if rects else None, np.full(len(rects), -1, np.int64))
     return world.shapes_of(geom_ids), regions
 
@@ -401,3 +407,7 @@ def view_pose(world: World, targets, distance: float = 3.0, robot_radius: float 
         if best is not None and best[0] > 0.6:
             break
     return None if best is None else (best[1], best[2], best[3])
+
+
+# the name the mission operator uses
+distance_to_nearest = distance_to_target

@@ -268,8 +268,9 @@ class RoomPlacer:
         xs, ys = self.spec.centers()
         px, py = np.meshgrid(xs, ys)
         # cells closer to a wall than the robot's radius are blocked, except the door gaps
-        self.base = ((px - self.ix0 < CHECK_RADIUS) | (self.ix1 - px < CHECK_RADIUS) |
-                     (py - self.iy0 < CHECK_RADIUS) | (self.iy1 - py < CHECK_RADIUS))
+        self.blocked = ((px - self.ix0 < CHECK_RADIUS) | (self.ix1 - px < CHECK_RADIUS) |
+                        (py - self.iy0 < CHECK_RADIUS) | (self.iy1 - py < CHECK_RADIUS))
+        self.near: list[np.ndarray] = []
 
     # frames for an object of width w (along the wall) and depth d, its back on a wall
     def wall_frame(self, wall: str, along: float, w: float, d: float) -> tuple[Frame, tuple]:
@@ -335,9 +336,12 @@ class RoomPlacer:
         mark = self.b.mark()
         ids = make(f)
         ids = ids if isinstance(ids, list) else [ids]
-        if self._navigable(self.placed + [ids]):
+        blocked = self.blocked | self._shapes(ids, True).rasterize(self.spec, grow=CHECK_RADIUS)
+        near = [self._shapes([i], False).rasterize(self.spec, grow=REACH) for i in ids]
+        if self._navigable(blocked, self.near + near):
             self.boxes.append(box)
             self.placed.append(ids)
+            self.blocked, self.near = blocked, self.near + near
             return True
         self.b.rollback(mark)
         return False
@@ -352,10 +356,8 @@ class RoomPlacer:
                 items.append((gi, g.footprint()))
         return Shapes.of(items)
 
-    def _navigable(self, groups: list[list[int]]) -> bool:
-        blocked = self.base.copy()
-        every = [i for grp in groups for i in grp]
-        self._shapes(every, True).rasterize(self.spec, grow=CHECK_RADIUS, out=blocked)
+    def _navigable(self, blocked: np.ndarray, near: list[np.ndarray]) -> bool:
+        """All doors in one free component, and every object within reach of it."""
         lab, _ = ndimage.label(~blocked)
         comps = set()
         for ex, ey in self.entries:
@@ -367,12 +369,7 @@ class RoomPlacer:
         if len(comps) != 1:
             return False
         reach = lab == comps.pop()
-        for grp in groups:
-            for i in grp:
-                near = self._shapes([i], False).rasterize(self.spec, grow=REACH)
-                if not (near & reach).any():
-                    return False
-        return True
+        return all((m & reach).any() for m in near)
 
 
 def _opposite(wall: str) -> str:
@@ -409,6 +406,27 @@ def _furnish(b: Builder, rng: np.random.Generator, room: Room) -> None:
             return ids
         p.on_wall(1.4, 1.3, make)
 
+    def sitting_group() -> None:
+        """A low table on a rug between two armchairs, out in the room."""
+        def make(f: Frame) -> list[int]:
+            ids = [fu.table(b, f, rng, 0.9, 0.9, 0.45, lbl), fu.rug(b, f, rng, 3.0, 2.0, lbl)]
+            for side in (-1, 1):
+                cf = Frame(*f.at(side * 1.05, 0.0), f.yaw + side * math.pi / 2)
+                ids += fu.couch(b, cf, rng, 0.95, 0.9, lbl, cls="chair", n_cushions=1)
+            return ids
+        p.in_middle(3.1, 1.0, make)
+
+    def desk_pair() -> None:
+        """Two desks face to face with their chairs, out in the room."""
+        def make(f: Frame) -> list[int]:
+            ids = []
+            for side in (-1, 1):
+                df = Frame(*f.at(0.0, side * 0.36), f.yaw + (math.pi if side > 0 else 0.0))
+                ids.append(fu.table(b, df, rng, 1.4, 0.7, label=lbl))
+                ids.append(fu.chair(b, Frame(*df.at(0.0, -0.62), df.yaw), rng, lbl))
+            return ids
+        p.in_middle(1.5, 2.7, make)
+
     if k in ("living room", "lounge"):
         for n in range(1 if k == "living room" else 2):
             cf = p.on_wall(2.1, 0.9, lambda f: fu.couch(b, f, rng, 2.1, 0.9, lbl))
@@ -422,6 +440,7 @@ def _furnish(b: Builder, rng: np.random.Generator, room: Room) -> None:
         p.on_wall(0.4, 0.4, lambda f: fu.lamp(b, f, rng, lbl))
         for _ in range(2):
             p.on_wall(0.7, 0.7, lambda f: fu.plant(b, f, rng, lbl))
+        sitting_group()
     elif k == "bedroom":
         wide = bool(rng.random() < 0.6)
         bw = 1.6 if wide else 1.0
@@ -445,6 +464,7 @@ def _furnish(b: Builder, rng: np.random.Generator, room: Room) -> None:
     elif k == "office":
         desk()
         desk()
+        desk_pair()
         p.on_wall(1.0, 0.36, lambda f: fu.shelf(b, f, rng, label=lbl))
         p.on_wall(1.0, 0.36, lambda f: fu.shelf(b, f, rng, label=lbl))
         p.on_wall(0.7, 0.7, lambda f: fu.plant(b, f, rng, lbl))
@@ -460,3 +480,14 @@ def _furnish(b: Builder, rng: np.random.Generator, room: Room) -> None:
         p.on_wall(0.8, 0.7, lambda f: fu.refrigerator(b, f, rng, lbl))
     else:
         raise ValueError(f"no furnishing recipe for room kind {k!r}")
+    # clutter: a few more ordinary things along the walls
+    extras = (
+        lambda: p.on_wall(0.7, 0.7, lambda f: fu.plant(b, f, rng, lbl)),
+        lambda: p.on_wall(1.0, 0.36, lambda f: fu.shelf(b, f, rng, float(rng.uniform(0.8, 1.4)), label=lbl)),
+        lambda: p.on_wall(0.5, 0.5, lambda f: fu.chair(b, f, rng, lbl)),
+        lambda: p.on_wall(0.4, 0.4, lambda f: fu.lamp(b, f, rng, lbl)),
+        lambda: p.on_wall(0.95, 0.9, lambda f: fu.couch(b, f, rng, 0.95, 0.9, lbl, cls="chair", n_cushions=1)),
+        lambda: p.on_wall(0.6, 0.6, lambda f: fu.table(b, f, rng, 0.6, 0.6, 0.55, lbl)),
+    )
+    for _ in range(int(rng.integers(4, 8))):
+        extras[int(rng.integers(len(extras)))]()

@@ -1,15 +1,22 @@
-"""The sim operator: advances sim time on each tick of a wall timer and publishes the sensors.
+"""The sim operator: owns sim time, moves the base from ``cmd_vel``, publishes the sensors.
 
-Each ``tick`` (from a graph timer, ``timer/hz/<tick_hz>``) advances sim time by
-``real_time_factor / tick_hz`` seconds in fixed physics steps. Sim time therefore only moves
-when the sim gets to run: if rendering or the rest of the graph is slow, ticks are dropped
-(give the tick input a ``latest`` queue) and sim time runs slower than wall time rather than
-skipping sensor frames. Everything the sim publishes is stamped with sim time, and ``clock``
-carries it for graphs run with ``clock: sim``.
+Sim time advances in rounds of ``real_time_factor / tick_hz`` sim seconds (fixed physics steps
+inside). Who starts a round is ``drive``:
+
+- ``wall`` (default): the sim paces itself, one round every ``1 / tick_hz`` wall seconds, in
+  its own thread. It is the clock of a ``clock: sim`` graph, so it cannot wait for a timer on
+  that clock. When a round takes longer than its slot the sim does not catch up: sim time
+  then runs slower than ``real_time_factor`` × wall time, and nothing downstream sees frames
+  arrive faster than it was promised.
+- ``tick``: one round per ``tick`` input (tests, lock-step runs, a wall-clock timer).
+
+Everything published is stamped with sim time; ``clock`` carries it every round.
 """
 from __future__ import annotations
 
 import math
+import threading
+import time
 
 import msgspec
 
@@ -54,6 +61,7 @@ class Sim(Operator):
         loop_closure_s: float = 30.0
         loop_closure_prob: float = 0.7
         max_sim_s: float = 0.0                # stop the graph after this much sim time (0: never)
+        drive: str = "wall"                   # wall (self-paced) | tick (one round per tick input)
 
     inputs = {"cmd_vel": Twist, "tick": Tick}
     outputs = {"rgbd": RGBD, "odom": Odometry, "clock": Clock, "collisions": Collisions,
@@ -63,40 +71,100 @@ class Sim(Operator):
         p = self.params
         if p.tick_hz <= 0 or p.real_time_factor <= 0:
             raise ValueError("tick_hz and real_time_factor must be > 0")
+        if p.drive not in ("wall", "tick"):
+            raise ValueError(f"drive must be 'wall' or 'tick', got {p.drive!r}")
         if isinstance(p.start, str):
             if p.start != "auto":
                 raise ValueError(f"start must be 'auto' or [x, y, theta], got {p.start!r}")
-            start = None
+            self._start = None
         else:
             if len(p.start) != 3:
                 raise ValueError(f"start must be [x, y, theta], got {p.start!r}")
-            start = (float(p.start[0]), float(p.start[1]), float(p.start[2]))
+            self._start = (float(p.start[0]), float(p.start[1]), float(p.start[2]))
         self.world = generate(p.world, p.seed, p.scale)
-        cfg = SimConfig(width=p.width, height=p.height, fovy=p.fovy, max_depth=p.max_depth,
-                        depth_beyond_max=p.depth_beyond_max, camera_hz=p.camera_hz, physics_hz=p.physics_hz,
-                        odom_hz=p.odom_hz, robot_radius=p.robot_radius, camera_height=p.camera_height,
-                        camera_pitch_deg=p.camera_pitch_deg, camera_forward=p.camera_forward,
-                        view_range=p.view_range or None, drift=p.drift,
-                        drift_params=DriftParams(p.drift_v_scale_std, p.drift_w_bias_std, p.drift_v_noise,
-                                                 p.drift_w_noise, p.loop_closure_s, p.loop_closure_prob))
-        self.core = SimCore(self.world, cfg, start)
-        k = self.core.intrinsics
-        self._intr = Intrinsics(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height)
-        self._steps_per_tick = p.real_time_factor * p.physics_hz / p.tick_hz
+        self._cfg = SimConfig(width=p.width, height=p.height, fovy=p.fovy, max_depth=p.max_depth,
+                              depth_beyond_max=p.depth_beyond_max, camera_hz=p.camera_hz, physics_hz=p.physics_hz,
+                              odom_hz=p.odom_hz, robot_radius=p.robot_radius, camera_height=p.camera_height,
+                              camera_pitch_deg=p.camera_pitch_deg, camera_forward=p.camera_forward,
+                              view_range=p.view_range or None, drift=p.drift,
+                              drift_params=DriftParams(p.drift_v_scale_std, p.drift_w_bias_std, p.drift_v_noise,
+                                                       p.drift_w_noise, p.loop_closure_s, p.loop_closure_prob))
+        self._steps_per_round = p.real_time_factor * p.physics_hz / p.tick_hz
         self._acc = 0.0
         self._classes = list(CLASSES)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.core: SimCore | None = None
         self.log.info("sim world %s", self.world.summary())
+        if p.drive == "tick":
+            self._make_core()
+            return
+        # The GL context belongs to the thread that renders, so the core is built there.
+        ready = threading.Event()
+        failure: list[BaseException] = []
+        self._thread = threading.Thread(target=self._wall_loop, args=(ready, failure), daemon=True, name="sim")
+        self._thread.start()
+        ready.wait()
+        if failure:
+            raise failure[0]
+
+    def _make_core(self) -> None:
+        self.core = SimCore(self.world, self._cfg, self._start)
+        k = self.core.intrinsics
+        self._intr = Intrinsics(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height)
 
     def on_input(self, name: str, msg) -> None:
         if name == "cmd_vel":
-            self.core.set_cmd(msg.v, msg.w)
-            return
-        if name != "tick":
-            return
-        self._acc += self._steps_per_tick
+            with self._lock:
+                if self.core is not None:
+                    self.core.set_cmd(msg.v, msg.w)
+        elif name == "tick" and self.params.drive == "tick":
+            self._round()
+
+    # ---- rounds of sim time
+    def _round(self) -> None:
+        self._acc += self._steps_per_round
         n = int(math.floor(self._acc + 1e-9))
         self._acc -= n
-        out = self.core.advance(n)
+        with self._lock:
+            out = self.core.advance(n)
+            now = self.core.t_ns
+        self._publish(out, now)
+        if self.params.max_sim_s > 0 and now >= self.params.max_sim_s * 1e9:
+            self.log.info("sim reached max_sim_s=%.1f s; stopping", self.params.max_sim_s)
+            self._stop.set()
+            self.ctx.request_stop(0)
+
+    def _wall_loop(self, ready: threading.Event, failure: list) -> None:
+        try:
+            self._make_core()
+        except BaseException as e:  # reported by setup on the operator's thread
+            failure.append(e)
+            ready.set()
+            return
+        ready.set()
+        period = 1.0 / self.params.tick_hz
+        deadline = time.monotonic()
+        try:
+            while not self._stop.is_set() and not self.ctx.stopping():
+                self._round()
+                deadline += period
+                slack = deadline - time.monotonic()
+                if slack > 0:
+                    self._stop.wait(slack)
+                else:
+                    deadline = time.monotonic()   # behind: let sim time slow down, don't burst
+        except Exception:
+            self.log.exception("sim loop failed")
+            self.ctx.request_stop(1)
+        finally:
+            with self._lock:
+                if self.core is not None:
+                    self.core.close()
+                    self.core = None
+
+    def _publish(self, out, now_ns: int) -> None:
         for o in out.odom:
             self.send("odom", Odometry(
                 header=self.ctx.header("world", o.stamp_ns),
@@ -110,21 +178,26 @@ class Sim(Operator):
             delta = Pose(t=[c.dx, c.dy, 0.0], q=yaw_quat(c.dtheta))
             self.send("pose_correction", PoseCorrection(header=self.ctx.header("world", c.stamp_ns),
                                                         since_stamp=c.since_ns, delta=delta))
+        labels = self.params.labels
         for f in out.frames:
             fr = f.frame
             self.send("rgbd", RGBD(
                 header=self.ctx.header("camera", f.stamp_ns),
                 rgb=NDArray.of(fr.rgb), depth=NDArray.of(fr.depth), intrinsics=self._intr,
                 pose=Pose(t=[float(v) for v in f.t_wc], q=quat_from_matrix(f.R_wc)),
-                labels=NDArray.of(fr.labels) if self.params.labels else None,
-                instances=NDArray.of(fr.instances) if self.params.labels else None,
-                classes=self._classes if self.params.labels else []))
-        self.send("clock", Clock(header=self.ctx.header("sim", self.core.t_ns)))
-        if self.params.max_sim_s > 0 and self.core.t_ns >= self.params.max_sim_s * 1e9:
-            self.log.info("sim reached max_sim_s=%.1f s; stopping", self.params.max_sim_s)
-            self.ctx.request_stop(0)
+                labels=NDArray.of(fr.labels) if labels else None,
+                instances=NDArray.of(fr.instances) if labels else None,
+                classes=self._classes if labels else []))
+        self.send("clock", Clock(header=self.ctx.header("sim", now_ns)))
 
     def teardown(self) -> None:
+        stop = getattr(self, "_stop", None)
+        if stop is not None:
+            stop.set()
+        thread = getattr(self, "_thread", None)
+        if thread is not None:
+            thread.join(timeout=10.0)
         core = getattr(self, "core", None)
         if core is not None:
             core.close()
+            self.core = None

@@ -80,28 +80,34 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
     # ---- parking lot on the west of the middle zone, with a driveway to the main road
     lx0 = float(rng.uniform(0.04, 0.08) * W)
     lot_w = min(36.0, 0.3 * W)
-    lx1, ly0, ly1 = lx0 + lot_w, 40.0, 64.0
+    lx1, ly0, ly1 = lx0 + lot_w, 40.0, 70.0
     lot = b.instance("parking lot", "parking lot")
-    stall = 2.8
-    n_stalls = int(lot_w // stall)
-    b.slab(lot, lx0, ly0, lx1, ly1, Z_LOT, 0.05,
-           b.material("parking", repeat=(lot_w / (4 * stall), 1.0), uniform=False))
+    n_stalls = int(lot_w // 2.8)
+    stall = lot_w / n_stalls
+    # two 15 m slabs, each holding two rows of stalls where its texture paints them
+    lot_m = b.material("parking", repeat=(n_stalls / 4, 1.0), uniform=False)
+    b.slab(lot, lx0, ly0, lx1, ly0 + 15.0, Z_LOT, 0.05, lot_m)
+    b.slab(lot, lx0, ly0 + 15.0, lx1, ly1, Z_LOT, 0.05, lot_m)
     b.region("parking lot", lx0, ly0, lx1, ly1)
     dx = (lx0 + lx1) / 2
     drive = b.instance("road", "driveway")
     b.slab(drive, dx - 3.0, 33.0, dx + 3.0, ly0, Z_ROAD + 0.02, 0.05, road_mat(7.0, True))
     cars = []
-    van_row, van_slot = int(rng.integers(2)), int(rng.integers(n_stalls))
-    for row, (cy, yaw) in enumerate(((ly0 + 2.6, math.pi / 2), (ly1 - 2.6, -math.pi / 2))):
+    van_slot = int(rng.integers(n_stalls))
+    van_row = int(rng.integers(4))
+    rows = ((ly0 + 2.5, math.pi / 2), (ly0 + 12.5, -math.pi / 2), (ly0 + 17.5, math.pi / 2), (ly1 - 2.5, -math.pi / 2))
+    for row, (cy, yaw) in enumerate(rows):
         for k in range(n_stalls):
             is_van = row == van_row and k == van_slot
-            if is_van or rng.random() < 0.55:
+            if is_van or rng.random() < 0.7:
                 cx = lx0 + stall * (k + 0.5)
                 cars.append(fu.car(b, Frame(cx, cy, yaw), rng, minivan=is_van, label="parking lot"))
-    for _ in range(max(3, int(W / 40))):
-        cx = float(rng.uniform(5.0, W - 5.0))
-        if abs(cx - dx) > 6.0 and abs(cx - (xr + road_w / 2)) > 8.0:
-            fu.car(b, Frame(cx, 27.2, 0.0), rng, label="main road")
+    # cars parked along the kerbs, in 6 m slots, clear of junctions and driveways
+    for cy, yaw, keep in ((27.2, 0.0, (dx, xr + road_w / 2)), (31.8, math.pi, (dx, xr + road_w / 2)),
+                          (81.9, 0.0, (xr + road_w / 2,)), (87.1, math.pi, (xr + road_w / 2,))):
+        for cx in np.arange(6.0, W - 6.0, 6.0):
+            if all(abs(cx - k) > 8.0 for k in keep) and rng.random() < 0.35:
+                cars.append(fu.car(b, Frame(float(cx), cy, yaw), rng, label="street"))
 
     # ---- buildings on the south band, entrances facing the pavement
     entrances = []
@@ -166,14 +172,30 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
     # ---- park: paths, trees, bushes, benches, lamp posts
     py0 = float(rng.uniform(50.0, 62.0))
     pavement(lx1 + 2.0, py0 - 1.25, W, py0 + 1.25, "park path")
+    # a second, smaller lot off the cross road (east side), if the world is wide enough
+    l2x0, l2x1, l2y0, l2y1 = xr + road_w + 3.0, xr + road_w + 3.0 + 4 * stall, 63.0, 78.0
+    lot2 = None
+    if l2x1 < W - 3.0:
+        lot2 = b.instance("parking lot", "small parking lot")
+        b.slab(lot2, l2x0, l2y0, l2x1, l2y1, Z_LOT, 0.05,
+               b.material("parking", repeat=(1.0, 1.0), uniform=False))
+        b.region("parking lot", l2x0, l2y0, l2x1, l2y1)
+        d2 = b.instance("road", "driveway")
+        b.slab(d2, xr + road_w, 68.0, l2x0, 73.0, Z_ROAD + 0.02, 0.05, road_mat(7.0, True))
+        for cy, yaw in ((l2y0 + 2.5, math.pi / 2), (l2y1 - 2.5, -math.pi / 2)):
+            for k in range(4):
+                if rng.random() < 0.6:
+                    cars.append(fu.car(b, Frame(l2x0 + stall * (k + 0.5), cy, yaw), rng, label="small parking lot"))
+    east0 = (l2x1 if lot2 is not None else xr + road_w) + 6.0
     if xr - 10.0 > lx1 + 8.0:
         ppx = float(rng.uniform(lx1 + 8.0, xr - 10.0))
     else:
-        ppx = float(rng.uniform(xr + road_w + 8.0, max(xr + road_w + 9.0, W - 8.0)))
+        ppx = float(rng.uniform(east0, max(east0 + 1.0, W - 8.0)))
     pavement(ppx - 1.25, 36.0, ppx + 1.25, 78.0, "park path")
     keep_out = [(lx0 - 3.0, 36.0, lx1 + 3.0, ly1 + 3.0), (xr - 4.0, 36.0, xr + road_w + 4.0, 78.0),
-                (lx1 + 1.0, py0 - 2.5, W, py0 + 2.5), (ppx - 2.5, 36.0, ppx + 2.5, 78.0), (dx - 4, 33, dx + 4, 41)]
-    trees = _scatter(rng, (2.0, 38.0, W - 2.0, 76.0), 7.0, keep_out, int(W * 0.35))
+                (lx1 + 1.0, py0 - 2.5, W, py0 + 2.5), (ppx - 2.5, 36.0, ppx + 2.5, 78.0), (dx - 4, 33, dx + 4, 41),
+                (xr + road_w, 61.0, l2x1 + 3.0, 78.0)]
+    trees = _scatter(rng, (2.0, 38.5, W - 2.0, 76.5), 5.0, keep_out, int(W * 0.9))
     for i, (tx, ty) in enumerate(trees):
         if i % 4 == 3:
             fu.bush(b, tx, ty, rng, "park")
@@ -188,9 +210,19 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
         fu.bench(b, Frame(float(bx2), py0 + 2.1, math.pi), rng, "park path")
     for by in np.arange(42.0, 76.0, 16.0):
         fu.bench(b, Frame(ppx + 2.1, float(by), math.pi / 2), rng, "park path")
-    for lxp in np.arange(8.0, W - 4.0, 25.0):
+    for lxp in np.arange(8.0, W - 4.0, 15.0):
         fu.lamp_post(b, float(lxp), 34.8, "main road")
-        fu.lamp_post(b, float(lxp) + 12.0, 89.8, "river road")
+        fu.lamp_post(b, float(lxp) + 7.0, 89.8, "river road")
+    # a hedge of bushes along the main road, with gaps for the paths and driveways
+    for hx in np.arange(2.0, W - 2.0, 2.5):
+        if all(abs(hx - g) > 5.0 for g in (dx, ppx, xr - 1.5, xr + road_w + 1.5)) and not (lx0 - 3 < hx < lx1 + 3):
+            fu.bush(b, float(hx), 37.0, rng, "hedge")
+    # picnic tables: a table between two benches
+    for tx, ty in _scatter(rng, (lx1 + 6.0, 40.0, W - 6.0, 75.0), 20.0, keep_out + [(t[0] - 3, t[1] - 3, t[0] + 3, t[1] + 3) for t in trees], max(2, int(W / 30))):
+        f = Frame(tx, ty, float(rng.uniform(0, math.pi)))
+        fu.table(b, f, rng, 1.8, 0.8, 0.75, "picnic")
+        fu.bench(b, Frame(*f.at(0, -0.75), f.yaw), rng, "picnic")
+        fu.bench(b, Frame(*f.at(0, 0.75), f.yaw + math.pi), rng, "picnic")
     b.region("park", lx1 + 3.0, 36.0, W, 78.0)
 
     # ---- boundary fence

@@ -12,6 +12,7 @@ or outside the horizontal field of view (the geom is moved to a hidden geom grou
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,7 +88,7 @@ class Renderer:
         mujoco.mj_forward(m, self.data)
 
         try:
-            self._gl = mujoco.GLContext(self.width, self.height)
+            self._gl = _gl_context_class()(self.width, self.height)
             self._gl.make_current()
         except Exception as e:  # a missing libEGL/libOSMesa surfaces here, deep in ctypes
             raise RuntimeError(
@@ -208,6 +209,17 @@ class Renderer:
 
 
 def _gl_name() -> str:
-    import os
-
     return os.environ.get("MUJOCO_GL", "")
+
+
+def _gl_context_class():
+    """The headless GL context class for MUJOCO_GL, even if ``mujoco`` was imported before the
+    variable was set (then ``mujoco.GLContext`` is the windowed GLFW one, useless here)."""
+    name = _gl_name().lower().strip()
+    if name == "egl":
+        from mujoco.egl import GLContext
+    elif name == "osmesa":
+        from mujoco.osmesa import GLContext
+    else:
+        GLContext = mujoco.GLContext
+    return GLContext

@@ -139,16 +139,24 @@ def generate(kind: str, seed: int, scale: float = 1.0, resolution: float | None 
     rng = np.random.default_rng([int(seed), KINDS.index(kind)])
     b = Builder(texture_seed=int(seed))
     layout = (indoor if kind == "indoor" else outdoor).build(b, rng, float(scale))
+    return from_builder(b, kind, int(seed), float(scale), layout, resolution)
+
+
+def from_builder(b: Builder, kind: str, seed: int, scale: float, layout: dict,
+                 resolution: float | None = None) -> World:
+    """Finish a World from a filled Builder and its layout facts (bounds, start, area_m2, sky,
+    ambient, zfar, info). ``generate`` uses it; tests use it to make hand-built worlds."""
     x0, y0, x1, y1 = layout["bounds"]
     extent = max(x1 - x0, y1 - y0) / 2
-    xml, assets = b.to_mjcf(name=f"{kind}-{seed}", sky=layout["sky"], extent=extent,
-                            zfar_m=layout["zfar"], ambient=layout["ambient"])
+    xml, assets = b.to_mjcf(name=f"{kind}-{seed}", sky=layout.get("sky", kind == "outdoor"), extent=extent,
+                            zfar_m=layout.get("zfar", 60.0), ambient=layout.get("ambient", 0.4))
     res = resolution or (0.1 if kind == "indoor" else 0.2)
     spec = GridSpec((x0, y0), res, (int(math.ceil((y1 - y0) / res)), int(math.ceil((x1 - x0) / res))))
     world = World(kind=kind, seed=int(seed), scale=float(scale), xml=xml, assets=assets, geoms=list(b.geoms),
                   instances=list(b.instances), regions=dict(b.regions), bounds=(x0, y0, x1, y1),
-                  area_m2=float(layout["area_m2"]), start=tuple(float(v) for v in layout["start"]),
-                  grid=spec, occupancy=np.zeros(spec.shape, bool), info=dict(layout["info"]))
+                  area_m2=float(layout.get("area_m2", (x1 - x0) * (y1 - y0))),
+                  start=tuple(float(v) for v in layout["start"]),
+                  grid=spec, occupancy=np.zeros(spec.shape, bool), info=dict(layout.get("info", {})))
     world.occupancy = occupancy_grid(world, spec)
     return world
 
