@@ -25,7 +25,7 @@ class MissionMonitor(Operator):
         tasks: list[str] = msgspec.field(default_factory=lambda: ["find cushions"])
         world: str = "indoor"          # must match the sim's world/seed/scale (YAML anchors)
         seed: int = 1
-        scale: str = "full"
+        scale: float = 1.0
         robot_radius: float = 0.3
         success_radius: float = 2.5    # a "yes" counts when a target instance is this close
         timeout_s: float = 600.0       # sim seconds per task
