@@ -342,6 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--linger", type=float, default=1.0)
     p.set_defaults(func=cmd_pub)
 
+    from .cli_record import register as register_record
+    register_record(sub)
+
     for ep in sorted(entry_points(group="atlas_flow.commands"), key=lambda e: e.name):
         try:
             ep.load()(sub)

@@ -17,6 +17,8 @@ from typing import Any
 
 log = logging.getLogger("atlas.record")
 
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"   # where `atlas-flow run` listens unless the graph says otherwise
+
 
 # ---------------------------------------------------------------- shared helpers
 
@@ -41,10 +43,8 @@ def _session_and_prefix(args: argparse.Namespace) -> tuple[Any, str, Any]:
         spec = _load_graph(args.graph)
         ep = endpoints_for(spec, args.machine, role="tool", connect=args.connect or None)
         prefix = f"atlas/{spec.name}"
-    else:
-        if not args.connect:
-            raise SystemExit("record: give --graph FILE, or --connect ENDPOINT (and --prefix atlas/<graph>)")
-        ep = Endpoints(mode="peer", connect=list(args.connect))
+    else:   # like the other tools: a graph on this machine's default endpoint
+        ep = Endpoints(mode="peer", connect=list(args.connect or [DEFAULT_CONNECT]))
         prefix = args.prefix or (f"atlas/{args.name}" if args.name else "atlas/*")
     if getattr(args, "prefix", None):
         prefix = args.prefix.rstrip("/")
@@ -170,7 +170,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from .mcapio import McapReader
-    from .replay import (REPLAY_CLOCK, CLOCK_TYPE, Player, ReplayError, ReplayOptions, parse_remaps,
+    from .replay import (CLOCK_TYPE, REPLAY_CLOCK, Player, ReplayError, ReplayOptions, parse_remaps,
                          plan_graph_replay, recorded_graph_name, replay_into_graph)
     from .record import TopicFilter
 
@@ -185,7 +185,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.deterministic and args.loop:
         print("replay: --deterministic and --loop do not go together", file=sys.stderr)
         return 2
-    stop = threading.Event()
     try:
         if args.graph:
             spec = _load_graph(args.graph)
@@ -195,7 +194,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 print(f"replay: warning: {w}", file=sys.stderr)
             stats, rec = replay_into_graph(args.file, spec, opts, plan, deterministic=args.deterministic,
                                            record_path=args.record, step_timeout_s=args.step_timeout,
-                                           linger_s=args.linger)
+                                           linger_s=args.linger, run_dir=args.run_dir)
             print(stats.line(), flush=True)
             if rec is not None:
                 print(rec.line(), flush=True)
@@ -215,8 +214,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if not args.no_clock and not has_clock:
             opts.clock_key = f"atlas/{graph}/{REPLAY_CLOCK}"
         from .record import eager
-        session = open_session(eager(Endpoints(mode="peer", connect=list(args.connect or []),
-                                               listen=list(args.listen or []))))
+        connect = list(args.connect or ([] if args.listen else [DEFAULT_CONNECT]))
+        session = open_session(eager(Endpoints(mode="peer", connect=connect, listen=list(args.listen or []))))
         player = Player(session, args.file, opts)
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, lambda *_: player.stop())
@@ -230,8 +229,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
     except ReplayError as e:
         print(f"replay: {e}", file=sys.stderr)
         return 1
-    finally:
-        stop.set()
 
 
 # ---------------------------------------------------------------- diff
@@ -266,13 +263,13 @@ def register(sub: Any) -> None:
     p.add_argument("-o", "--output", help="output .mcap (default: the graph's record.path, else runs/{name}-{stamp}.mcap)")
     p.add_argument("--graph", "-g", help="graph file: its name and network settings")
     p.add_argument("--machine", "-m", help="use this machine's endpoints of the graph")
-    p.add_argument("--connect", "-c", action="append", help="zenoh endpoint to connect to (repeatable)")
+    p.add_argument("--connect", "-c", action="append", help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_CONNECT})")
     p.add_argument("--prefix", help="key prefix to record under (default atlas/<graph>)")
     p.add_argument("--name", help="graph name (with --connect; same as --prefix atlas/NAME)")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], help="chunk compression (default zstd)")
     p.add_argument("--chunk-mb", type=float, default=4.0, help="close a chunk at this size (MB)")
     p.add_argument("--flush-s", type=float, default=1.0, help="close a chunk at least this often (s)")
-    p.add_argument("--queue-mb", type=float, default=256.0, help="memory for samples waiting to be written")
+    p.add_argument("--queue-mb", type=float, default=128.0, help="memory for samples waiting to be written")
     p.add_argument("--private", action="store_true", help="also record _diag/_ack topics")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--quiet", "-q", action="store_true")
@@ -299,11 +296,13 @@ def register(sub: Any) -> None:
                    help="lockstep: one sample at a time, each downstream cascade finished before the next")
     p.add_argument("--record", metavar="OUT.mcap", help="with --graph: record the graph's topics while replaying")
     p.add_argument("--no-clock", action="store_true", help="do not publish a clock")
-    p.add_argument("--connect", "-c", action="append", help="without --graph: zenoh endpoint to connect to")
+    p.add_argument("--connect", "-c", action="append",
+                   help=f"without --graph: zenoh endpoint to connect to (default {DEFAULT_CONNECT} unless --listen)")
     p.add_argument("--listen", "-l", action="append", help="without --graph: zenoh endpoint to listen on")
     p.add_argument("--wait", type=float, default=1.0, help="without --graph: seconds to let subscribers match first")
     p.add_argument("--linger", type=float, default=1.0, help="with --graph: seconds the graph keeps running after the end")
     p.add_argument("--step-timeout", type=float, default=30.0, help="--deterministic: max seconds for one cascade")
+    p.add_argument("--run-dir", help="with --graph: where the graph's logs go (default runs/<run-id>)")
     prog = p.add_mutually_exclusive_group()
     prog.add_argument("--progress", dest="progress", action="store_true", default=None, help="progress bar (default: on a terminal)")
     prog.add_argument("--no-progress", dest="progress", action="store_false")

@@ -128,7 +128,7 @@ class McapSink:
         if publish_time is None or sequence is None:
             h = header_of(payload)
             if publish_time is None:
-                publish_time = h.stamp if h is not None and h.stamp > 0 else log_time
+                publish_time = h.stamp if h is not None and h.stamp >= 0 else log_time
             if sequence is None:
                 sequence = h.seq if h is not None else 0
         cid = self.channel(key, attachment)
@@ -423,25 +423,25 @@ class McapReader:
                 op, length = struct.unpack("<BQ", head)
                 if length > size - off - 9 or op == OP_FOOTER:
                     break
-                if op in (OP_CHUNK, OP_MESSAGE, OP_METADATA):
+                if op == OP_CHUNK and length >= 16:
+                    t0, t1 = struct.unpack("<QQ", f.read(16))
+                    f.seek(length - 16, os.SEEK_CUR)
+                elif op == OP_MESSAGE and length >= 22:
+                    t0 = t1 = struct.unpack("<HIQ", f.read(14))[2]
+                    f.seek(length - 14, os.SEEK_CUR)
+                elif op == OP_METADATA:
                     b = memoryview(f.read(length))
-                    if len(b) < length:
+                    try:
+                        name, o = _str(b, 0)
+                        self.state.metadata.append((name, _map(b, o)[0]))
+                    except (struct.error, McapFormatError, UnicodeDecodeError):
                         break
-                    if op == OP_CHUNK:
-                        t0, t1 = struct.unpack_from("<QQ", b, 0)
-                    elif op == OP_MESSAGE:
-                        t0 = t1 = struct.unpack_from("<Q", b, 6)[0]
-                    else:
-                        try:
-                            name, o = _str(b, 0)
-                            self.state.metadata.append((name, _map(b, o)[0]))
-                        except (struct.error, McapFormatError, UnicodeDecodeError):
-                            break
-                        continue
-                    lo = t0 if lo is None else min(lo, t0)
-                    hi = max(hi, t1)
+                    continue
                 else:
                     f.seek(length, os.SEEK_CUR)
+                    continue
+                lo = t0 if lo is None else min(lo, t0)
+                hi = max(hi, t1)
         return None if lo is None else (lo, hi)
 
 

@@ -194,7 +194,7 @@ class Recorder:
 
     def __init__(self, session: Any, path: str, *, prefix: str, patterns: Iterable[str] = ("*",),
                  private: bool = False, compression: str = "zstd", chunk_size: int = 4 << 20,
-                 flush_every_s: float = 1.0, max_queue_bytes: int = 256 << 20,
+                 flush_every_s: float = 1.0, max_queue_bytes: int = 128 << 20,
                  metadata: dict[str, str] | None = None, check_upstream: bool = True) -> None:
         self.session = session
         self.path = path
@@ -214,6 +214,7 @@ class Recorder:
         self._check_upstream = check_upstream
         self._diag_first: dict[str, tuple[dict[str, int], dict[str, int]]] = {}
         self._diag_last: dict[str, dict[str, int]] = {}
+        self._last_rx: dict[str, float] = {}
         self._last_loss_log = 0.0
         self.first_rx_ns = 0
         self.last_write_ns = 0
@@ -234,6 +235,7 @@ class Recorder:
             self.first_rx_ns = t
         with self._lock:
             self.received[key] = self.received.get(key, 0) + 1
+            self._last_rx[key] = time.monotonic()
             if not ok:
                 self.lost_queue[key] = self.lost_queue.get(key, 0) + 1
         if not ok:
@@ -251,8 +253,12 @@ class Recorder:
         except Exception:  # another type on a _diag key: not ours to judge
             return
         sent = {f"{node_key}/{o}": int(c) for o, c in d.sent.items()}
+        now = time.monotonic()
         with self._lock:
-            if node_key not in self._diag_first:
+            # The baseline is a report with no sample of that node just before it: a sample put
+            # while the report was being made may be in the received count but not in ``sent``
+            # (the runner counts after the put), which would read as a loss that never happened.
+            if node_key not in self._diag_first and all(now - self._last_rx.get(k, -1.0) > 0.005 for k in sent):
                 self._diag_first[node_key] = (sent, {k: self.received.get(k, 0) for k in sent})
             self._diag_last[node_key] = sent
 

@@ -22,7 +22,7 @@ from typing import Any, Callable, Iterable
 
 import zenoh
 
-from .mcapio import META_RUN, McapReader, RecordedMessage
+from .mcapio import META_RUN, McapReader
 from .messages import Ack, Clock, Diagnostics, Message, attachment_for, decode, encode, type_name
 from .record import TopicFilter
 
@@ -354,7 +354,6 @@ class ReplayStats:
     wall_s: float = 0.0
     recorded_s: float = 0.0
     max_lag_s: float = 0.0
-    skipped_private: int = 0
 
     @property
     def total(self) -> int:
@@ -394,8 +393,9 @@ class _Progress:
 
 
 class Player:
-    """Publishes a recording on ``session``. ``prefix`` scopes the topic patterns (default:
-    every graph in the file)."""
+    """Publishes a recording on ``session``: the samples ``opts.topics`` selects (patterns over
+    ``node/output`` of any recorded graph; ``_diag``/``_ack`` only when named), remapped, in
+    file order (= the order the recorder received them)."""
 
     def __init__(self, session: Any, path: str, opts: ReplayOptions | None = None, *,
                  lockstep: Lockstep | None = None) -> None:
@@ -437,9 +437,6 @@ class Player:
         if self.lockstep is not None:
             self.lockstep.note_published(self.opts.clock_key)
             self.lockstep.settle()
-
-    def selected(self, m: RecordedMessage) -> bool:
-        return self.filter(m.channel.topic)
 
     def matched(self, keys: Iterable[str], timeout_s: float = 5.0) -> list[str]:
         """Declare publishers for ``keys`` and wait until each has a subscriber; returns the
@@ -486,6 +483,11 @@ class Player:
                 if not self.filter(m.channel.topic):
                     continue
                 if wall0 is None:
+                    if self.lockstep is None and m.channel.type_name != CLOCK_TYPE and self._last_clock < 0:
+                        # the clock goes out first and alone: a runner whose clock sample and first
+                        # input race each other would otherwise handle that input at time 0
+                        self._publish_clock(m.publish_time)
+                        time.sleep(0.1)
                     wall0 = time.monotonic()
                     lt0 = m.log_time
                 if o.rate > 0:
@@ -587,7 +589,7 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
 
     clock_in = clock_key or (topic_key(spec.name, *spec.clock_source.split("/", 1))
                              if spec.clock_mode == "sim" and spec.clock_source else None)
-    consumers: dict[str, list[str]] = {}
+    consumers: dict[str, list[tuple[str, str]]] = {}
     latched: set[str] = set()
     for n in spec.nodes:
         if n.id in replaced:

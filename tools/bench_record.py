@@ -6,9 +6,9 @@ Phases (one invocation):
 1. live — the graph runs under the launcher for ``--seconds``; the recorder records it.
    Reports write MB/s, messages published (counted by the publishing operator) vs recorded
    (counted in the file), and the recorder's peak RSS.
-2. flood — one process publishes the same mix as fast as zenoh lets it (blocking puts) for a
-   few seconds; the recorded RGB-D rate over 30 Hz is the headroom factor (a lower bound when
-   nothing was lost: then the publisher, not the recorder, was the limit).
+2. load — one process publishes the same mix at 2, 3, 4, 6, 8 x its rates, a few seconds
+   each, to a recorder with a small queue; the fastest step recorded without loss, over 30 Hz
+   RGB-D, is the headroom factor (a lower bound if no step lost anything).
 3. baselines — the same encoded messages written in-process with the raw ``mcap`` writer and
    with atlas-flow's ``McapSink`` (no zenoh): the ceiling of the file-writing part.
 
@@ -223,57 +223,76 @@ nodes:
             "peak_rss_mb": rss, "recorder_line": line}
 
 
-def _flood_publisher(port: int, seconds: float, fh: int, fw: int, counts_file: str) -> None:
+def _paced_publisher(port: int, factors: list[float], step_s: float, fh: int, fw: int, counts_file: str) -> None:
+    """Publishes the live mix at ``factor`` x its rates, one step per factor, each on its own
+    keys (``atlas/load/x<factor>/...``) so the recording tells the steps apart."""
     from atlas_flow.transport import Endpoints, TypedPublisher, open_session
 
     s = open_session(Endpoints(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]))
-    pubs = {k: TypedPublisher(s, f"atlas/flood/sim/{k}", t, block=True)
-            for k, t in (("rgbd", RGBD), ("odom", Odometry), ("features", FeatureMap))}
     rgbd, feats = make_frames(fh=fh, fw=fw)
     odom = Odometry(pose=Pose())
-    deadline = time.monotonic() + 30
-    while not all(p._pub.matching_status.matching for p in pubs.values()) and time.monotonic() < deadline:
-        time.sleep(0.05)   # until the recorder has subscribed
-    time.sleep(0.2)
-    n = {"rgbd": 0, "odom": 0, "features": 0}
-    # keep the live mix: per 1/5 s of data, 6 RGB-D frames, 20 odometry samples, 1 feature map
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        for j in range(20):
-            if j % 10 == 0 or j % 10 == 3 or j % 10 == 6:
-                pubs["rgbd"].put(rgbd[n["rgbd"] % len(rgbd)])
-                n["rgbd"] += 1
-            pubs["odom"].put(odom)
-            n["odom"] += 1
-        pubs["features"].put(feats[n["features"] % len(feats)])
-        n["features"] += 1
-    time.sleep(0.5)
+    types = {"rgbd": RGBD, "odom": Odometry, "features": FeatureMap}
+    counts: dict[str, dict[str, int]] = {}
+    for factor in factors:
+        step = f"x{factor:g}"
+        pubs = {k: TypedPublisher(s, f"atlas/load/{step}/{k}", t) for k, t in types.items()}
+        deadline = time.monotonic() + 30
+        while not all(p._pub.matching_status.matching for p in pubs.values()) and time.monotonic() < deadline:
+            time.sleep(0.02)   # until the recorder has subscribed
+        n = {k: 0 for k in types}
+        t0 = time.monotonic()
+        due = {k: t0 for k in types}
+        period = {k: 1.0 / (RATES[k] * factor) for k in types}
+        while True:
+            k = min(due, key=due.get)
+            if due[k] - t0 >= step_s:
+                break
+            wait = due[k] - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            m = rgbd[n[k] % len(rgbd)] if k == "rgbd" else feats[n[k] % len(feats)] if k == "features" else odom
+            pubs[k].put(m)   # congestion control DROP, as the runners publish: loss shows up as loss
+            n[k] += 1
+            due[k] += period[k]
+        counts[step] = {**n, "seconds": time.monotonic() - t0}
+        time.sleep(1.5)   # the recorder drains its queue before the next step
     with open(counts_file, "w") as f:
-        json.dump(n, f)
+        json.dump(counts, f)
     s.close()
 
 
-def phase_flood(seconds: float, tmp: str, fh: int, fw: int) -> dict:
+def phase_headroom(factors: list[float], step_s: float, tmp: str, fh: int, fw: int) -> dict:
+    """The live mix at increasing multiples of its rates; the highest multiple recorded without
+    loss is the headroom. The recorder gets a small queue (32 MB) so that a writer slower than
+    the input overflows within a step instead of hiding in the buffer."""
     port = free_port()
-    out = os.path.join(tmp, "flood.mcap")
-    counts_file = os.path.join(tmp, "flood.json")
-    # the publisher listens, the recorder joins it like it joins a running graph
-    rec = start_recorder(["--connect", f"tcp/127.0.0.1:{port}", "--prefix", "atlas/flood"], out)
-    pub = subprocess.run([sys.executable, os.path.abspath(__file__), "--flood-publisher", str(port), str(seconds),
-                          str(fh), str(fw), counts_file], env=child_env(), cwd=ROOT, timeout=seconds + 120)
+    out = os.path.join(tmp, "load.mcap")
+    counts_file = os.path.join(tmp, "load.json")
+    rec = start_recorder(["--connect", f"tcp/127.0.0.1:{port}", "--prefix", "atlas/load", "--queue-mb", "32"], out)
+    pub = subprocess.run([sys.executable, os.path.abspath(__file__), "--paced-publisher", str(port), str(step_s),
+                          str(fh), str(fw), counts_file, *map(str, factors)], env=child_env(), cwd=ROOT,
+                         timeout=len(factors) * (step_s + 40) + 60)
     if pub.returncode != 0:
-        raise RuntimeError("flood publisher failed")
+        raise RuntimeError("paced publisher failed")
     time.sleep(1.0)
     rss, line = stop_recorder(rec)
     with open(counts_file) as f:
         published = json.load(f)
-    recorded, size, _ = recorded_counts(out)
-    busy = max(writer_throughput(out), 1e-9)
-    lost = sum(published.values()) - sum(recorded.get(k, 0) for k in published)
-    return {"published": published, "recorded": {k: recorded.get(k, 0) for k in published},
-            "rgbd_hz": recorded.get("rgbd", 0) / busy, "write_mb_s": size / 1e6 / busy, "writer_busy_s": busy,
-            "peak_rss_mb": rss, "lost": lost, "recorder_limited": lost > 0, "recorder_line": line}
-
+    from atlas_flow.mcapio import read_info
+    info = read_info(out)
+    steps = []
+    for step, n in published.items():
+        got = {k: info.topics.get(f"atlas/load/{step}/{k}").count if f"atlas/load/{step}/{k}" in info.topics else 0
+               for k in RATES}
+        lost = sum(n[k] for k in RATES) - sum(got.values())
+        mb = sum(s.bytes for t, s in info.topics.items() if t.startswith(f"atlas/load/{step}/"))
+        steps.append({"factor": float(step[1:]), "published": {k: n[k] for k in RATES}, "recorded": got,
+                      "lost": lost, "rgbd_hz": n["rgbd"] / n["seconds"], "mb_s": mb / 1e6 / n["seconds"]})
+    ok = [s for s in steps if s["lost"] == 0]
+    best = max(ok, key=lambda s: s["rgbd_hz"]) if ok else None
+    return {"steps": steps, "headroom": (best["rgbd_hz"] / RATES["rgbd"]) if best else 0.0,
+            "sustained_mb_s": best["mb_s"] if best else 0.0, "peak_rss_mb": rss, "recorder_line": line,
+            "limited_by_recorder": any(s["lost"] for s in steps)}
 
 
 def phase_baselines(seconds: float, tmp: str, fh: int, fw: int) -> dict:
@@ -331,45 +350,49 @@ def phase_baselines(seconds: float, tmp: str, fh: int, fw: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="length of the live phase")
-    ap.add_argument("--flood-seconds", type=float, default=None, help="length of the flood phase (default min(5, seconds))")
+    ap.add_argument("--step-seconds", type=float, default=None, help="length of each load step (default min(4, seconds))")
+    ap.add_argument("--factors", default="2,3,4,6,8", help="load steps, as multiples of the live rates")
     ap.add_argument("--feature-hw", default="240x320", help="feature map size HxW (24 channels, float16)")
     ap.add_argument("--json", help="write the results here")
-    ap.add_argument("--flood-publisher", nargs=5, help=argparse.SUPPRESS)
+    ap.add_argument("--paced-publisher", nargs="+", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
-    if a.flood_publisher:
-        port, secs, fh, fw, counts = a.flood_publisher
-        _flood_publisher(int(port), float(secs), int(fh), int(fw), counts)
+    if a.paced_publisher:
+        port, secs, fh, fw, counts, *factors = a.paced_publisher
+        _paced_publisher(int(port), [float(f) for f in factors], float(secs), int(fh), int(fw), counts)
         return 0
     fh, fw = (int(v) for v in a.feature_hw.lower().split("x"))
-    flood_s = a.flood_seconds if a.flood_seconds is not None else min(5.0, a.seconds)
+    step_s = a.step_seconds if a.step_seconds is not None else min(4.0, a.seconds)
+    factors = [float(f) for f in a.factors.split(",") if f]
     with tempfile.TemporaryDirectory(prefix="bench_record-") as tmp:
         live = phase_live(a.seconds, tmp, fh, fw)
-        flood = phase_flood(flood_s, tmp, fh, fw)
+        load = phase_headroom(factors, step_s, tmp, fh, fw)
         base = phase_baselines(a.seconds, tmp, fh, fw)
     published = sum(live["published"].values())
     recorded = sum(live["recorded"].values())
-    headroom = flood["rgbd_hz"] / RATES["rgbd"]
     result = {
         "seconds": a.seconds, "feature_hw": [fh, fw], "input_mb_s": base["input_mb_s"],
         "published": published, "recorded": recorded, "equal": published == recorded,
         "published_by_topic": live["published"], "recorded_by_topic": live["recorded"],
         "write_mb_s": live["write_mb_s"], "peak_rss_mb": live["peak_rss_mb"],
-        "headroom": headroom, "headroom_is_lower_bound": not flood["recorder_limited"],
-        "flood": flood, "baselines": {k: v for k, v in base.items() if k != "input_mb_s"},
+        "headroom": load["headroom"], "headroom_is_lower_bound": not load["limited_by_recorder"],
+        "sustained_mb_s": load["sustained_mb_s"], "load": load,
+        "baselines": {k: v for k, v in base.items() if k != "input_mb_s"},
         "live_recorder_line": live["recorder_line"],
     }
-    lb = "" if flood["recorder_limited"] else " (lower bound: publisher-limited, nothing lost)"
-    print(f"{'phase':<22} {'MB/s':>8} {'RGB-D Hz':>9} {'published':>10} {'recorded':>9} {'peak RSS':>9}")
-    print(f"{'live (recorder proc)':<22} {live['write_mb_s']:>8.1f} {live['recorded']['rgbd'] / max(live['duration_s'], 1e-9):>9.1f} "
-          f"{published:>10} {recorded:>9} {live['peak_rss_mb']:>7.0f} MB")
-    print(f"{'flood (recorder proc)':<22} {flood['write_mb_s']:>8.1f} {flood['rgbd_hz']:>9.1f} "
-          f"{sum(flood['published'].values()):>10} {sum(flood['recorded'].values()):>9} {flood['peak_rss_mb']:>7.0f} MB")
+    print(f"{'phase':<26} {'MB/s':>8} {'RGB-D Hz':>9} {'published':>10} {'recorded':>9} {'lost':>6}")
+    print(f"{'live x1 (recorder proc)':<26} {live['write_mb_s']:>8.1f} "
+          f"{live['recorded']['rgbd'] / max(live['duration_s'], 1e-9):>9.1f} {published:>10} {recorded:>9} "
+          f"{published - recorded:>6}   peak RSS {live['peak_rss_mb']:.0f} MB")
+    for st in load["steps"]:
+        print(f"{'load x%g (recorder proc)' % st['factor']:<26} {st['mb_s']:>8.1f} {st['rgbd_hz']:>9.1f} "
+              f"{sum(st['published'].values()):>10} {sum(st['recorded'].values()):>9} {st['lost']:>6}")
     for k, v in base.items():
         if k != "input_mb_s":
-            print(f"{k + ' (in-process)':<22} {v['write_mb_s']:>8.1f} {v['rgbd_hz']:>9.1f}")
+            print(f"{k + ' (in-process)':<26} {v['write_mb_s']:>8.1f} {v['rgbd_hz']:>9.1f}")
+    lb = "" if load["limited_by_recorder"] else " (lower bound: no step lost anything)"
     print(f"input {base['input_mb_s']:.1f} MB/s; recorded == published: {published == recorded}; "
-          f"headroom {headroom:.1f}x over 30 Hz{lb}; recorder vs raw mcap writer "
-          f"{flood['write_mb_s'] / base['raw_mcap']['write_mb_s']:.2f}x")
+          f"headroom {load['headroom']:.1f}x over 30 Hz{lb}; sustained {load['sustained_mb_s']:.0f} MB/s "
+          f"= {load['sustained_mb_s'] / base['raw_mcap']['write_mb_s']:.2f}x the raw mcap writer in-process")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(result, f, indent=1)

@@ -82,7 +82,7 @@ class Viewer(Operator):
                                       port=p.port, connect=p.connect)
         self.rrd_path = save
         self.logger = RerunLogger(self.rec, max_points=p.max_points, image_every=p.image_every)
-        self.log.info("viewer: %s", "; ".join(where))
+        self.log.info("sending to %s", "; ".join(where))
 
     def on_input(self, name: str, msg) -> None:
         self.logger.set_time(msg.header.stamp or self.ctx.now())

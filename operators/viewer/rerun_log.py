@@ -57,6 +57,13 @@ def feature_colors(features: np.ndarray) -> np.ndarray:
     return np.round((f - lo) / np.where(hi > lo, hi - lo, 1.0) * 255).astype(np.uint8)
 
 
+def region_relevance(regions: list) -> np.ndarray:
+    """Task relevance of each region node: the mean leaf relevance under it (``score`` sums the
+    children's, so it grows with their number); graphs without mean scores fall back to ``score``."""
+    mean = np.array([getattr(r, "mean_score", 0.0) for r in regions], np.float64)
+    return mean if np.any(mean != 0) else np.array([r.score for r in regions], np.float64)
+
+
 def yaw_quaternion(theta: float) -> list[float]:
     return [0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)]
 
@@ -154,10 +161,10 @@ class RerunLogger:
             self.rec.log("world/map/submap_graph", rr.LineStrips3D(strips, colors=[[200, 200, 200]], radii=0.02))
         if msg.regions:
             pos = np.array([r.position for r in msg.regions], np.float32)
-            score = np.array([r.score for r in msg.regions], np.float64)
+            score = region_relevance(msg.regions)
             radii = np.array([max(0.05, 0.5 * float(np.linalg.norm(r.extent)) / math.sqrt(3)) for r in msg.regions],
                              np.float32)
-            labels = [f"{r.id} (L{r.level}) {r.score:.2f}" for r in msg.regions]
+            labels = [f"{r.id} (L{r.level}) {v:.2f}" for r, v in zip(msg.regions, score)]
             self.rec.log("world/regions", rr.Points3D(pos, colors=relevance_colors(score), radii=radii, labels=labels))
         self._count("region_graph")
 

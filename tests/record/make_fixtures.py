@@ -57,7 +57,7 @@ def killed(out: str, tmp: str) -> None:
 
 def mission(out: str) -> None:
     """One of every message the viewer draws, published on zenoh and recorded."""
-    from atlas_flow.messages import NDArray
+    from atlas_flow.messages import Header, NDArray
     from atlas_flow.transport import Endpoints, TypedPublisher, open_session
     from operators import msgs as M
 
@@ -81,7 +81,7 @@ def mission(out: str) -> None:
     for i in range(10):
         t = i * 100_000_000   # sim time: 0.1 s steps
         x, y, th = 0.2 * i, 0.05 * i, 0.1 * i
-        hdr = lambda: M.Header(stamp=t, seq=i, frame_id="world")  # noqa: E731
+        hdr = lambda: Header(stamp=t, seq=i, frame_id="world")  # noqa: E731
         img = (rng.integers(0, 255, (h, w, 3))).astype(np.uint8)
         depth = np.full((h, w), 1.5 + 0.1 * i, np.float32)
         pose = M.Pose(t=[x, y, 0.5], q=[0.0, 0.0, math.sin(th / 2), math.cos(th / 2)])
@@ -119,7 +119,7 @@ def mission(out: str) -> None:
             header=hdr(), states=NDArray.of(states), times=NDArray.of(np.arange(5, dtype=np.float32) * 0.2),
             controls=NDArray.of(np.tile(np.array([0.5, 0.0], np.float32), (5, 1)))))
         time.sleep(0.02)
-    pubs["judge/verdict"].put(M.Verdict(header=M.Header(stamp=10 * 100_000_000, seq=11), done=True,
+    pubs["judge/verdict"].put(M.Verdict(header=Header(stamp=10 * 100_000_000, seq=11), done=True,
                                         task="find the red chair", description="a red chair is in view",
                                         score=0.91, backend="offline"))
     time.sleep(0.5)

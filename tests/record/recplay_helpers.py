@@ -53,10 +53,12 @@ def chain_graph(name: str, port: int, *, rate_hz: float = 50, limit: int = 60, g
     text += (f"  - id: src\n    operator: recplay_ops:Source\n    inputs: {{tick: timer/hz/{rate_hz:g}}}\n"
              f"    params: {{limit: {limit}, delay_s: {delay_s}}}\n    ends_graph: true\n")
     if clock == "sim":
-        text += "  - id: clk\n    operator: recplay_ops:SimClock\n    inputs: {tick: timer/hz/100}\n"
-    text += node("double", "Double", "{odom: src/odom}", "[twist]", f"{{factor: {factor}}}")
+        text += "  - id: clk\n    operator: recplay_ops:SimClock\n"
+    fifo = "queue: {policy: fifo, size: 1000}"   # a busy machine must not make a test drop samples
+    text += node("double", "Double", f"{{odom: {{source: src/odom, {fifo}}}}}", "[twist]", f"{{factor: {factor}}}")
     if mix:
-        text += node("mix", "Mix", "{odom: src/odom, twist: double/twist}", "[mixed]")
+        text += node("mix", "Mix", f"{{odom: {{source: src/odom, {fifo}}}, twist: {{source: double/twist, {fifo}}}}}",
+                     "[mixed]")
     return text
 
 

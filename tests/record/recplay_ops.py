@@ -1,6 +1,8 @@
 """Small operators for the record/replay tests (imported by runner processes via PYTHONPATH)."""
 from __future__ import annotations
 
+import threading
+
 import msgspec
 
 from atlas_flow.messages import Clock, Tick
@@ -36,19 +38,28 @@ class Source(Operator):
 
 
 class SimClock(Operator):
-    """A sim clock that advances 10 ms per wall tick (for graphs with ``clock: sim``)."""
+    """A sim clock that advances 10 ms every 10 ms of wall time, from its own thread (like a
+    simulator's loop: on a sim-clock graph its timers would wait for the clock it publishes)."""
 
-    inputs = {"tick": Tick}
+    inputs = {}
     outputs = {"clock": Clock}
 
     def setup(self) -> None:
         self.t = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
 
-    def on_input(self, name, msg) -> None:
-        self.t += 10_000_000
-        c = Clock()
-        c.header.stamp = self.t
-        self.send("clock", c)
+    def _loop(self) -> None:
+        while not self._stop.wait(0.01):
+            self.t += 10_000_000
+            c = Clock()
+            c.header.stamp = self.t
+            self.send("clock", c)
+
+    def teardown(self) -> None:
+        self._stop.set()
+        self._thread.join()
 
 
 class Double(Operator):
