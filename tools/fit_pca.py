@@ -31,7 +31,6 @@ if str(ROOT) not in sys.path:
 
 from operators.encoder.backends import Frame, make_backend  # noqa: E402
 from operators.encoder.fitting import FitReport, fit_frames, fit_sim_labels  # noqa: E402
-from operators.encoder.pca import REPORT_DIMS  # noqa: E402
 
 IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp")
 
@@ -91,7 +90,7 @@ def mcap_frames(path: Path, topic: str, limit: int) -> Iterator[Frame]:
 
 
 def print_table(report: FitReport, out=sys.stdout) -> None:
-    rows = {"held-out": report.heldout, **report.extra}
+    rows = {report.heldout_name: report.heldout, **report.extra}
     dims = sorted({d for r in rows.values() for d in r})
     print("reconstruction cosine similarity (mean over samples)", file=out)
     print(f"{'set':<18}" + "".join(f"{d:>8d}" for d in dims), file=out)
@@ -103,7 +102,7 @@ def plot(report: FitReport, path: Path, title: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    rows = {"held-out": report.heldout, **report.extra}
+    rows = {report.heldout_name: report.heldout, **report.extra}
     dims = sorted({d for r in rows.values() for d in r})
     fig, ax = plt.subplots(figsize=(7, 3.2))
     width = 0.8 / len(rows)

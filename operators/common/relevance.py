@@ -9,12 +9,24 @@ compared with the task embedding:
   the scale, never the order.
 
 Default: ``cosine`` — what the ATLAS paper scores its tree nodes with — kept after measuring
-both on the sim classes against the task catalogue (``atlas-flow relevance --catalogue``;
-table in docs/encoder.md): cosine ranks the target first as often or more often (8/8 catalogue
-prompts in their world, 9/10 held-out prompts, vs 8/8 and 8/10) and separates targets from
-non-targets with one threshold slightly better (pooled ROC AUC 0.986 vs 0.983 on the catalogue,
-0.955 vs 0.943 held out). ``pairwise`` stays available; its τ = 10 default gave the largest
-mean target-vs-best-other gap of the τ that do not saturate float32 (1, 3, 10, 30; 100 ties).
+both through the whole sim-labels pipeline (docs/encoder.md has the tables). On 114 frames
+rendered by the simulator looking at the targets of its task catalogue, both modes put the
+target class first in 96.5 % of frames, and cosine separates target pixels from the rest with
+one threshold slightly better (pooled pixel ROC AUC 0.986 vs 0.984). On class lists
+(``atlas-flow relevance --catalogue``) cosine is as good or better except on one held-out set:
+23/23 vs 23/23 catalogue prompts first in their world (AUC 0.969 vs 0.967), 22/23 vs 21/23
+over all classes, 13/13 held-out prompts in both, 12/13 vs 13/13 held out over all classes.
+``pairwise`` stays available; its τ = 10 default gave the largest mean target-vs-best-other gap
+of the τ that do not saturate float32 (1, 3, 10, 30; 100 ties). Thresholds on either scale
+depend on the backend: set them per backend.
+
+``calibrated``: cosine divided by the task's own score after compression,
+cos(decode(compress(t)), t) — the best any feature in the compressed space can reach. Raw
+cosines of different prompts live on different scales (the right class scores 0.62 for "find
+cushions" but 0.56 for "find plants"; the wrong couch 0.56 for cushions), so one absolute
+threshold cannot serve re-tasking; on the calibrated scale the target classes of the task
+catalogue score 0.82-0.98 and their nearest wrong classes 0.56-0.84, so thresholds of ~0.8
+carry over between prompts (judge and planners use this mode in the mission graphs).
 
 Decoding is done implicitly: the PCA rows are orthonormal, so for f = z·C + μ
   f·t = z·(C t) + μ·t   and   |f|² = |z|² + 2 z·(C μ) + |μ|²,
@@ -28,7 +40,7 @@ from functools import cached_property
 
 import numpy as np
 
-MODES = ("cosine", "pairwise")
+MODES = ("cosine", "pairwise", "calibrated")
 DEFAULT_MODE = "cosine"
 DEFAULT_TEMPERATURE = 10.0
 
@@ -98,6 +110,12 @@ def _cosines(compressed: np.ndarray, task: TaskSpace) -> np.ndarray:
     return dots / np.sqrt(np.maximum(norm2, 1e-16))[:, None]
 
 
+def self_score(task: TaskSpace) -> float:
+    """cos(decode(compress(t)), t): how well the compressed space can express the task."""
+    z = task.compress(task.embedding[None])
+    return max(float(_cosines(z, task)[0, 0]), 1e-3)
+
+
 def relevance(compressed: np.ndarray, task: TaskSpace, mode: str = DEFAULT_MODE,
               temperature: float = DEFAULT_TEMPERATURE) -> np.ndarray:
     """Score features (…×d compressed) against the task; returns an array of shape (…)."""
@@ -109,6 +127,8 @@ def relevance(compressed: np.ndarray, task: TaskSpace, mode: str = DEFAULT_MODE,
     pos = cos[:, 0]
     if mode == "cosine":
         return pos.reshape(shape)
+    if mode == "calibrated":
+        return (pos / self_score(task)).reshape(shape)
     if cos.shape[1] == 1:
         raise ValueError("pairwise relevance needs canonical negatives (the task has none)")
     # exp(a)/(exp(a)+exp(b)) = sigmoid(a-b); min over negatives = sigmoid of the smallest gap

@@ -80,10 +80,11 @@ def _catalogue(as_json: bool) -> int:
         return 0
     for key, rows in out.items():
         print(key)
-        print(f"  {'mode':<9}{'τ':>6}{'top1':>7}{'AUC':>7}{'gap':>8}")
+        print(f"  {'mode':<9}{'τ':>6}{'top1':>7}{'AUC':>7}{'gap':>8}{'thresh':>8}{'bal.acc':>8}")
         for r in rows:
             t = "" if r["temperature"] is None else f"{r['temperature']:g}"
-            print(f"  {r['mode']:<9}{t:>6}{r['top1']:7.3f}{r['pooled_auc']:7.3f}{r['mean_gap']:8.3f}")
+            print(f"  {r['mode']:<9}{t:>6}{r['top1']:7.3f}{r['pooled_auc']:7.3f}{r['mean_gap']:8.3f}"
+                  f"{r['threshold']:8.3f}{r['balanced_accuracy']:8.3f}")
     print(f"rankings ({DEFAULT_MODE}, in each prompt's world)")
     for prompt, r in rankings.items():
         top = ", ".join(f"{c} {s:.3f}" for c, s in r["top3"])

@@ -6,9 +6,9 @@ import time
 
 import msgspec
 
+from atlas_flow.messages import NDArray
 from atlas_flow.operator import Operator
 from operators.msgs import RGBD, FeatureMap, TaskEmbedding, TaskPrompt
-from atlas_flow.messages import NDArray
 
 from .backends import BACKENDS, Frame
 from .core import EncoderCore
@@ -43,7 +43,7 @@ class ClipParams(msgspec.Struct, forbid_unknown_fields=True):
 class FeatureEncoder(Operator):
     """Inputs ``rgbd`` (RGBD: ``labels``/``classes`` for sim-labels, ``rgb`` for CLIP) and
     ``task`` (TaskPrompt, latched). Outputs ``features`` (FeatureMap, H'×W'×d float16, header
-    stamp and frame_id of its RGBD frame) and ``task_embedding`` (TaskEmbedding, to be latched),
+    stamp and frame_id of its RGBD frame) and ``task_embedding`` (TaskEmbedding, latched),
     also sent once at start-up when the ``task`` param is set."""
 
     class Params(msgspec.Struct, forbid_unknown_fields=True):
@@ -58,6 +58,7 @@ class FeatureEncoder(Operator):
 
     inputs = {"rgbd": RGBD, "task": TaskPrompt}
     outputs = {"features": FeatureMap, "task_embedding": TaskEmbedding}
+    latched = {"task_embedding"}     # a late or restarted mapper/clusterer/judge gets the task
 
     def setup(self) -> None:
         p = self.params
@@ -68,10 +69,14 @@ class FeatureEncoder(Operator):
             torch.set_num_threads(p.threads)
         t0 = time.perf_counter()
         self.core = EncoderCore.build(p.backend, self._backend_options(), p.pca.path, p.pca.dim)
+        self._needs_labels = p.backend == "sim-labels"
+        if self._needs_labels:
+            # embed the known class descriptions now rather than on the first frame (~1 s)
+            from .vocabulary import SIM_CLASSES
+            self.core.backend.class_embeddings(SIM_CLASSES)
         self.log.info("encoder %s ready in %.1f s: %d-d features compressed to %d-d%s", p.backend,
                       time.perf_counter() - t0, self.core.full_dim, self.core.dim,
                       " (privileged: ground-truth labels)" if self.core.privileged else "")
-        self._needs_labels = p.backend == "sim-labels"
         self._bad_frames = 0
         self.frames = 0
         self.encode_s = 0.0

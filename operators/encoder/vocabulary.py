@@ -28,41 +28,55 @@ CLASS_DESCRIPTIONS: dict[str, tuple[str, ...]] = {
     "cushion": ("a cushion", "a soft pillow", "throw pillows and cushions"),
     "bed": ("a bed", "a bed with a mattress and a blanket", "a bed in a bedroom for sleeping"),
     "shelf": ("a shelf", "a bookshelf with books", "shelves for storage"),
-    # ---- outdoor
+    "counter": ("a kitchen counter", "a countertop in the kitchen", "a worktop by the sink"),
+    "rug": ("a rug", "a rug on the floor", "a soft carpet"),
+    "lamp": ("a lamp", "a floor lamp", "a standing lamp giving light"),
+    # ---- outdoor (and what a window or open door shows)
     "sky": ("the sky", "the open sky outside", "blue sky and clouds"),
     "road": ("a road", "an asphalt road for cars", "a street with traffic lanes"),
     "pavement": ("pavement", "a concrete sidewalk", "a paved footpath for pedestrians"),
     "grass": ("grass", "a green lawn", "a grassy field"),
     "tree": ("a tree", "a tall tree with green leaves", "a tree trunk and branches"),
+    "bush": ("a bush", "a green shrub", "a low hedge"),
     "bench": ("a bench", "a park bench", "a wooden bench to sit on outdoors"),
     "car": ("a car", "a parked car", "a passenger car"),
     "minivan": ("a white minivan", "a minivan", "a white family van parked outside"),
     "parking lot": ("a parking lot", "a car park with parking spaces",
                     "an asphalt parking area with painted lines"),
-    "water": ("a river", "water", "the river water flowing by"),
+    "river": ("a river", "water", "the river water flowing by"),
     "pier": ("a pier", "a wooden pier over the water", "a jetty reaching out into the river"),
+    "pier entrance": ("the entrance of the pier", "the way onto the pier", "the start of a pier at the shore"),
     "boardwalk": ("a boardwalk", "a wooden boardwalk path", "a walkway made of wooden planks"),
     "building": ("a building", "the facade of a building", "a large building with windows"),
     "entrance": ("an entrance", "the entrance of a building", "a gateway leading inside"),
-    "cone": ("a traffic cone", "an orange cone", "a safety cone on the road"),
-    "barrier": ("a barrier", "a road barrier blocking the way", "a roadblock barricade"),
+    "traffic cone": ("a traffic cone", "an orange cone", "cones marking a road blockage"),
+    "barrier": ("a barrier", "a road barrier blocking the way", "a road blockage"),
+    "fence": ("a fence", "a wooden fence", "a metal fence along the path"),
+    "lamp post": ("a lamp post", "a street light", "a tall street lamp"),
 }
 
 ALIASES: dict[str, str] = {
     "outside": "sky", "outside/sky": "sky", "outdoors": "sky", "sky/outside": "sky",
-    "river": "water", "river/water": "water", "water/river": "water", "lake": "water",
+    "water": "river", "river/water": "river", "water/river": "river", "lake": "river",
     "parking": "parking lot", "parkinglot": "parking lot", "car park": "parking lot",
     "white minivan": "minivan", "van": "minivan",
     "television": "tv", "fridge": "refrigerator", "sofa": "couch", "pillow": "cushion",
     "sidewalk": "pavement", "footpath": "pavement", "bookshelf": "shelf", "shelves": "shelf",
-    "traffic cone": "cone", "roadblock": "barrier", "barricade": "barrier",
+    "cone": "traffic cone", "roadblock": "barrier", "barricade": "barrier",
+    "street light": "lamp post", "streetlight": "lamp post", "shrub": "bush", "carpet": "rug",
+    "entrance of the pier": "pier entrance", "kitchen counter": "counter", "floor lamp": "lamp",
     "doorway": "door", "potted plant": "plant", "lawn": "grass", "jetty": "pier",
     "dock": "pier", "ground": "floor",
 }
 
+# Names the simulator uses for "no class": they get the vague "unknown" feature.
+UNKNOWN_NAMES = frozenset({"unknown", "none", "void", "background", "unlabeled", "unlabelled"})
+
+# The simulator's classes (operators/sim/classes.py, less "unknown"; a test keeps the two in
+# step). At run time the class list always comes with the frame (RGBD.classes).
 SIM_CLASSES: tuple[str, ...] = tuple(CLASS_DESCRIPTIONS)
-INDOOR_CLASSES: tuple[str, ...] = SIM_CLASSES[:13]
-OUTDOOR_CLASSES: tuple[str, ...] = SIM_CLASSES[13:]
+INDOOR_CLASSES: tuple[str, ...] = SIM_CLASSES[:SIM_CLASSES.index("sky")]
+OUTDOOR_CLASSES: tuple[str, ...] = SIM_CLASSES[SIM_CLASSES.index("sky"):]
 
 
 def normalize_name(name: str) -> str:
@@ -133,6 +147,12 @@ _MORE_PHRASES: dict[str, tuple[str, ...]] = {
             "a bunk bed", "a bed with a duvet and pillows", "a place to sleep"),
     "shelf": ("a wooden shelf", "a shelf with books and boxes", "a wall shelf",
               "a storage rack", "a cabinet with shelves", "a bookcase"),
+    "counter": ("a marble countertop", "a kitchen worktop with a sink", "a breakfast bar",
+                "a bar counter", "a shop counter", "kitchen cabinets and a counter"),
+    "rug": ("a persian rug", "a round rug", "a doormat", "a runner rug in the hall",
+            "a fluffy rug by the bed", "a woven carpet"),
+    "lamp": ("a desk lamp", "a table lamp", "a lamp shade", "a reading lamp by the couch",
+             "a tall floor lamp in the corner", "a light bulb"),
     "sky": ("a cloudy sky", "the sky at dusk", "a clear blue sky", "sky above the trees",
             "the horizon", "grey overcast sky"),
     "road": ("a two-lane road", "a street", "asphalt", "a road with white markings",
@@ -143,6 +163,8 @@ _MORE_PHRASES: dict[str, tuple[str, ...]] = {
               "a patch of grass", "green turf"),
     "tree": ("an oak tree", "a pine tree", "a row of trees", "a leafy tree in the park",
              "tree branches", "a palm tree", "woods"),
+    "bush": ("a rose bush", "shrubs in a flower bed", "a trimmed hedge", "a bush by the path",
+             "thick undergrowth", "a green bush in the park"),
     "bench": ("a metal bench", "a bench by the river", "a bench in the park",
               "a public seat", "a picnic bench", "a bench to rest on"),
     "car": ("a red car", "a sedan", "a car on the street", "a hatchback", "a vehicle",
@@ -151,8 +173,10 @@ _MORE_PHRASES: dict[str, tuple[str, ...]] = {
                 "a minivan with sliding doors", "a van in the parking lot"),
     "parking lot": ("a parking space", "an empty parking lot", "a parking lot full of cars",
                     "a car park", "parking bays", "a place to park cars"),
-    "water": ("a lake", "the sea", "a stream", "calm water", "the riverbank", "waves",
+    "river": ("a lake", "the sea", "a stream", "calm water", "the riverbank", "waves",
               "a canal", "a pond"),
+    "pier entrance": ("the gate at the start of the pier", "steps up onto the pier",
+                      "where the pier meets the land", "the entrance to the jetty"),
     "pier": ("a pier on the lake", "a dock for boats", "a wooden jetty", "a fishing pier",
              "the end of the pier", "a pier with railings", "a harbour quay"),
     "boardwalk": ("a boardwalk along the beach", "wooden decking", "a raised wooden path",
@@ -161,10 +185,14 @@ _MORE_PHRASES: dict[str, tuple[str, ...]] = {
                  "a warehouse", "a tall building", "a school building", "a shop front"),
     "entrance": ("the front entrance", "the main entrance", "an entryway", "a gate",
                  "the way in", "an archway", "an entrance with steps", "a building entrance door"),
-    "cone": ("a road cone", "an orange and white cone", "a row of traffic cones",
+    "traffic cone": ("a road cone", "an orange and white cone", "a row of traffic cones",
              "a construction cone", "a plastic cone", "cones marking roadworks"),
-    "barrier": ("a concrete barrier", "a fence", "a guardrail", "a road block",
+    "barrier": ("a concrete barrier", "a crash barrier", "a guardrail", "a road block",
                 "a construction barrier", "a metal barricade", "a gate barrier across the road"),
+    "fence": ("a chain-link fence", "a picket fence", "a fence around the garden", "railings",
+              "a wire fence", "a fence post"),
+    "lamp post": ("a street lamp at night", "a lamp post by the road", "a light pole",
+                  "an old iron lamp post", "street lighting"),
 }
 
 _OTHER_THINGS: tuple[str, ...] = (

@@ -19,8 +19,8 @@ from .gate import downsample_depth, gate
 class Judge(Operator):
     class Params(msgspec.Struct, forbid_unknown_fields=True):
         backend: str = "relevance"          # relevance | llava-onevision | sim-oracle
-        threshold: float = 0.6              # relevance above which a pixel is "hot"
-        mode: str = "pairwise"
+        threshold: float = 0.79             # calibrated relevance above which a pixel is "hot"
+        mode: str = "calibrated"            # see operators.common.relevance
         max_depth: float = 3.0              # the target must be this close to count
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02

@@ -62,6 +62,13 @@ def ours():
     return CLIP().eval()
 
 
+@pytest.fixture(scope="module")
+def weights_file(tmp_path_factory, ours):
+    path = tmp_path_factory.mktemp("weights") / "vit_b16.pt"
+    torch.save(ours.state_dict(), path)
+    return path
+
+
 def test_architecture_is_vit_b16(ours):
     v = ours.visual
     assert v.conv1.weight.shape == (768, 3, 16, 16)
@@ -79,8 +86,7 @@ def test_matches_open_clip_model_code(ours, open_clip_ref):
     ref = model_mod.CLIP(**cfg).eval()
     # same keys and shapes, both ways, strict
     ref.load_state_dict(ours.state_dict(), strict=True)
-    ours_copy = CLIP().eval()
-    ours_copy.load_state_dict(ref.state_dict(), strict=True)
+    ours.load_state_dict(ref.state_dict(), strict=True)
     img = torch.randn(1, 3, 224, 224)
     tokens = clip_loader.tokenizer()(["find cushions", "navigate to the entrance of the pier"])
     with torch.no_grad():
@@ -155,23 +161,57 @@ def test_heads_checkpoint_roundtrip(tmp_path, dinoiser):
     assert clip_dense.load_heads(nested).obj_proj.weight.shape == (256, 768, 3, 3)
 
 
-def test_weights_from_local_files(tmp_path, ours):
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")     # torch.jit.script/save
+def test_state_dict_files_are_unwrapped(tmp_path):
+    t = {"visual.proj": torch.randn(3, 2), "logit_scale": torch.tensor(1.0)}
+    nested = tmp_path / "nested.pt"
+    torch.save({"state_dict": {f"module.{k}": v for k, v in t.items()}, "epoch": 3}, nested)
+    sd, jit = clip_loader.read_state_dict(nested)
+    assert not jit and set(sd) == set(t)
+    torch.testing.assert_close(sd["visual.proj"], t["visual.proj"])
+    from safetensors.torch import save_file
+    st = tmp_path / "w.safetensors"
+    save_file(t, str(st))
+    assert set(clip_loader.read_state_dict(st)[0]) == set(t)
+    # OpenAI's checkpoints are TorchScript archives (and their models use QuickGELU)
+    class Tower(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.proj = torch.nn.Parameter(torch.randn(3, 2))
+
+        def forward(self, x):
+            return x @ self.proj
+
+    class Model(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.visual = Tower()
+            self.register_buffer("input_resolution", torch.tensor(224))
+
+        def forward(self, x):
+            return self.visual(x)
+    jit_path = tmp_path / "ViT-B-16.pt"
+    torch.jit.script(Model()).save(str(jit_path))
+    sd, jit = clip_loader.read_state_dict(jit_path)
+    assert jit and set(sd) == {"visual.proj"}            # OpenAI's extra metadata keys dropped
+    garbage = tmp_path / "garbage.bin"
+    garbage.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a torch state_dict"):
+        clip_loader.read_state_dict(garbage)
+
+
+def test_weights_from_local_files(weights_file, ours):
     rgb = np.random.default_rng(1).integers(0, 255, (64, 96, 3), dtype=np.uint8)
-    sd = ours.state_dict()
-    path = tmp_path / "vit_b16.pt"
-    torch.save({"state_dict": {f"module.{k}": v for k, v in sd.items()}}, path)
+    path = weights_file
     b = make_backend("maskclip", weights=str(path))
     assert b.loaded.implementation == "atlas-flow" and b.loaded.weights == str(path)
+    assert not b.loaded.quick_gelu
     with torch.no_grad():
         expect = torch.nn.functional.normalize(clip_dense.maskclip(
             ours.visual, clip_dense.preprocess(rgb))[0], dim=-1)[0].numpy()
     np.testing.assert_allclose(b.encode_image(Frame(rgb=rgb)).features, expect, atol=1e-5)
-    del b
-    from safetensors.torch import save_file
-    st = tmp_path / "vit_b16.safetensors"
-    save_file({k: v.contiguous() for k, v in sd.items()}, str(st))
-    loaded = clip_loader.build(str(st))
-    torch.testing.assert_close(loaded.model.visual.proj, ours.visual.proj)
+    expect_text = torch.nn.functional.normalize(ours.encode_text(clip_loader.tokenizer()(["a bench"])), dim=-1)
+    np.testing.assert_allclose(b.encode_text(["a bench"]).vectors, expect_text.detach().numpy(), atol=1e-5)
 
 
 def test_missing_and_wrong_weights_are_clear(tmp_path):
@@ -189,3 +229,56 @@ def test_missing_and_wrong_weights_are_clear(tmp_path):
     torch.save({"visual.conv1.weight": torch.zeros(768, 3, 32, 32)}, wrong)
     with pytest.raises(ValueError, match="not a ViT-B-16 CLIP checkpoint"):
         clip_loader.build(str(wrong))
+
+
+def test_encoder_node_with_clip_dinoiser(tmp_path, dinoiser):
+    from atlas_flow.harness import Harness
+    from atlas_flow.messages import Header, NDArray
+    from operators.encoder.fitting import fit_frames
+    from operators.encoder.operator import FeatureEncoder
+    from operators.msgs import RGBD, Intrinsics, Pose, TaskPrompt
+    rng = np.random.default_rng(2)
+    images = [rng.integers(0, 255, (64, 96, 3), dtype=np.uint8) for _ in range(3)]
+    basis = fit_frames(dinoiser, [Frame(rgb=im) for im in images], n_components=24, holdout_every=0).basis
+    path = tmp_path / "dinoiser_pca.npz"
+    basis.save(path)
+    with pytest.raises(FileNotFoundError, match="pca.path"):
+        Harness(FeatureEncoder, {"backend": "clip-dinoiser", "clip": {"random_init": True}})
+    h = Harness(FeatureEncoder, {"backend": "clip-dinoiser", "pca": {"path": str(path)},
+                                 "clip": {"random_init": True}})
+    h.feed("task", TaskPrompt(text="find the white minivan"))
+    te = h.take("task_embedding")[0]
+    assert te.backend == "clip-dinoiser" and not te.privileged and te.embedding.shape == [512]
+    assert te.pca_components.shape == [24, 512]
+    h.feed("rgbd", RGBD(header=Header(stamp=77, frame_id="zed"), rgb=NDArray.of(images[0]),
+                        depth=NDArray.of(np.ones((64, 96), np.float32)),
+                        intrinsics=Intrinsics(fx=1, fy=1, cx=48, cy=32, width=96, height=64), pose=Pose()))
+    fm = h.take("features")[0]
+    assert fm.header.stamp == 77 and fm.header.frame_id == "zed"
+    assert fm.features.shape == [4, 6, 24] and fm.dim == 24 and fm.full_dim == 512 and not fm.privileged
+
+
+def test_open_clip_is_preferred_when_importable(weights_file, ours, open_clip_ref, monkeypatch):
+    """Where ``import open_clip`` works, the towers are open_clip's own. Stand in for the
+    package with open_clip's real model code (``create_model(name, pretrained=None)``)."""
+    model_mod, cfg = open_clip_ref
+    made = []
+
+    def create_model(name, pretrained=None):
+        assert pretrained is None and name in ("ViT-B-16", "ViT-B-16-quickgelu")
+        made.append(name)
+        return model_mod.CLIP(**cfg, quick_gelu=name.endswith("quickgelu"))
+    tok = clip_loader._standalone_tokenizer_module()
+    monkeypatch.setattr(clip_loader, "open_clip_module",
+                        lambda: types.SimpleNamespace(create_model=create_model, tokenize=tok.tokenize))
+    b = make_backend("maskclip", weights=str(weights_file))
+    assert b.loaded.implementation == "open_clip" and made == ["ViT-B-16"]
+    assert type(b.model).__module__ == "_open_clip_ref.model"
+    rgb = np.random.default_rng(3).integers(0, 255, (64, 96, 3), dtype=np.uint8)
+    with torch.no_grad():
+        expect = torch.nn.functional.normalize(clip_dense.maskclip(ours.visual, clip_dense.preprocess(rgb))[0],
+                                               dim=-1)[0].numpy()
+    np.testing.assert_allclose(b.encode_image(Frame(rgb=rgb)).features, expect, atol=1e-4)
+    del b
+    q = make_backend("maskclip", random_init=True, quick_gelu=True)
+    assert q.loaded.implementation == "open_clip" and made[-1] == "ViT-B-16-quickgelu"

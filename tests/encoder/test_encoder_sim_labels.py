@@ -186,10 +186,10 @@ def test_moderate_imperfections_keep_the_ranking():
 
 def test_class_names_and_descriptions():
     assert V.canonical_class("Parking_Lot_03") == "parking lot"
-    assert V.canonical_class("outside/sky") == "sky" and V.canonical_class("river/water") == "water"
+    assert V.canonical_class("outside/sky") == "sky" and V.canonical_class("river/water") == "river"
     assert V.canonical_class("cushions") == "cushion" and V.canonical_class("white minivan") == "minivan"
     assert V.canonical_class("chair_3") == "chair"
-    assert V.describe("lamp post") == ("lamp post",)               # unknown: the name itself
+    assert V.describe("Vending_Machine_2") == ("vending machine",)  # unknown: the name itself
     assert V.describe("door", {"door": ("a red door",)}) == ("a red door",)
     assert len(V.vocabulary()) >= 400
     b = make_backend("sim-labels", descriptions={"widget": ["a small blue widget"]})

@@ -34,7 +34,7 @@ def preprocess(rgb: np.ndarray, patch: int = 16, scale: float = 1.0,
     at the bottom/right, as CLIP-DINOiser pads)."""
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ValueError(f"rgb must be H×W×3, got shape {rgb.shape}")
-    x = torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(2, 0, 1)[None].float() / 255.0
+    x = torch.tensor(np.asarray(rgb), device=device).permute(2, 0, 1)[None].float() / 255.0
     if scale != 1.0:
         h, w = x.shape[-2:]
         x = F.interpolate(x, size=(max(1, round(h * scale)), max(1, round(w * scale))),

@@ -20,6 +20,8 @@ from __future__ import annotations
 import importlib.util
 import logging
 import sys
+import warnings
+import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -83,19 +85,19 @@ def read_state_dict(path: str | Path) -> tuple[dict[str, torch.Tensor], bool]:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"CLIP ViT-B/16 weights not found: {p}")
-    jit = False
+    jit = _is_torchscript(p)
     if p.suffix == ".safetensors":
         from safetensors.torch import load_file
         sd = load_file(str(p))
+    elif jit:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)      # OpenAI ships TorchScript
+            sd = torch.jit.load(str(p), map_location="cpu").state_dict()
     else:
         try:
             sd = torch.load(str(p), map_location="cpu", weights_only=True)
-        except Exception as first:
-            try:
-                sd = torch.jit.load(str(p), map_location="cpu").state_dict()
-                jit = True
-            except Exception:
-                raise ValueError(f"{p}: not a torch state_dict, safetensors or TorchScript file ({first})") from None
+        except Exception as e:
+            raise ValueError(f"{p}: not a torch state_dict, safetensors or TorchScript file ({e})") from None
     for key in ("state_dict", "model", "model_state_dict"):
         if isinstance(sd, dict) and key in sd and isinstance(sd[key], dict):
             sd = sd[key]
@@ -105,6 +107,13 @@ def read_state_dict(path: str | Path) -> tuple[dict[str, torch.Tensor], bool]:
         sd = {k[len("module."):]: v for k, v in sd.items()}
     sd = {k: v for k, v in sd.items() if k not in _OPENAI_EXTRA_KEYS}
     return sd, jit
+
+
+def _is_torchscript(path: Path) -> bool:
+    if not zipfile.is_zipfile(path):
+        return False
+    with zipfile.ZipFile(path) as z:
+        return any(n.endswith("/constants.pkl") or "/code/" in n for n in z.namelist())
 
 
 def build(weights: str = "", *, random_init: bool = False, quick_gelu: bool | None = None,

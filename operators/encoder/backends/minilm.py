@@ -39,6 +39,15 @@ def load(path: str = "", device: str = "cpu"):
         return SentenceTransformer(str(p), device=device)
 
 
+_caches: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+
+
+def text_cache(path: str = "", device: str = "cpu") -> dict[str, np.ndarray]:
+    """One text -> embedding cache per loaded model, shared by every backend using it
+    (embeddings are deterministic, and re-embedding the class vocabulary costs seconds)."""
+    return _caches.setdefault((path, device), {})
+
+
 def embed(model, texts: Sequence[str], batch_size: int = 64) -> np.ndarray:
     """Unit-norm float32 embeddings, N×D."""
     if not texts:

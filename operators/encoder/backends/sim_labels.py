@@ -53,7 +53,7 @@ class SimLabelsBackend(Backend):
                              for k, v in (descriptions or {}).items()}
         self._model = minilm.load(model_path, device)
         self.dim = minilm.dimension(self._model)
-        self._text_cache: dict[str, np.ndarray] = {}
+        self._text_cache = minilm.text_cache(model_path, device)
         self._class_cache: dict[tuple[str, ...], np.ndarray] = {}
 
     # ------------------------------------------------------------------ text
@@ -69,7 +69,10 @@ class SimLabelsBackend(Backend):
         return TextFeatures(self._embed_cached(texts), self.name, self.dim, texts)
 
     def class_embedding(self, name: str) -> np.ndarray:
-        """Normalised mean of the embeddings of the class's descriptions."""
+        """Normalised mean of the embeddings of the class's descriptions ("unknown"-like names:
+        the unknown feature)."""
+        if vocabulary.normalize_name(name) in vocabulary.UNKNOWN_NAMES and name not in self.descriptions:
+            return self._embed_cached([UNKNOWN_PHRASE])[0]
         return unit(self._embed_cached(vocabulary.describe(name, self.descriptions)).mean(0))
 
     def class_embeddings(self, classes: Sequence[str]) -> np.ndarray:
