@@ -98,6 +98,20 @@ def collision_radius(n: int, rho: float, r0: float, c: float, sigma_avg: float, 
     return hi
 
 
+def check_radius(sigma: np.ndarray, rho: float, r0: float, c: float, delta: float) -> float:
+    """r* for a map with these Gaussian sigmas: the paper's bound with ``n = len(sigma)`` and
+    ``sigma_avg = mean(sigma)``, but never below the largest per-Gaussian safe distance.
+
+    The bound counts ``n - 4/3 pi r^3 rho`` Gaussians beyond r, i.e. it assumes the density rho
+    right around the robot; in a small or lumpy map that count is too low and r* too small (42
+    Gaussians at rho = 1250 give r* = 0.2 m), which would drop a Gaussian that fails on its own."""
+    sig = np.asarray(sigma, np.float64).reshape(-1)
+    if sig.size == 0:
+        return 0.0
+    r = collision_radius(int(sig.size), rho, r0, c, float(sig.mean()), delta)
+    return max(r, float(safe_distance(sig.max(), r0, c, delta)))
+
+
 def safe_distance(sigma: np.ndarray | float, r0: float, c: float, delta: float,
                   tol: float = 1e-5) -> np.ndarray:
     """Distance beyond which one Gaussian's exact collision probability is <= delta (vectorised).
@@ -262,10 +276,12 @@ class GaussianIndex:
         return agg
 
 
-def brute_force_risk(points: np.ndarray, xy, sigma, model: CollisionModel,
+def brute_force_risk(points: np.ndarray, xy, sigma, model: CollisionModel, reach: float | None = None,
                      chunk: int = 1 << 22, device: str = "cpu", dtype=None) -> np.ndarray:
-    """Reference check with torch: every point against every obstacle Gaussian (default float64;
-    ``xy``/``sigma`` may already be torch tensors, so a benchmark can leave them on the device)."""
+    """Reference check with torch, no spatial index: the distance from every point to every
+    obstacle Gaussian, then the exact probability where it is within ``reach`` (default r*; the
+    index's query radius gives the same answer to ``<= delta`` in mode ``max``).  Default float64;
+    ``xy``/``sigma`` may already be torch tensors (a benchmark leaves them on the device)."""
     import torch
 
     dt = dtype or torch.float64
@@ -274,21 +290,26 @@ def brute_force_risk(points: np.ndarray, xy, sigma, model: CollisionModel,
     sig = torch.as_tensor(sigma, device=device).reshape(-1).to(dt)
     out = torch.zeros(pts.shape[0], dtype=dt, device=device)
     if g.shape[0] == 0:
-        return out.cpu().numpy()
+        return out.cpu().numpy().astype(np.float64)
+    cut = float(model.r_star if reach is None else min(reach, model.r_star))
     step = max(1, chunk // max(1, pts.shape[0]))
     r0, c = model.r0, model.c
     for s0 in range(0, g.shape[0], step):
-        gg, ss = g[s0:s0 + step], sig[s0:s0 + step]
-        d = torch.cdist(pts, gg)                                   # P×G
+        d = torch.cdist(pts, g[s0:s0 + step])                      # P×G
+        pi, gi = torch.nonzero(d <= cut, as_tuple=True)
+        if pi.numel() == 0:
+            continue
+        dd = d[pi, gi]
+        ss = sig[s0:s0 + step][gi]
         s = torch.sqrt(ss * ss + r0 * r0)
-        lam = torch.clamp(d / s, min=_LAM_EPS)
+        lam = torch.clamp(dd / s, min=_LAM_EPS)
         a = c * r0 / s
         p = _ndtr_t(a - lam) - _ndtr_t(-a - lam) - (_phi_t(a - lam) - _phi_t(a + lam)) / lam
-        p = torch.clamp(p, 0.0, 1.0) * (d <= model.r_star)
+        p = torch.clamp(p, 0.0, 1.0)
         if model.mode == "max":
-            out = torch.maximum(out, p.max(dim=1).values)
+            out.scatter_reduce_(0, pi, p, reduce="amax")
         else:
-            out = out + p.sum(dim=1)
+            out.index_add_(0, pi, p)
     return out.cpu().numpy().astype(np.float64)
 
 

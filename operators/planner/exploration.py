@@ -18,7 +18,8 @@ How a frontier is scored.
   (a *frontier submap*: explored space with unexplored space next to it); 0 elsewhere.
 - Score ``I(c) * exp(-D(c) / distance_scale_m) * (1 + semantic_weight * S(c))``.
 The best cell wins, unless the current target still scores within ``hysteresis`` of it (no
-dithering between two similar frontiers).  Nearby frontiers win over far ones, which makes the
+dithering between two similar frontiers); cells nearer than the caller's ``min_distance`` are
+skipped.  With no reachable frontier, :func:`scan_target` gives a point to look around from.  Nearby frontiers win over far ones, which makes the
 robot finish a room before it leaves through a door: room-by-room exploration.  Targets the robot
 has reached, or failed to approach for a while, are blacklisted by the caller (``exclude``).
 """
@@ -194,8 +195,10 @@ class FrontierChoice:
 def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig,
                     submaps_xy: np.ndarray | None = None, submap_rel: np.ndarray | None = None,
                     exclude: list[tuple[float, float, float]] | None = None,
-                    current: np.ndarray | None = None) -> FrontierChoice | None:
-    """Best frontier to explore (see the module docstring); None when no frontier is reachable."""
+                    current: np.ndarray | None = None, min_distance: float = 0.0) -> FrontierChoice | None:
+    """Best frontier to explore (see the module docstring); None when no frontier is reachable.
+    Frontiers nearer than ``min_distance`` (path length) are skipped: standing on one, the robot
+    would 'reach' it without moving or looking."""
     g = np.asarray(info.grid)
     if g.ndim != 2 or g.size == 0:
         raise ValueError(f"coverage grid must be a non-empty 2-D array, got shape {g.shape}")
@@ -207,7 +210,7 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     if not fr.any():
         return None
     dist, pred = grid_dijkstra(trav, start, info.res)
-    cand = fr & np.isfinite(dist)
+    cand = fr & np.isfinite(dist) & (dist >= min_distance)
     rc = np.argwhere(cand)
     if rc.size == 0:
         return None
@@ -268,3 +271,29 @@ def path_on_grid(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, cf
     path = info.center(cells)
     path[0] = np.asarray(robot_xy, np.float64)[:2]
     return np.concatenate([path, np.asarray(target_xy, np.float64)[None, :2]])
+
+
+def scan_target(info: GridInfo, robot_xy: np.ndarray, heading: float, radius: float = 2.5,
+                step: float = 1.0) -> np.ndarray | None:
+    """Where to drive to look around when no frontier can be reached: ``step`` metres towards the
+    unknown cells within ``radius`` (their mean direction; behind the robot when they surround it
+    evenly); None when nothing near is unknown.  Early on, facing a wall with a forward camera, the
+    known free space is a sliver with no reachable frontier — turning towards the unknown fixes it."""
+    g = info.grid
+    r, c = info.cell(robot_xy)
+    k = int(math.ceil(radius / info.res))
+    r0, r1 = max(0, r - k), min(g.shape[0], r + k + 1)
+    c0, c1 = max(0, c - k), min(g.shape[1], c + k + 1)
+    rows, cols = np.nonzero(g[r0:r1, c0:c1] == UNKNOWN)
+    if rows.size == 0:
+        return None
+    xy = info.center(np.stack([rows + r0, cols + c0], 1))
+    v = xy - np.asarray(robot_xy, np.float64)[:2]
+    n = np.linalg.norm(v, axis=1)
+    keep = (n > 1e-9) & (n <= radius)
+    if not keep.any():
+        return None
+    d = (v[keep] / n[keep, None]).mean(axis=0)
+    if np.linalg.norm(d) < 0.2:
+        d = -np.array([math.cos(heading), math.sin(heading)])
+    return np.asarray(robot_xy, np.float64)[:2] + step * d / np.linalg.norm(d)

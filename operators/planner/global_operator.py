@@ -16,10 +16,11 @@ import numpy as np
 from scipy.ndimage import uniform_filter
 from scipy.sparse.csgraph import dijkstra
 
-from .exploration import ExplorationConfig, GridInfo, OCCUPIED, choose_frontier, path_on_grid, traversable
+from .exploration import (ExplorationConfig, GridInfo, OCCUPIED, choose_frontier, path_on_grid, scan_target,
+                          traversable)
 from .global_planner import (Layer, build_submap_graph, budgeted_search, local_goal_on_path,
                              refine_over_regions)
-from .scores import submap_scores
+from .scores import RegionTable
 
 
 @dataclass(frozen=True)
@@ -27,20 +28,23 @@ class GlobalConfig:
     adjacency_m: float = 4.0
     budget_m: float = 40.0
     distance_scale_m: float = 20.0
-    relevance_threshold: float = 0.6
+    relevance_threshold: float = 0.5
     local_relevance_threshold: float | None = None
     local_relevance_min_cells: int = 3
     score_normalisation: str = "mean"
-    max_expansions: int = 20000
+    max_expansions: int = 2000
     max_targets: int = 32
     local_goal_distance: float = 5.0
     line_of_sight: bool = True
     reach_radius_m: float = 1.5
+    explore_reach_m: float = 0.5
     approach_margin_m: float = 0.6
     visited_radius_m: float = 1.5
     dwell_s: float = 3.0
     stuck_timeout_s: float = 30.0
     stuck_progress_m: float = 0.5
+    collapse_timeout_s: float = 5.0
+    retry_after_s: float = 60.0
     target_hysteresis: float = 0.2
     explore: ExplorationConfig = field(default_factory=ExplorationConfig)
 
@@ -71,11 +75,29 @@ class GlobalPlannerCore:
         self.visited_submaps: set[int] = set()
         self.visited_points: list[tuple[float, float, float]] = []
         self.blacklist: list[tuple[float, float, float]] = []
+        self.deferred: list[tuple[float, float, float, float]] = []     # (x, y, radius, until)
+        self._now = 0.0
+        self._collapsed_since: float | None = None
+        self.scans: list[tuple[float, float, float]] = []
         self.plan: Plan | None = None
         self.dwell_until: float = -math.inf
         self._progress = (math.inf, 0.0)        # (best distance to target, time it was reached)
 
     # ------------------------------------------------------------------ candidates
+    def _deferred(self) -> list[tuple[float, float, float]]:
+        return [(x, y, r) for x, y, r, until in self.deferred if until > self._now]
+
+    def _excluded(self) -> list[tuple[float, float, float]]:
+        """Places not to target now: looked at, given up, or deferred for a while."""
+        return self.visited_points + self.blacklist + self._deferred()
+
+    def _table(self, graph) -> RegionTable:
+        """Per-message cache: the graph arrives at most every few seconds, plans come more often."""
+        cached = getattr(self, "_cached_table", None)
+        if cached is None or cached.graph is not graph:
+            cached = self._cached_table = RegionTable(graph, self.cfg.score_normalisation)
+        return cached
+
     def _edge_ok(self, info: GridInfo | None):
         if info is None or not self.cfg.line_of_sight:
             return None
@@ -96,9 +118,8 @@ class GlobalPlannerCore:
         if graph is None or not graph.submaps:
             return None
         valid = not (graph.task and task and graph.task != task)
-        sc = submap_scores(graph, cfg.relevance_threshold, cfg.score_normalisation,
-                           self.visited_regions, valid, self.visited_submaps,
-                           self.visited_points + self.blacklist)
+        sc = self._table(graph).scores(cfg.relevance_threshold, self.visited_regions, valid,
+                                       self.visited_submaps, self._excluded())
         if not np.any(sc.utility > 0):
             return None
         edge_ok = self._edge_ok(info)
@@ -157,7 +178,7 @@ class GlobalPlannerCore:
         rows, cols = np.indices(s.shape)
         x = lr.origin[0] + (cols + 0.5) * lr.resolution
         y = lr.origin[1] + (rows + 0.5) * lr.resolution
-        for ex, ey, er in self.visited_points + self.blacklist:
+        for ex, ey, er in self._excluded():
             mean[np.hypot(x - ex, y - ey) <= er] = -np.inf
         dist = np.hypot(x - robot[0], y - robot[1])
         util = (mean - thr) * np.exp(-dist / cfg.distance_scale_m)
@@ -167,7 +188,8 @@ class GlobalPlannerCore:
         target = np.array([x.flat[k], y.flat[k]])
         path = None
         if info is not None:
-            path = path_on_grid(info, robot[:2], target, cfg.explore)
+            # as near as known free space gets; seen through a door, it may be far from the target
+            path = path_on_grid(info, robot[:2], target, cfg.explore, max_snap_m=math.inf)
         if path is None:
             path = np.stack([robot[:2], target])
         return Plan("local", "ok", path, target, float(util.flat[k]), [], f"local relevance {mean.flat[k]:.3f}")
@@ -178,15 +200,24 @@ class GlobalPlannerCore:
         sxy = srel = None
         if graph is not None and graph.submaps:
             valid = not (graph.task and task and graph.task != task)
-            sc = submap_scores(graph, self.cfg.relevance_threshold, self.cfg.score_normalisation,
-                               self.visited_regions, valid, self.visited_submaps,
-                               self.visited_points + self.blacklist)
+            sc = self._table(graph).scores(self.cfg.relevance_threshold, self.visited_regions, valid,
+                                           self.visited_submaps, self._excluded())
             sxy = sc.anchors[:, :2]
             srel = sc.relevance if valid else np.zeros(len(sc.ids))
         cur = self.plan.target if self.plan is not None and self.plan.kind == "explore" else None
-        ch = choose_frontier(info, robot[:2], self.cfg.explore, sxy, srel, self.blacklist, cur)
+        ch = choose_frontier(info, robot[:2], self.cfg.explore, sxy, srel, self.blacklist + self._deferred(), cur,
+                             min_distance=self.cfg.explore_reach_m + 0.25)
         if ch is None:
-            return None
+            # nothing reachable to explore: look around once from here before giving up
+            if self.plan is not None and self.plan.note == "look around" and self.plan.status == "explore":
+                return self.plan                  # still on the way to look
+            if any(np.hypot(robot[0] - x, robot[1] - y) <= r for x, y, r in self.scans):
+                return None
+            t = scan_target(info, robot[:2], float(robot[2]))
+            if t is None:
+                return None
+            self.scans.append((float(robot[0]), float(robot[1]), 1.0))
+            return Plan("explore", "explore", np.stack([robot[:2], t]), t, 0.0, [], "look around")
         return Plan("explore", "explore", ch.path, ch.target, ch.score, [],
                     f"frontier gain {ch.gain:.1f} m² at {ch.distance:.1f} m, semantic {ch.semantic:.2f}")
 
@@ -209,6 +240,7 @@ class GlobalPlannerCore:
 
     # ------------------------------------------------------------------ the plan
     def replan(self, now: float, robot: np.ndarray, graph, lr, info: GridInfo | None, task: str) -> Plan:
+        self._now = now
         if now < self.dwell_until and self.plan is not None:
             return self.plan
         rel = self.relevance_plan(graph, robot, info, task)
@@ -226,6 +258,7 @@ class GlobalPlannerCore:
         if self.plan is None or self.plan.kind != best.kind or \
                 np.linalg.norm(self.plan.target - best.target) > self.cfg.reach_radius_m:
             self._progress = (float(np.linalg.norm(best.target - robot[:2])), now)
+            self._collapsed_since = None
         best.approach = self._approach(best.target, info) if best.kind in ("relevance", "local") else 0.0
         self.plan = best
         return best
@@ -250,8 +283,9 @@ class GlobalPlannerCore:
             return 0.0
         return self.cfg.target_hysteresis
 
-    def on_pose(self, now: float, robot: np.ndarray) -> bool:
+    def on_pose(self, now: float, robot: np.ndarray, info: GridInfo | None = None) -> bool:
         """Book-keeping as the robot moves; True when the plan must be redone now."""
+        self._now = now
         p = self.plan
         if p is None or p.kind == "none":
             return False
@@ -268,25 +302,43 @@ class GlobalPlannerCore:
                 else:
                     self.visited_submaps.add(sid)
         d = float(np.linalg.norm(p.target - robot[:2]))
-        if d <= max(cfg.reach_radius_m, p.approach + cfg.approach_margin_m):
+        reach = cfg.explore_reach_m if p.kind == "explore" else max(cfg.reach_radius_m, p.approach + cfg.approach_margin_m)
+        if d <= reach:
             return self._reached(now, robot)
         best, t0 = self._progress
         if d < best - cfg.stuck_progress_m:
             self._progress = (d, now)
         elif now - t0 > cfg.stuck_timeout_s:
-            # no progress for a while: give the target up
-            self.blacklist.append((float(p.target[0]), float(p.target[1]), cfg.visited_radius_m))
-            for rid, sid, _ in p.vantage:
-                (self.visited_regions.add(rid) if rid >= 0 else self.visited_submaps.add(sid))
-            self.plan = None
-            return True
+            return self._give_up(p, now, "no progress")
+        # the path ends short of the target (it is not reachable through known free space yet):
+        # the local goal sits on the robot and nothing moves — give it up for now
+        goal, _ = self.local_goal(robot, info)
+        if np.linalg.norm(goal - robot[:2]) < cfg.explore_reach_m:
+            if self._collapsed_since is None:
+                self._collapsed_since = now
+            elif now - self._collapsed_since > cfg.collapse_timeout_s:
+                return self._give_up(p, now, "path ends short of it")
+        else:
+            self._collapsed_since = None
         return False
+
+    def _give_up(self, p: Plan, now: float, why: str) -> bool:
+        x, y = float(p.target[0]), float(p.target[1])
+        if p.kind == "explore":
+            self.blacklist.append((x, y, self.cfg.explore_reach_m))
+        else:
+            # maybe reachable later, once more of the map is known
+            self.deferred.append((x, y, self.cfg.visited_radius_m, now + self.cfg.retry_after_s))
+        self.plan = None
+        self._collapsed_since = None
+        return True
 
     def _reached(self, now: float, robot: np.ndarray) -> bool:
         p = self.plan
         assert p is not None
         if p.kind == "explore":
-            self.blacklist.append((float(p.target[0]), float(p.target[1]), self.cfg.reach_radius_m))
+            # standing on it and it is still a frontier (a sensing gap): do not come back for it
+            self.blacklist.append((float(p.target[0]), float(p.target[1]), self.cfg.explore_reach_m))
             self.plan = None
             return True
         # the same thing may appear in several submaps and in the local map: remember the place

@@ -74,12 +74,12 @@ def build_submap_graph(anchors: np.ndarray, adjacency_m: float,
     ln: list[list[float]] = [[] for _ in range(m)]
     if m > 1:
         pairs = cKDTree(a).query_pairs(adjacency_m, output_type="ndarray")
-        for i, j in pairs:
+        dist = np.linalg.norm(a[pairs[:, 0]] - a[pairs[:, 1]], axis=1).tolist() if len(pairs) else []
+        for (i, j), d in zip(pairs.tolist(), dist):
             if edge_ok is not None and not edge_ok(a[i], a[j]):
                 continue
-            d = float(np.linalg.norm(a[i] - a[j]))
-            nb[i].append(int(j)); ln[i].append(d)
-            nb[j].append(int(i)); ln[j].append(d)
+            nb[i].append(j); ln[i].append(d)
+            nb[j].append(i); ln[j].append(d)
     return SubmapGraph(a, nb, ln)
 
 

@@ -184,7 +184,7 @@ class LocalPlanner:
         best_g = {key(*s0): 0.0}
         h0 = h_of(s0[0], s0[1])
         open_ = [(h0, 0, 0)]
-        best_node, best_h = 0, h0
+        best_node, best_d = 0, math.hypot(s0[0] - g[0], s0[1] - g[1])
         counter = 1
         expansions = 0
         goal_node = -1
@@ -228,7 +228,9 @@ class LocalPlanner:
             kx = np.floor(ends[:, 0] / res).astype(np.int64).tolist()
             ky = np.floor(ends[:, 1] / res).astype(np.int64).tolist()
             kt = (np.round(th_all / bin_w).astype(np.int64) % nb).tolist()
-            h_all = (self.h_rate * np.maximum(0.0, np.hypot(ends[:, 0] - g[0], ends[:, 1] - g[1]) - tol)).tolist()
+            dg = np.hypot(ends[:, 0] - g[0], ends[:, 1] - g[1])
+            h_all = (self.h_rate * np.maximum(0.0, dg - tol)).tolist()
+            d_all = dg.tolist()
             sc = step_cost.tolist()
             er = end_risk.tolist()
             for k in np.flatnonzero(ok).tolist():
@@ -246,14 +248,16 @@ class LocalPlanner:
                 hc = h_all[k]
                 heapq.heappush(open_, (gc + hc, counter, len(states) - 1))
                 counter += 1
-                if hc < best_h - 1e-12 or (abs(hc - best_h) <= 1e-12 and gc < gcost[best_node]):
-                    best_node, best_h = len(states) - 1, hc
+                # the partial answer: the node nearest the goal (cheapest among equals)
+                dc = d_all[k]
+                if dc < best_d - 1e-12 or (abs(dc - best_d) <= 1e-12 and gc < gcost[best_node]):
+                    best_node, best_d = len(states) - 1, dc
 
         stats = {"expansions": expansions, "nodes": len(states), "exhausted": exhausted}
         if goal_node >= 0:
             return self._trace(goal_node, states, parent, prim_of, gcost, "ok", True, g, expansions, stats)
-        progress = (h0 - best_h) / self.h_rate if self.h_rate > 0 else \
-            math.hypot(s0[0] - g[0], s0[1] - g[1]) - math.hypot(states[best_node][0] - g[0], states[best_node][1] - g[1])
+        bx, by = states[best_node][0], states[best_node][1]
+        progress = math.hypot(s0[0] - g[0], s0[1] - g[1]) - math.hypot(bx - g[0], by - g[1])
         if best_node == 0 or progress < cfg.min_progress_m:
             why = "no safe motion" if len(states) == 1 else "no safe trajectory gets closer to the goal"
             res_ = self._single(s0, "blocked", g, note=why)

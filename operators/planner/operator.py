@@ -14,12 +14,13 @@ from atlas_flow.operator import Operator
 from operators.msgs import (Coverage, LocalGoal, LocalMap, LocalRelevance, Odometry, Path,
                             RegionGraph, TaskEmbedding, Trajectory, Twist)
 
-from .collision import CollisionModel, GaussianIndex, collision_radius, select_obstacles
+from .collision import CollisionModel, GaussianIndex, check_radius, select_obstacles
 from .exploration import ExplorationConfig, GridInfo
 from .global_operator import GlobalConfig, GlobalPlannerCore
 from .local_planner import Checker, CostGrid, LocalPlanner as LocalPlannerCore, LocalPlannerConfig, PlanResult
 from .primitives import wrap_angle
 from .safety_grid import SafetyGrid
+from .scores import NORMALISATIONS
 
 NS = 1_000_000_000
 
@@ -45,20 +46,23 @@ class GlobalPlanner(Operator):
         adjacency_m: float = 4.0              # submap edge when anchors are closer than this
         budget_m: float = 40.0                # path-length budget of the submap path
         distance_scale_m: float = 20.0        # utility weight exp(-length / scale)
-        relevance_threshold: float = 0.6      # normalised relevance a target must exceed
+        relevance_threshold: float = 0.5      # normalised relevance a target must exceed (pairwise: 0.5 = tie)
         local_relevance_threshold: float | None = None   # default: relevance_threshold
         local_relevance_min_cells: int = 3
-        score_normalisation: str = "mean"     # mean (score / leaves) | sum
-        max_expansions: int = 20000           # branch-and-bound expansions (anytime beyond)
+        score_normalisation: str = "mean"     # mean (mean_score, else score/leaves) | leaf_mean | sum
+        max_expansions: int = 2000           # branch-and-bound expansions (anytime beyond)
         max_targets: int = 32                 # submaps with utility the search orders at most
         local_goal_distance: float = 5.0
         line_of_sight: bool = True            # veto submap edges through occupied coverage cells
         reach_radius_m: float = 1.5           # a target is reached this close (its vantage)
         approach_margin_m: float = 0.6        # ... or this close to where the robot can get nearest
+        explore_reach_m: float = 0.5          # a frontier target is reached this close
         visited_radius_m: float = 1.5
         dwell_s: float = 3.0                  # pause at a reached relevant target (for the judge)
         stuck_timeout_s: float = 30.0
         stuck_progress_m: float = 0.5
+        collapse_timeout_s: float = 5.0       # give a target up when the path to it ends at the robot
+        retry_after_s: float = 60.0           # ... and retry it after this long
         target_hysteresis: float = 0.2
         goal_update_m: float = 0.3            # resend the local goal when it moved this much
         explore_inflate_m: float = 0.25
@@ -76,8 +80,9 @@ class GlobalPlanner(Operator):
 
     def setup(self) -> None:
         p = self.params
-        if p.score_normalisation not in ("mean", "sum"):
-            raise ValueError(f"score_normalisation must be mean or sum, got {p.score_normalisation!r}")
+        if p.score_normalisation not in NORMALISATIONS:
+            raise ValueError(f"score_normalisation must be one of {', '.join(NORMALISATIONS)}, "
+                             f"got {p.score_normalisation!r}")
         if not (p.adjacency_m > 0 and p.budget_m > 0 and p.local_goal_distance > 0):
             raise ValueError("adjacency_m, budget_m and local_goal_distance must be > 0")
         ex = ExplorationConfig(inflate_m=p.explore_inflate_m, info_radius_m=p.explore_info_radius_m,
@@ -89,8 +94,10 @@ class GlobalPlanner(Operator):
             relevance_threshold=p.relevance_threshold, local_relevance_threshold=p.local_relevance_threshold,
             local_relevance_min_cells=p.local_relevance_min_cells, score_normalisation=p.score_normalisation,
             max_expansions=p.max_expansions, max_targets=p.max_targets, local_goal_distance=p.local_goal_distance,
-            line_of_sight=p.line_of_sight, reach_radius_m=p.reach_radius_m, approach_margin_m=p.approach_margin_m, visited_radius_m=p.visited_radius_m,
+            line_of_sight=p.line_of_sight, reach_radius_m=p.reach_radius_m, approach_margin_m=p.approach_margin_m,
+            explore_reach_m=p.explore_reach_m, visited_radius_m=p.visited_radius_m,
             dwell_s=p.dwell_s, stuck_timeout_s=p.stuck_timeout_s, stuck_progress_m=p.stuck_progress_m,
+            collapse_timeout_s=p.collapse_timeout_s, retry_after_s=p.retry_after_s,
             target_hysteresis=p.target_hysteresis, explore=ex))
         self.graph: RegionGraph | None = None
         self.local_rel: LocalRelevance | None = None
@@ -117,7 +124,7 @@ class GlobalPlanner(Operator):
             self.local_rel = msg
         elif name == "odom":
             self.robot = _pose(msg)
-            if self.core.plan is None or self.core.on_pose(self._now_s(), self.robot):
+            if self.core.plan is None or self.core.on_pose(self._now_s(), self.robot, self.info):
                 self._replan()
             else:
                 self._send_goal(force=False)
@@ -168,8 +175,8 @@ class LocalPlanner(Operator):
         r0: float = 0.1                    # robot radius in the collision model (paper: 0.7)
         c: float = 1.5                     # inflation
         delta: float = 1e-3                # chance-constraint tolerance
-        r_star_m: float = 0.0              # > 0: fixed r*; 0: from the paper's bound per map update
-        rho: float = 1250.0                # Gaussian density for r* (per m^3)
+        r_star_m: float = 5.0              # r* (paper: 5 m); 0: from the paper's bound per map update
+        rho: float = 1250.0                # Gaussian density for r* when computed (per m^3)
         collision_mode: str = "max"        # max: each Gaussian <= delta | sum: union bound <= delta
         z_min: float = 0.1                 # obstacle height band above the floor (z = 0)
         z_max: float = 1.5
@@ -264,8 +271,7 @@ class LocalPlanner(Operator):
         xy, s = select_obstacles(pos, sig, op, probe)
         r_star = p.r_star_m
         if r_star <= 0:
-            r_star = collision_radius(len(s), p.rho, p.r0, p.c, float(s.mean()) if len(s) else 0.0, p.delta)
-            r_star = max(r_star, 1e-3)
+            r_star = max(check_radius(s, p.rho, p.r0, p.c, p.delta), 1e-3)
         self.r_star = r_star
         model = CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=r_star, mode=p.collision_mode,
                                z_min=p.z_min, z_max=p.z_max, min_opacity=p.min_opacity)

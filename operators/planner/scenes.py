@@ -98,12 +98,14 @@ def three_rooms(door_width: float = 1.2) -> World:
                  (-0.5, -0.5, 15.5, 5.5))
 
 
-def scatter_gaussians(n: int, rng: np.random.Generator, density_xy: float = 2500.0,
+def scatter_gaussians(n: int, rng: np.random.Generator, density_xy: float = 500.0,
                       clear_halfwidth: float = 1.0, length: float = 5.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``n`` Gaussians at a constant area density (per m², in a slab 0–2 m high) over a square that
-    grows with ``n``; a straight corridor of half-width ``clear_halfwidth`` along the x axis from
-    0 to ``length`` is kept free (the path a planner would have found), with its walls dense."""
-    side = float(np.sqrt(n / density_xy))
+    """``n`` Gaussians at a constant area density (per m², in a slab 0–2 m high; 500/m² is the
+    paper's 10 M Gaussians over 20 000 m²) over a square that grows with ``n`` (at least
+    ``length`` + 3 m wide); a straight corridor of half-width ``clear_halfwidth`` along the x axis
+    from 0 to ``length`` is kept free (the path a planner would have found): the Gaussians that
+    fell in it are moved onto its walls."""
+    side = max(float(np.sqrt(n / density_xy)), length + 3.0)
     xy = rng.uniform(-side / 2, side / 2, size=(n, 2))
     xy[:, 0] += length / 2
     in_corr = (np.abs(xy[:, 1]) < clear_halfwidth) & (xy[:, 0] > -clear_halfwidth) & (xy[:, 0] < length + clear_halfwidth)

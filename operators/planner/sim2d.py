@@ -47,10 +47,11 @@ class SimConfig:
     coverage_res: float = 0.25
     known_map: bool = False              # pre-built map: everything observed from the start
     prebuilt_graph: bool = False         # the whole region graph from the start (with known_map)
+    anchors: list = field(default_factory=list)   # pre-built submap anchors (x, y)
     submap_radius_m: float = 2.0
     offload_m: float = 5.0
     local_map_radius_m: float = 10.0
-    background_relevance: float = 0.5
+    background_relevance: float = 0.2     # as in the sim-labels backend: well below the 0.5 tie
     task: str = "find the table"
     seed: int = 0
     global_params: dict = field(default_factory=dict)
@@ -93,6 +94,7 @@ class PlannerSim:
         if cfg.known_map:
             self.cov[:] = np.where(self.truth, OCCUPIED, FREE)
             self.seen[:] = True
+        self.anchors.extend(np.asarray(a, np.float64)[:2] for a in cfg.anchors)
 
     # ------------------------------------------------------------ sensing and mapping
     def _cell(self, xy: np.ndarray) -> np.ndarray:
