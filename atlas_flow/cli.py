@@ -37,7 +37,7 @@ def _load_or_report(path: str, overrides: list[str] | None = None):
 # ---------------------------------------------------------------- run / check / schema / graph
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .launcher import run_graph
+    from .launcher import LaunchError, run_graph
 
     overrides = list(args.set or [])
     spec = _load_or_report(args.graph, overrides)
@@ -51,8 +51,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     env = {}
     if getattr(args, "task", None):
         env["ATLAS_FLOW_TASK"] = args.task
-    return run_graph(spec, machine=args.machine, exclude=exclude, extra_env=env,
-                     run_dir=args.run_dir, record=not args.no_record)
+    try:
+        return run_graph(spec, machine=args.machine, exclude=exclude, extra_env=env,
+                         run_dir=args.run_dir, record=not args.no_record)
+    except LaunchError as e:
+        print(e, file=sys.stderr)
+        return 2
 
 
 def cmd_check(args: argparse.Namespace) -> int:

@@ -56,8 +56,9 @@ class Harness:
             raise KeyError(f"{type(self.op).__name__} has no input {name!r}")
         if at_ns is not None:
             self.ctx.time_ns = at_ns
-        if self.roundtrip:
-            msg = decode(self.op.inputs[name], encode(msg))
+        if self.roundtrip:  # an input declared as Message takes any type, as in the runner
+            want = self.op.inputs[name]
+            msg = decode(type(msg) if want is Message else want, encode(msg))
         self.op.on_input(name, msg)
 
     def set_time(self, ns: int) -> None:

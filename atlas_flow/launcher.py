@@ -4,17 +4,26 @@ Each node runs as its own child process in its own process group; the children d
 launcher (PR_SET_PDEATHSIG), also when it is SIGKILLed. Logs are prefixed with the node id on
 the console and written to ``runs/<run-id>/logs/<node>.log``. Stop: SIGINT to each child
 (its operator's teardown runs) -> grace -> SIGTERM -> 2 s -> SIGKILL.
+
+Operator nodes are forked by a zygote (``runner.serve_zygote``): one interpreter that has
+imported the runtime and the operator modules once, so that ten nodes do not pay ten
+interpreter starts and ten imports of numpy, zenoh, torch, ... A node with its own ``env:``
+(which may have to act at interpreter start or at import) and ``command:`` nodes are started
+as fresh processes, and so is every node when ``ATLAS_FLOW_ZYGOTE=0``.
 """
 from __future__ import annotations
 
 import json
 import logging
 import os
+import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -25,6 +34,10 @@ from .transport import open_session
 log = logging.getLogger("atlas.launcher")
 
 
+class LaunchError(RuntimeError):
+    """The graph cannot start (its message is meant for the user as it is)."""
+
+
 def new_run_id(spec: GraphSpec) -> str:
     return f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
 
@@ -32,6 +45,112 @@ def new_run_id(spec: GraphSpec) -> str:
 def _child_preexec() -> None:
     os.setpgrp()
     set_parent_death_signal(signal.SIGKILL)
+
+
+class _ForkedProc:
+    """The ``subprocess.Popen`` surface the launcher uses, for a node forked by the zygote."""
+
+    def __init__(self, pid: int, cv: threading.Condition) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+        self.stdout: IO[str] | None = None
+        self._cv = cv
+
+    def poll(self) -> int | None:
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        with self._cv:
+            if not self._cv.wait_for(lambda: self.returncode is not None, timeout):
+                raise subprocess.TimeoutExpired(f"node process {self.pid}", timeout or 0)
+        return self.returncode  # type: ignore[return-value]
+
+
+class _Zygote:
+    """The launcher's end of ``runner.serve_zygote``."""
+
+    def __init__(self, modules: list[str]) -> None:
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen([sys.executable, "-m", "atlas_flow.runner", "--zygote", str(theirs.fileno()),
+                                      "", *modules], pass_fds=(theirs.fileno(),), env=env,
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, preexec_fn=_child_preexec)
+        theirs.close()
+        self.sock = ours
+        self.alive = True
+        self._cv = threading.Condition()
+        self._pids: deque[int | None] = deque()
+        self._procs: dict[int, _ForkedProc] = {}
+        self._exited: dict[int, int] = {}   # exits reported before their proc was registered
+        threading.Thread(target=self._read, daemon=True, name="zygote").start()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                msg = self.sock.recv(1 << 16)
+            except OSError:
+                msg = b""
+            if not msg:
+                break
+            m = json.loads(msg)
+            with self._cv:
+                if "exit" in m:
+                    p = self._procs.pop(m["exit"], None)
+                    if p is None:
+                        self._exited[m["exit"]] = m["code"]
+                    else:
+                        p.returncode = m["code"]
+                elif "pid" in m:
+                    self._pids.append(m["pid"])
+                self._cv.notify_all()
+        with self._cv:  # the zygote is gone, and its nodes with it (parent-death signal)
+            self.alive = False
+            for p in self._procs.values():
+                p.returncode = -signal.SIGKILL
+            self._procs.clear()
+            self._cv.notify_all()
+
+    def spawn(self, module: str, env: dict[str, str], out_fd: int, timeout: float = 60.0) -> _ForkedProc | None:
+        """Fork a node of operator ``module`` with ``env`` writing to ``out_fd``; None if the
+        zygote cannot (then the node is started as a fresh process)."""
+        with self._cv:
+            if not self.alive:
+                return None
+            try:
+                req = {"env": env, "cwd": os.getcwd(), "module": module}
+                socket.send_fds(self.sock, [json.dumps(req).encode()], [out_fd])
+            except OSError:  # e.g. an environment too big for one message
+                return None
+            if not self._cv.wait_for(lambda: self._pids or not self.alive, timeout):
+                self.alive = False  # a late answer would be taken for the next node's: done with it
+                try:
+                    self.sock.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+                return None
+            if not self._pids:
+                return None
+            pid = self._pids.popleft()
+            if pid is None:  # the zygote could not fork
+                return None
+            p = _ForkedProc(pid, self._cv)
+            if p.pid in self._exited:
+                p.returncode = self._exited.pop(p.pid)
+            else:
+                self._procs[p.pid] = p
+            return p
+
+    def close(self) -> None:
+        try:
+            self.sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        try:
+            self.proc.wait(2.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.sock.close()
 
 
 @dataclass
@@ -68,6 +187,7 @@ class Launcher:
         self.exit_code: int | None = None
         self.session = None
         self.started_at = 0.0
+        self._zygote: _Zygote | None = None
 
     # ---- building the children
     def _node_env(self, node: NodeSpec) -> dict[str, str]:
@@ -122,12 +242,37 @@ class Launcher:
             self.recording_path = out
 
     # ---- processes
+    def _forkable(self, node: NodeSpec) -> bool:
+        return node.operator is not None and not node.command and not node.env
+
+    def _start_zygote(self) -> None:
+        if os.environ.get("ATLAS_FLOW_ZYGOTE", "1") == "0":
+            return
+        modules = sorted({c.node.operator.partition(":")[0] for c in self.children  # type: ignore[union-attr]
+                          if self._forkable(c.node)})
+        if modules:
+            self._zygote = _Zygote(modules)
+
+    def _fork(self, c: Child) -> _ForkedProc | None:
+        if self._zygote is None or not self._forkable(c.node):
+            return None
+        r, w = os.pipe()
+        try:
+            p = self._zygote.spawn(c.node.operator.partition(":")[0], c.env, w)  # type: ignore[union-attr]
+        finally:
+            os.close(w)
+        if p is None:
+            os.close(r)
+            return None
+        p.stdout = os.fdopen(r, "r", encoding="utf-8", errors="replace")
+        return p
+
     def _spawn(self, c: Child) -> None:
         if c.log_file is None:
             c.log_file = open(os.path.join(self.run_dir, "logs", f"{c.node.id}.log"), "a", encoding="utf-8")
-        c.proc = subprocess.Popen(c.argv, env=c.env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, preexec_fn=_child_preexec, text=True,
-                                  errors="replace", bufsize=1)
+        c.proc = self._fork(c) or subprocess.Popen(  # type: ignore[assignment]
+            c.argv, env=c.env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            preexec_fn=_child_preexec, text=True, errors="replace", bufsize=1)
         c.state = "running"
         threading.Thread(target=self._pump, args=(c, c.proc), daemon=True, name=f"log-{c.node.id}").start()
 
@@ -156,8 +301,16 @@ class Launcher:
     def start(self) -> "Launcher":
         os.makedirs(os.path.join(self.run_dir, "logs"), exist_ok=True)
         self.started_at = time.monotonic()
-        self.session = open_session(endpoints_for(self.spec, self.machine, role="launcher"))
         self._build()
+        self._start_zygote()  # it imports while this process opens its session
+        try:
+            self.session = open_session(endpoints_for(self.spec, self.machine, role="launcher"))
+        except Exception as e:  # a busy port, a bad zenoh key, a TLS file: one line, not a traceback
+            if self._zygote is not None:
+                self._zygote.close()
+                self._zygote = None
+            why = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(e))
+            raise LaunchError(f"graph {self.spec.name}: cannot open the launcher's zenoh session: {why}") from None
         for c in self.children:
             self._spawn(c)
         where = f" on machine {self.machine}" if self.machine else ""
@@ -237,6 +390,9 @@ class Launcher:
                 if not self._reap(group, 2.0):
                     self._signal(group, signal.SIGKILL)
                     self._reap(group, 2.0)
+        if self._zygote is not None:
+            self._zygote.close()
+            self._zygote = None
         for c in self.children:
             if c.state == "running":
                 c.state = "done"

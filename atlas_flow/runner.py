@@ -8,6 +8,7 @@ a hook ends the process with exit code 1, so the launcher's restart policy appli
 from __future__ import annotations
 
 import ctypes
+import gc
 import heapq
 import json
 import logging
@@ -300,6 +301,129 @@ class Runner:
         return self.exit_code
 
 
+# ---------------------------------------------------------------- zygote
+
+def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozenset()) -> int:
+    """Fork operator processes on request from one interpreter that has already imported the
+    runtime and the graph's operator modules: a node then starts in milliseconds instead of
+    paying for a fresh interpreter and its imports, most of a graph's start-up.
+
+    A module whose import starts threads of its own (a Python thread, or a native one that
+    names itself, like a Rust async runtime's) is not fork-safe: those threads would be missing
+    in the nodes, with their locks held and their runtime broken. The zygote then starts over
+    without it (``excluded``), and the nodes of that module are started as fresh processes.
+    Unnamed native threads are the thread pools of BLAS/OpenMP, which handle fork themselves.
+
+    Protocol on the SOCK_SEQPACKET socket ``fd`` (the launcher holds the other end):
+    launcher -> zygote ``{"env": {...}, "cwd": ..., "module": ...}`` with one fd, the node's
+    stdout/stderr; zygote -> launcher ``{"ready": true}`` once, then ``{"pid": N}`` per request
+    in order (``null``: start this one as a fresh process), and ``{"exit": N, "code": C}`` when
+    a node ends (C as ``Popen.returncode``). End of file from the launcher ends the zygote; its
+    nodes die with it (PR_SET_PDEATHSIG), as it dies with the launcher."""
+    import importlib
+    import socket
+
+    set_parent_death_signal()
+    before = _own_threads()
+    for m in ["atlas_flow.graph", *modules]:
+        if m in excluded:
+            continue
+        try:
+            importlib.import_module(m)
+        except Exception:  # reported by the node itself, in its log, when it starts
+            pass
+        if _own_threads() != before:
+            os.set_inheritable(fd, True)
+            os.execv(sys.executable, [sys.executable, "-m", "atlas_flow.runner", "--zygote", str(fd),
+                                      ",".join(sorted(excluded | {m})), *modules])
+    gc.freeze()  # keep the collector of each node off these pages: fewer copy-on-write faults
+    sock = socket.socket(fileno=fd)
+    try:
+        _zygote_loop(sock, excluded)
+    except (BrokenPipeError, ConnectionResetError):  # the launcher is gone
+        pass
+    return 0
+
+
+def _own_threads() -> list[str]:
+    """Names of this process's threads other than unnamed native ones (see serve_zygote)."""
+    def comm(path: str) -> str:
+        try:
+            with open(path) as f:
+                return f.read().strip()
+        except OSError:  # a thread that has just ended
+            return ""
+    main_name = comm("/proc/self/comm")
+    names = [comm(f"/proc/self/task/{t}/comm") for t in os.listdir("/proc/self/task")]
+    return sorted(n for n in names if n and n != main_name) + [t.name for t in threading.enumerate()]
+
+
+def _zygote_loop(sock: Any, excluded: frozenset[str]) -> None:
+    import select
+    import socket
+
+    sock.send(b'{"ready": true}')
+    poll = select.poll()
+    poll.register(sock, select.POLLIN)
+    nodes: dict[int, int] = {}  # pidfd -> pid
+    while True:
+        for ready, _ in poll.poll():
+            if ready == sock.fileno():
+                msg, fds, _, _ = socket.recv_fds(sock, 1 << 20, 1)
+                if not msg:
+                    return
+                req = json.loads(msg)
+                me = os.getpid()
+                try:
+                    pid = -1 if req.get("module") in excluded else os.fork()
+                except OSError:
+                    pid = -1
+                if pid == 0:
+                    _become_node(me, sock, list(nodes), req, fds)
+                for f in fds:
+                    os.close(f)
+                if pid < 0:  # the launcher starts this node as a fresh process instead
+                    sock.send(b'{"pid": null}')
+                    continue
+                pidfd = os.pidfd_open(pid)
+                nodes[pidfd] = pid
+                poll.register(pidfd, select.POLLIN)
+                sock.send(json.dumps({"pid": pid}).encode())
+            else:
+                pid = nodes.pop(ready)
+                poll.unregister(ready)
+                os.close(ready)
+                _, status = os.waitpid(pid, 0)
+                sock.send(json.dumps({"exit": pid, "code": os.waitstatus_to_exitcode(status)}).encode())
+
+
+def _become_node(zygote: int, sock: Any, inherited: list[int], req: dict, fds: list[int]) -> None:
+    """In a child forked by the zygote: become a fresh operator process, then run it."""
+    try:
+        os.setpgrp()
+        set_parent_death_signal()
+        if os.getppid() != zygote:  # the zygote died before the line above
+            os._exit(1)
+        sock.close()
+        for f in inherited:
+            os.close(f)
+        null = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(null, 0)
+        os.dup2(fds[0], 1)
+        os.dup2(fds[0], 2)
+        os.close(null)
+        os.close(fds[0])
+        os.chdir(req["cwd"])
+        os.environ.clear()
+        os.environ.update(req["env"])
+        if "numpy" in sys.modules:  # siblings must not share the global RNG state (random reseeds itself)
+            sys.modules["numpy"].random.seed()
+        main()
+    except BaseException:
+        traceback.print_exc()
+    os._exit(1)
+
+
 def main() -> int:
     set_parent_death_signal()
     cfg = json.loads(os.environ["ATLAS_FLOW_NODE"])
@@ -315,4 +439,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) > 3 and sys.argv[1] == "--zygote":  # --zygote FD EXCLUDED,MODULES MODULE...
+        os._exit(serve_zygote(int(sys.argv[2]), sys.argv[4:], frozenset(filter(None, sys.argv[3].split(",")))))
     main()

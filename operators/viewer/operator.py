@@ -10,13 +10,11 @@ import os
 import time
 
 import msgspec
-import rerun as rr
 
 from atlas_flow.operator import Operator
 from operators.msgs import (RGBD, LocalMap, LocalRelevance, Odometry, Path, RegionGraph,
                             SubmapSummary, Trajectory, Verdict)
 
-from .rerun_log import RerunLogger
 
 
 def default_rrd_path(graph: str) -> str:
@@ -26,8 +24,9 @@ def default_rrd_path(graph: str) -> str:
 
 
 def open_stream(application_id: str, *, save: str = "", spawn: bool = False, serve: bool = False,
-                port: int = 9876, connect: str = "", recording_id: str | None = None) -> tuple[rr.RecordingStream, list[str]]:
+                port: int = 9876, connect: str = "", recording_id: str | None = None) -> tuple["rr.RecordingStream", list[str]]:
     """A recording stream with the requested sinks; returns (stream, what it sends where)."""
+    import rerun as rr  # here, not at import: rerun starts threads, which a forking zygote must not inherit
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     sinks: list = []
     where: list[str] = []
@@ -81,6 +80,8 @@ class Viewer(Operator):
         self.rec, where = open_stream(p.application_id, save=save, spawn=p.spawn, serve=p.serve,
                                       port=p.port, connect=p.connect)
         self.rrd_path = save
+        from .rerun_log import RerunLogger
+
         self.logger = RerunLogger(self.rec, max_points=p.max_points, image_every=p.image_every)
         self.log.info("sending to %s", "; ".join(where))
 

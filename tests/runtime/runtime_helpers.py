@@ -88,11 +88,14 @@ def alive(pids: list[int]) -> list[int]:
 class Launched:
     """``atlas-flow run GRAPH`` in a subprocess; console output goes to a file."""
 
+    _n = 0
+
     def __init__(self, graph: Path, *args: str, run_dir: Path | None = None, cwd: Path | None = None,
                  env: dict[str, str] | None = None) -> None:
         self.graph = graph
         self.run_dir = run_dir if run_dir is not None else graph.parent / "run"
-        self.console_path = graph.parent / f"console-{graph.stem}.txt"
+        Launched._n += 1
+        self.console_path = graph.parent / f"console-{graph.stem}-{Launched._n}.txt"
         self._out = open(self.console_path, "w")
         argv = [sys.executable, "-m", "atlas_flow.cli", "run", str(graph), *args]
         if self.run_dir is not False:

@@ -62,3 +62,23 @@ class ClockSource(Operator):
 
     def on_input(self, name: str, msg: Tick) -> None:
         self.send("clock", Clock(header=self.ctx.header(stamp=msg.header.stamp)))
+
+
+class EnvProbe(Operator):
+    """Writes, once, what its process looks like: pid, parent, a few variables, a draw from
+    numpy's global RNG (forked siblings must not share it)."""
+
+    class Params(msgspec.Struct, forbid_unknown_fields=True):
+        path: str
+
+    inputs = {"tick": Tick}
+    outputs: dict = {}
+
+    def setup(self) -> None:
+        import numpy as np
+
+        with open(self.params.path, "a", encoding="utf-8") as f:
+            f.write(json.dumps({"node": self.ctx.node_id, "pid": os.getpid(), "ppid": os.getppid(),
+                                "pgid": os.getpgid(0), "cwd": os.getcwd(),
+                                "env": {k: v for k, v in os.environ.items() if k.startswith(("ATLAS_", "PROBE_"))},
+                                "draw": float(np.random.random())}) + "\n")

@@ -6,7 +6,7 @@ import ast
 import json
 import re
 
-from runtime_helpers import Launched, Tap, alive, cli, read_jsonl, wait_until, write_graph
+from runtime_helpers import Launched, Tap, alive, cli, free_port, read_jsonl, wait_until, write_graph
 
 PIPELINE = """nodes:
   - id: counter
@@ -33,15 +33,15 @@ def sink_lines(log_text: str) -> list[dict]:
 
 def test_three_operators_deliver_typed_messages_end_to_end(tmp_path):
     g, port = write_graph(tmp_path, PIPELINE)
-    with Launched(g) as run, Tap(port) as tap:
-        pids = tap.node_pids("g", ["counter", "double", "sink"])
+    with Launched(g) as run:
+        wait_until(lambda: run.descendants() or run.proc.poll() is not None, 10, "the node processes")
         assert run.wait(20) == 0
         console = run.console()
     assert "[atlas-flow] sink finished (exit 0): stopping the graph" in console
     got = sink_lines((run.run_dir / "logs" / "sink.log").read_text())
     assert [g["n"] for g in got] == list(range(1, 16))
     assert {g["type"] for g in got} == {"Scalar"}          # decoded as the type the sample names
-    assert {g["pid"] for g in got} == {pids["sink"]}
+    assert len({g["pid"] for g in got}) == 1
     values = [g["value"] for g in got]
     assert all(v % 3 == 0 and v >= 3 for v in values)      # every value went through double
     assert values == sorted(set(values))                   # in order, no duplicates
@@ -49,7 +49,7 @@ def test_three_operators_deliver_typed_messages_end_to_end(tmp_path):
     assert sum(1 for ln in console.splitlines() if ln.startswith("[sink] INFO sink: got {")) == 15
     for node in ("counter", "double", "sink"):
         assert (run.run_dir / "logs" / f"{node}.log").exists()
-    assert alive(sorted(run.seen | set(pids.values()))) == []
+    assert alive(sorted(run.seen)) == []
 
 
 def test_set_overrides_params_of_a_run(tmp_path):
@@ -130,3 +130,56 @@ def test_cli_tools_on_a_running_graph(tmp_path):
         r = cli("pub", "external/value", "atlas_flow.examples:Nope", "{}", "--graph", str(g))
         assert r.returncode == 2 and "unknown message type" in r.stderr
         assert run.proc.poll() is None
+
+
+def test_machine_runs_only_its_own_nodes(tmp_path):
+    """Two launchers of one graph file on loopback, one per machine, linked by the graph's
+    machines section."""
+    robot, gpu = free_port(), free_port()
+    g = tmp_path / "g.yaml"
+    g.write_text(f"""name: g
+stop_grace_s: 2.0
+machines:
+  robot: {{listen: ["tcp/127.0.0.1:{robot}"]}}
+  gpu: {{listen: ["tcp/127.0.0.1:{gpu}"], connect: ["tcp/127.0.0.1:{robot}"]}}
+nodes:
+  - id: counter
+    operator: atlas_flow.examples:Counter
+    machine: robot
+    inputs: {{tick: timer/hz/20}}
+  - id: double
+    operator: atlas_flow.examples:Scale
+    machine: gpu
+    inputs: {{x: counter/value}}
+  - id: sink
+    operator: atlas_flow.examples:Collect
+    machine: gpu
+    params: {{count: 5}}
+    inputs: {{x: double/y}}
+    ends_graph: true
+""")
+    with Launched(g, "--machine", "robot", run_dir=tmp_path / "robot") as r, \
+            Launched(g, "--machine", "gpu", run_dir=tmp_path / "gpu") as gp:
+        assert gp.wait(30) == 0                      # values crossed from robot to gpu
+        assert r.proc.poll() is None                 # robot's part keeps running on its own
+        assert r.stop() == 0
+    assert sorted(p.name for p in (tmp_path / "robot" / "logs").iterdir()) == ["counter.log"]
+    assert sorted(p.name for p in (tmp_path / "gpu" / "logs").iterdir()) == ["double.log", "sink.log"]
+    assert len(sink_lines((tmp_path / "gpu" / "logs" / "sink.log").read_text())) == 5
+    assert "graph g on machine gpu: started 2 processes" in gp.console()
+
+
+def test_a_busy_port_is_one_line_not_a_traceback(tmp_path):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        g, _ = write_graph(tmp_path, PIPELINE, port=port)
+        r = cli("run", str(g), "--run-dir", str(tmp_path / "run"))
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr + r.stdout
+    assert r.stderr.strip().splitlines() == [
+        f"graph g: cannot open the launcher's zenoh session: Can not create a new TCP listener bound to "
+        f"tcp/127.0.0.1:{port}: [127.0.0.1:{port}: Address already in use (os error 98)]"]

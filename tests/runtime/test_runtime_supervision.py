@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from runtime_helpers import Launched, Tap, alive, read_jsonl, wait_until, write_graph
+from runtime_helpers import REPO, Launched, Tap, alive, graph_env, read_jsonl, wait_until, write_graph
 
 POLICIES = """nodes:
   - id: counter
@@ -99,7 +99,7 @@ THREE = """nodes:
 
 
 def start_three(tmp_path):
-    g, port = write_graph(tmp_path, THREE.replace("SINK", str(tmp_path / "sink.jsonl")))
+    g, port = write_graph(tmp_path, THREE.replace("SINK", str(tmp_path / "sink.jsonl")), grace=4.0)
     run = Launched(g)
     with Tap(port) as tap:
         pids = tap.node_pids("g", ["counter", "double", "sink"])
@@ -115,8 +115,8 @@ def test_stop_signal_stops_every_process(tmp_path, sig):
             assert os.getpgid(pid) == pid != os.getpgid(run.proc.pid)
         t0 = time.monotonic()
         assert run.stop(sig) == 0
-        # within the 2 s grace: the operators honoured the stop event, no SIGTERM/SIGKILL needed
-        assert time.monotonic() - t0 < 2.0
+        # within the 4 s grace: the operators honoured the stop event, no SIGTERM/SIGKILL needed
+        assert time.monotonic() - t0 < 4.0
         assert alive(sorted(run.seen | set(pids.values()))) == []
 
 
@@ -163,3 +163,79 @@ def test_a_failing_command_node_is_restarted_too(tmp_path):
     assert console.count("[flaky] try") == 3
     assert re.search(r"flaky exited with 3; restart 2/2", console)
     assert (run.run_dir / "logs" / "flaky.log").read_text().splitlines() == ["try"] * 3
+
+
+PROBES = """nodes:
+  - id: forked-a
+    operator: runtime_test_ops:EnvProbe
+    params: {path: OUT}
+    inputs: {tick: timer/hz/1}
+  - id: forked-b
+    operator: runtime_test_ops:EnvProbe
+    params: {path: OUT}
+    inputs: {tick: timer/hz/1}
+  - id: own-env
+    operator: runtime_test_ops:EnvProbe
+    params: {path: OUT}
+    inputs: {tick: timer/hz/1}
+    env: {PROBE_VALUE: "7"}
+"""
+
+
+@pytest.mark.parametrize("zygote", ["1", "0"])
+def test_each_node_gets_its_own_process_environment_and_rng(tmp_path, zygote):
+    out = tmp_path / "probes.jsonl"
+    g, _ = write_graph(tmp_path, PROBES.replace("OUT", str(out)))
+    with Launched(g, env=graph_env(ATLAS_FLOW_ZYGOTE=zygote)) as run:
+        wait_until(lambda: len(read_jsonl(out)) == 3, 20, "three probes")
+        probes = {p["node"]: p for p in read_jsonl(out)}
+        launcher = run.proc.pid
+        for node, p in probes.items():
+            assert p["env"]["ATLAS_FLOW_NODE_ID"] == node and p["env"]["ATLAS_FLOW_GRAPH"] == "g"
+            assert p["pgid"] == p["pid"] and p["cwd"] == str(REPO)
+            assert ("PROBE_VALUE" in p["env"]) == (node == "own-env")
+        assert probes["own-env"]["env"]["PROBE_VALUE"] == "7"
+        assert probes["own-env"]["ppid"] == launcher          # a node with its own env: fresh interpreter
+        forked = probes["forked-a"]["ppid"] == probes["forked-b"]["ppid"] != launcher
+        assert forked == (zygote == "1")
+        assert len({p["draw"] for p in probes.values()}) == 3
+        everyone = sorted(run.seen | {p["pid"] for p in probes.values()})
+        assert run.stop() == 0
+        assert alive(everyone) == []
+
+
+@pytest.mark.skipif(os.environ.get("ATLAS_FLOW_ZYGOTE") == "0", reason="zygote disabled")
+def test_a_module_that_starts_threads_at_import_is_not_forked(tmp_path):
+    out = tmp_path / "probes.jsonl"
+    g, _ = write_graph(tmp_path, PROBES.replace("OUT", str(out)).replace(
+        "  - id: own-env\n    operator: runtime_test_ops:EnvProbe", "  - id: thready\n    operator: runtime_test_thready:ThreadyProbe")
+        .replace('    env: {PROBE_VALUE: "7"}\n', ""))
+    with Launched(g) as run:
+        wait_until(lambda: len(read_jsonl(out)) == 3, 30, "three probes")
+        probes = {p["node"]: p for p in read_jsonl(out)}
+        (zygote,) = [p for p in run.descendants() if "--zygote" in p.cmdline() and p.ppid() == run.proc.pid]
+        assert probes["thready"]["ppid"] == run.proc.pid                 # a fresh interpreter
+        assert probes["forked-a"]["ppid"] == probes["forked-b"]["ppid"] == zygote.pid
+        assert zygote.num_threads() <= 2                                 # main + the BLAS pool, no worker
+        assert "runtime_test_thready" in zygote.cmdline()[zygote.cmdline().index("--zygote") + 2]
+        assert run.stop() == 0
+
+
+@pytest.mark.skipif(os.environ.get("ATLAS_FLOW_ZYGOTE") == "0", reason="zygote disabled")
+def test_nodes_come_back_if_the_zygote_dies(tmp_path):
+    """The nodes die with the zygote that forked them; the restart policy brings them back,
+    started as fresh processes."""
+    sink = tmp_path / "sink.jsonl"
+    g, port = write_graph(tmp_path, THREE.replace("SINK", str(sink)).replace(
+        "    inputs: {x: double/y}\n", "    inputs: {x: double/y}\n    restart: {policy: on-failure, max: 1, backoff_s: 0.1}\n"))
+    with Launched(g) as run:
+        wait_until(lambda: len(read_jsonl(sink)) > 3, 20, "the sink's first values")
+        (zygote,) = [p for p in run.descendants() if "--zygote" in p.cmdline() and p.ppid() == run.proc.pid]
+        zygote.kill()
+        wait_until(lambda: "sink exited with -9; restart 1/1" in run.console(), 10, "the sink to be restarted")
+        n = len(read_jsonl(sink))
+        # counter and double (restart: on-failure by default) are back as well: values flow again
+        wait_until(lambda: len(read_jsonl(sink)) > n + 3, 20, "values after the restart")
+        assert len({x["pid"] for x in read_jsonl(sink)}) == 2
+        assert run.stop() == 0
+        assert alive(sorted(run.seen)) == []

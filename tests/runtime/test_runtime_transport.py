@@ -6,10 +6,11 @@ from __future__ import annotations
 import json
 import time
 
+import msgspec
 import zenoh
 
 from atlas_flow.examples import Scalar
-from atlas_flow.messages import Diagnostics, attachment_for, encode
+from atlas_flow.messages import attachment_for, encode
 from runtime_helpers import Launched, Tap, cli, read_jsonl, wait_until, write_graph
 
 WRONG = """nodes:
@@ -51,7 +52,7 @@ def test_wrong_type_and_malformed_samples_are_dropped_counted_and_not_fatal(tmp_
             pub.put(good)                                                           # no type at all
             for _ in range(3):
                 pub.put(b"\xc1\xc1\xc1", attachment=attachment_for(Scalar))       # not msgpack
-            pub.put(encode(Diagnostics()), attachment=attachment_for(Scalar))     # msgpack, wrong shape
+            pub.put(msgspec.msgpack.encode({"value": "high"}), attachment=attachment_for(Scalar))  # wrong field type
             for _ in range(2):
                 pub.put(good, attachment=b"atlas_flow.examples:Scalar#0000000000000000")  # stale schema
         finally:
