@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import math
 from functools import lru_cache
 from typing import Any, ClassVar
 
@@ -40,10 +41,26 @@ class NDArray(msgspec.Struct, array_like=True):
     shape: list[int]
     data: memoryview
 
+    def __post_init__(self) -> None:
+        # runs on decode too: a sample whose bytes do not fit its dtype and shape is rejected
+        # (dropped and counted by the receiver) instead of failing later in .array()
+        try:
+            dt = np.dtype(self.dtype)
+        except TypeError:
+            raise ValueError(f"unknown dtype {self.dtype!r}") from None
+        if dt.hasobject or dt.itemsize == 0:
+            raise ValueError(f"dtype {self.dtype!r} cannot travel")
+        if any(d < 0 for d in self.shape):
+            raise ValueError(f"negative dimension in {self.shape}")
+        if math.prod(self.shape) * dt.itemsize != len(self.data):
+            raise ValueError(f"{len(self.data)} bytes do not fit shape {self.shape} of {self.dtype}")
+
     @classmethod
     def of(cls, a: Any) -> "NDArray":
+        a = np.asarray(a)
+        shape = list(a.shape)  # kept as given: a 0-d array stays 0-d
         a = np.ascontiguousarray(a)
-        return cls(a.dtype.str, list(a.shape), memoryview(a).cast("B") if a.size else memoryview(b""))
+        return cls(a.dtype.str, shape, memoryview(a).cast("B") if a.size else memoryview(b""))
 
     def array(self) -> np.ndarray:
         """Zero-copy view (read-only when it views a received buffer)."""

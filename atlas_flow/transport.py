@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -89,7 +92,46 @@ def zenoh_config(ep: Endpoints) -> zenoh.Config:
     return c
 
 
+def _no_linger_loop(period_s: float = 0.2) -> None:
+    off = struct.pack("ii", 0, 0)
+    while True:
+        for fd in os.listdir("/proc/self/fd"):
+            try:
+                if not os.readlink(f"/proc/self/fd/{fd}").startswith("socket:"):
+                    continue
+                s = socket.socket(fileno=int(fd))
+                try:
+                    if s.type == socket.SOCK_STREAM and s.getsockopt(socket.SOL_SOCKET, socket.SO_LINGER, 8) != off:
+                        s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, off)
+                finally:
+                    s.detach()
+            except OSError:
+                pass
+        time.sleep(period_s)
+
+
+_lingerless = False
+
+
+def keep_sockets_lingerless() -> None:
+    """Work around zenoh 1.10 setting a 10 s SO_LINGER on its TCP/TLS sockets: when a lease
+    expires over a dead link, its threads block in close() and stall every link of the process,
+    local ones included (measured: 6-48 s stalls of on-robot traffic during a 10-20 s cut, vs
+    < 0.1 s with this). Linux only; ``ATLAS_FLOW_KEEP_LINGER=1`` turns it off."""
+    global _lingerless
+    if _lingerless or not os.path.isdir("/proc/self/fd") or os.environ.get("ATLAS_FLOW_KEEP_LINGER") == "1":
+        return
+    _lingerless = True
+
+    def start() -> None:
+        threading.Thread(target=_no_linger_loop, daemon=True, name="no-linger").start()
+
+    start()
+    os.register_at_fork(after_in_child=start)  # forked runners (zygote) need their own
+
+
 def open_session(ep: Endpoints) -> zenoh.Session:
+    keep_sockets_lingerless()
     return zenoh.open(zenoh_config(ep))
 
 

@@ -1,4 +1,4 @@
-"""Two "hosts" on one box: two network namespaces joined by a veth pair.
+"""Two "hosts" on one box: two network namespaces joined through a third (a router) by veth pairs.
 
 Each namespace has its own network stack (own loopback, own addresses, own ports), so two
 ``atlas-flow run ... --machine X`` launchers in them behave like two machines on a cable:
@@ -10,7 +10,7 @@ can ``pytest.skip`` with a clear message.
 
     with TwoHosts.create() as net:
         p = net.robot.popen(["python", "-m", "atlas_flow.cli", "run", "g.yaml", "--machine", "robot"])
-        net.cut()        # both directions silently drop (blackhole routes), like a radio fade
+        net.cut()        # the router between them silently drops both directions, like a radio fade
         net.restore()
 """
 from __future__ import annotations
@@ -94,62 +94,88 @@ def stop_process(p: subprocess.Popen, grace_s: float = 8.0) -> int | None:
 
 @dataclass
 class TwoHosts:
-    """Two namespaces ``robot`` and ``gpu`` on one /24 joined by a veth pair."""
+    """Namespaces ``robot`` and ``gpu`` and the ``link`` router between them."""
 
     robot: Host
     gpu: Host
+    link: Host
     cut_method: str | None = None
 
     @classmethod
-    def create(cls, subnet: str = "10.77.0", tag: str | None = None) -> "TwoHosts":
+    def create(cls, subnet: str = "10.77", tag: str | None = None) -> "TwoHosts":
+        """``robot`` (SUBNET.1.1) -- ``link`` router -- ``gpu`` (SUBNET.2.1): the middle namespace
+        forwards between two veth pairs, so a cut there is a loss far away from both machines
+        (their TCP sees no local error and backs off as it would on a real radio link)."""
         tag = tag or uuid.uuid4().hex[:6]
-        robot = Host(ns=f"af-{tag}-robot", ifname="veth-robot", ip=f"{subnet}.1")
-        gpu = Host(ns=f"af-{tag}-gpu", ifname="veth-gpu", ip=f"{subnet}.2")
+        robot = Host(ns=f"af-{tag}-robot", ifname="veth-robot", ip=f"{subnet}.1.1")
+        gpu = Host(ns=f"af-{tag}-gpu", ifname="veth-gpu", ip=f"{subnet}.2.1")
+        link = Host(ns=f"af-{tag}-link", ifname="", ip="")
         made: list[str] = []
         try:
-            for h in (robot, gpu):
+            for h in (robot, gpu, link):
                 _ip("netns", "add", h.ns)
                 made.append(h.ns)
             # created straight inside the namespaces, so the names never clash in the host's
-            _ip("link", "add", robot.ifname, "netns", robot.ns, "type", "veth",
-                "peer", "name", gpu.ifname, "netns", gpu.ns)
-            for h in (robot, gpu):
+            for h, peer, gw in ((robot, "to-robot", f"{subnet}.1.254"), (gpu, "to-gpu", f"{subnet}.2.254")):
+                _ip("link", "add", h.ifname, "netns", h.ns, "type", "veth", "peer", "name", peer, "netns", link.ns)
                 _ip("-n", h.ns, "addr", "add", f"{h.ip}/24", "dev", h.ifname)
-                _ip("-n", h.ns, "link", "set", h.ifname, "up")
-                _ip("-n", h.ns, "link", "set", "lo", "up")
+                _ip("-n", link.ns, "addr", "add", f"{gw}/24", "dev", peer)
+                for ns, dev in ((h.ns, h.ifname), (link.ns, peer), (h.ns, "lo")):
+                    _ip("-n", ns, "link", "set", dev, "up")
+                _ip("-n", h.ns, "route", "add", "default", "via", gw)
+            r = link.run(["sh", "-c", "echo 1 > /proc/sys/net/ipv4/ip_forward"])
+            if r.returncode != 0:
+                raise RuntimeError(f"cannot enable forwarding in {link.ns}: {r.stderr.strip()}")
         except Exception:
             for ns in made:
                 _ip("netns", "del", ns, check=False)
             raise
-        return cls(robot=robot, gpu=gpu)
+        return cls(robot=robot, gpu=gpu, link=link)
 
     @property
     def hosts(self) -> tuple[Host, Host]:
         return self.robot, self.gpu
 
     # ---- link loss
-    def cut(self, method: str = "blackhole") -> None:
-        """Break the link both ways. ``blackhole``: each side silently discards packets to the
-        other (no carrier change, no error on the wire: a radio fade). ``down``: the veth goes
-        down (a pulled cable: both ends lose carrier)."""
+    def cut(self, method: str = "far") -> None:
+        """Break the link both ways.
+
+        - ``far``: the router in the middle silently discards everything between the two (a
+          radio fade: no carrier change, no error at either end; TCP retransmits and backs off)
+        - ``blackhole``: each machine discards packets to the other itself (the sender's TCP
+          gets a local error at once, unlike a far loss)
+        - ``down``: the robot's interface goes down (a pulled cable on the robot)
+        """
         if self.cut_method is not None:
             raise RuntimeError("link is already cut")
-        if method == "blackhole":
-            _ip("-n", self.robot.ns, "route", "add", "blackhole", f"{self.gpu.ip}/32")
-            _ip("-n", self.gpu.ns, "route", "add", "blackhole", f"{self.robot.ip}/32")
-        elif method == "down":
-            _ip("-n", self.robot.ns, "link", "set", self.robot.ifname, "down")
-        else:
-            raise ValueError(f"unknown cut method {method!r} (blackhole or down)")
+        for args in self._cut_cmds(method):
+            _ip(*args)
         self.cut_method = method
 
     def restore(self) -> None:
-        if self.cut_method == "blackhole":
-            _ip("-n", self.robot.ns, "route", "del", "blackhole", f"{self.gpu.ip}/32", check=False)
-            _ip("-n", self.gpu.ns, "route", "del", "blackhole", f"{self.robot.ip}/32", check=False)
-        elif self.cut_method == "down":
-            _ip("-n", self.robot.ns, "link", "set", self.robot.ifname, "up", check=False)
+        if self.cut_method is not None:
+            for args in self._cut_cmds(self.cut_method, undo=True):
+                _ip(*args, check=False)
         self.cut_method = None
+
+    def _cut_cmds(self, method: str, undo: bool = False) -> list[tuple[str, ...]]:
+        op = "del" if undo else "add"
+        if method == "far":
+            return [("-n", self.link.ns, "route", op, "blackhole", f"{h.ip}/32") for h in self.hosts]
+        if method == "blackhole":
+            return [("-n", self.robot.ns, "route", op, "blackhole", f"{self.gpu.ip}/32"),
+                    ("-n", self.gpu.ns, "route", op, "blackhole", f"{self.robot.ip}/32")]
+        if method == "down":
+            # the default route goes with the interface: put it back on the way up
+            if undo:
+                return [("-n", self.robot.ns, "link", "set", self.robot.ifname, "up"),
+                        ("-n", self.robot.ns, "route", "replace", "default", "via", self._gw(self.robot))]
+            return [("-n", self.robot.ns, "link", "set", self.robot.ifname, "down")]
+        raise ValueError(f"unknown cut method {method!r} (far, blackhole or down)")
+
+    @staticmethod
+    def _gw(h: Host) -> str:
+        return h.ip.rsplit(".", 1)[0] + ".254"
 
     # ---- teardown
     def close(self) -> None:
@@ -168,7 +194,7 @@ class TwoHosts:
                     os.kill(pid, signal.SIGKILL)
                 except ProcessLookupError:
                     pass
-        for h in self.hosts:
+        for h in (*self.hosts, self.link):
             _ip("netns", "del", h.ns, check=False)
 
     def __enter__(self) -> "TwoHosts":

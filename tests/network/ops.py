@@ -1,10 +1,10 @@
-"""Operators of the two-machine test graph (robot: sensor + watchdog driver; gpu: planner).
+"""Operators of the two-machine test graph (robot: sensor + the base driver; gpu: planner).
 
 They stand in for the ATLAS graph's split until the mission graphs exist: the robot streams
 its odometry to the gpu machine, the gpu machine turns it into velocity commands, and the
-robot's driver forwards fresh commands to the base and commands zero velocity when they go
-stale (link loss, crashed planner). ``Tap`` operators write what each side saw as JSON lines
-with the receive time, which is what the link-loss test measures from.
+robot's driver (the real ``operators.driver.operator:Driver``) forwards fresh commands to the
+base and stops it when they go stale. ``Tap`` operators write what each side saw as JSON
+lines with the receive time, which is what the link-loss test measures from.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import msgspec
 
 from atlas_flow.messages import Tick
 from atlas_flow.operator import Operator
-from operators.msgs import EStop, Odometry, Pose, Twist
+from operators.msgs import Odometry, Pose, Twist
 
 
 class Sensor(Operator):
@@ -56,44 +56,6 @@ class Planner(Operator):
                                header=self.ctx.header(frame_id=f"odom:{msg.header.seq}")))
 
 
-class Watchdog(Operator):
-    """Robot side base driver: on every tick sends the last command to the base if it arrived
-    less than ``timeout_s`` ago, else zero velocity (the base stops when the link or the
-    planner is gone, and starts again by itself on the next fresh command). An engaged
-    e-stop forces zero until released."""
-
-    class Params(msgspec.Struct, forbid_unknown_fields=True):
-        timeout_s: float = 0.5
-
-    inputs = {"cmd_in": Twist, "estop": EStop, "tick": Tick}
-    outputs = {"cmd_vel": Twist}
-
-    def setup(self) -> None:
-        self.last: Twist | None = None
-        self.last_rx = 0
-        self.estop = False
-        self.stale = True
-
-    def on_input(self, name: str, msg) -> None:
-        now = self.ctx.now()
-        if name == "cmd_in":
-            if self.stale and self.last is not None:
-                self.log.info("commands fresh again")
-            self.last, self.last_rx = msg, now
-            return
-        if name == "estop":
-            self.estop = bool(msg.engaged)
-            return
-        fresh = self.last is not None and now - self.last_rx <= self.params.timeout_s * 1e9
-        if not fresh and not self.stale:
-            self.log.warning("command stream stale for %.2f s: stopping the base", (now - self.last_rx) / 1e9)
-        self.stale = not fresh
-        if fresh and not self.estop:
-            self.send("cmd_vel", Twist(v=self.last.v, w=self.last.w, header=self.ctx.header(frame_id="base")))
-        else:
-            self.send("cmd_vel", Twist(header=self.ctx.header(frame_id="base")))
-
-
 class _Tap(Operator):
     """Writes one JSON line per input sample: input name, receive time (graph clock, ns),
     the sample's stamp/seq/frame and its main values."""
@@ -120,7 +82,7 @@ class _Tap(Operator):
 
 
 class RobotTap(_Tap):
-    inputs = {"cmd": Twist, "cmd_vel": Twist}
+    inputs = {"cmd": Twist, "cmd_vel": Twist, "odom": Odometry}
 
 
 class GpuTap(_Tap):

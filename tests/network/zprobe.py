@@ -44,10 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("open")
     s = sub.add_parser("sub")
-    s.add_argument("key")
+    s.add_argument("keyexpr")
     s.add_argument("--seconds", type=float, default=2.0)
     s = sub.add_parser("put")
-    s.add_argument("key")
+    s.add_argument("keyexpr")
     s.add_argument("--type", required=True)
     s.add_argument("--json", default="{}")
     s.add_argument("--repeat", type=int, default=20)
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             def cb(_s: zenoh.Sample) -> None:
                 with lock:
                     n[0] += 1
-            sub_ = session.declare_subscriber(args.key, cb)
+            sub_ = session.declare_subscriber(args.keyexpr, cb)
             time.sleep(args.seconds)
             sub_.undeclare()
             out["count"] = n[0]
@@ -85,13 +85,16 @@ def main(argv: list[str] | None = None) -> int:
 
             typ = resolve_type(args.type)
             msg = msgspec.json.decode(args.json.encode(), type=typ)
-            pub = TypedPublisher(session, args.key, typ)
+            pub = TypedPublisher(session, args.keyexpr, typ)
             time.sleep(0.5)  # let the routing of the publication settle
             for _ in range(args.repeat):
                 msg.header.stamp = time.time_ns()
                 pub.put(msg)
                 time.sleep(1.0 / args.rate)
             out["sent"] = args.repeat
+            # true when this session learned of a subscriber on the key: its puts went out on the
+            # wire (zenoh sends nothing to where it knows of no subscriber)
+            out["matching"] = bool(pub._pub.matching_status.matching)
             pub.undeclare()
     finally:
         session.close()
