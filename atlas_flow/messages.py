@@ -180,3 +180,13 @@ class Ack(Message, kw_only=True):
     received: int = 0
     sent: dict[str, int] = {}
     last_input: str = ""
+
+
+class Step(Message, kw_only=True):
+    """Gated lockstep (deterministic replay): tells runner ``node`` to handle its next sample of
+    ``input`` (``__clock__`` for the graph clock), published on ``atlas/<graph>/<node>/_step``.
+    ``count`` numbers the steps sent to that node."""
+
+    node: str = ""
+    input: str = ""
+    count: int = 0

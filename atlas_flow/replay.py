@@ -23,7 +23,8 @@ from typing import Any, Callable, Iterable
 import zenoh
 
 from .mcapio import META_RUN, McapReader
-from .messages import Ack, Clock, Diagnostics, Message, attachment_for, decode, encode, type_name
+from .messages import Ack, Clock, Diagnostics, Message, Step, attachment_for, decode, encode, type_name
+from .runner import CLOCK_INPUT, READY
 from .record import TopicFilter
 
 log = logging.getLogger("atlas.replay")
@@ -79,19 +80,6 @@ def recorded_graph_name(reader: McapReader, keys: Iterable[str] = ()) -> str:
 
 # ---------------------------------------------------------------- lockstep
 
-try:  # the runtime may define the step message itself; the wire name then follows it
-    from .messages import Step  # type: ignore[attr-defined]
-except ImportError:
-    class Step(Message, kw_only=True):
-        """Gated lockstep: tells runner ``node`` to handle its next sample of ``input``
-        (``__clock__`` for the graph clock). ``count`` numbers the steps sent to that node."""
-
-        node: str = ""
-        input: str = ""
-        count: int = 0
-
-READY = "__ready__"        # Ack.last_input of a gated runner that is subscribed and waiting
-CLOCK_INPUT = "__clock__"  # the runner's name for its graph-clock input
 _STEP_ATT = attachment_for(Step)
 
 

@@ -13,6 +13,7 @@ import heapq
 import json
 import logging
 import os
+import queue
 import signal
 import sys
 import threading
@@ -21,11 +22,12 @@ import traceback
 from collections import deque
 from typing import Any
 
-from .messages import Ack, Clock, Diagnostics, Message, Tick, type_name
+from .messages import Ack, Clock, Diagnostics, Message, Step, Tick, type_name
 from .operator import Context, Operator
 from .transport import DropCounter, Endpoints, TypedPublisher, open_session, subscribe_typed, topic_key
 
 CLOCK_INPUT = "__clock__"
+READY = "__ready__"   # Ack.last_input of a lockstep runner that is subscribed and waiting for steps
 
 
 def set_parent_death_signal(sig: int = signal.SIGKILL) -> None:
@@ -86,6 +88,18 @@ class Inbox:
                 if left <= 0:
                     return None
                 self._cv.wait(left)
+            return None
+
+    def take(self, name: str) -> Any | None:
+        """The oldest pending sample of input ``name``, waiting for it (gated lockstep)."""
+        with self._cv:
+            while not self.closed:
+                q = self._queues[name]
+                if q:
+                    _, msg = q.popleft()
+                    self._cv.notify_all()
+                    return msg
+                self._cv.wait(0.2)
             return None
 
     def close(self) -> None:
@@ -156,6 +170,10 @@ class Runner:
         self.clock_mode = cfg.get("clock_mode", "wall")
         self.clock_source = cfg.get("clock_source")
         self._sim_now = 0
+        # the node that publishes the graph clock keeps wall-clock timers (it cannot wait for
+        # its own clock) and its ctx.now() is the last clock value it published
+        src_node, _, self.clock_output = (self.clock_source or "").partition("/")
+        self.is_clock_source = self.clock_mode == "sim" and src_node == node["id"]
         self.inbox = Inbox()
         self.sent: dict[str, int] = {}
         self.errors = 0
@@ -188,8 +206,11 @@ class Runner:
             raise KeyError(f"{self.node_id}: no output {output!r}")
         if not isinstance(msg, pub.msg_type):
             raise TypeError(f"{self.node_id}.{output}: expected {type_name(pub.msg_type)}, got {type(msg).__name__}")
-        pub.put(msg)
+        # counted before the put so that a _diag report never lags what subscribers received
         self.sent[output] = self.sent.get(output, 0) + 1
+        pub.put(msg)
+        if self.is_clock_source and output == self.clock_output:
+            self._sim_now = max(self._sim_now, msg.header.stamp)
 
     def open(self) -> None:
         ep = Endpoints.from_json(json.dumps(self.cfg["endpoints"]))
@@ -216,7 +237,12 @@ class Runner:
             self._subs.append(subscribe_typed(
                 self.session, topic_key(self.graph, node, out), None if typ is Message else typ,
                 lambda msg, _s, n=name: self.inbox.put(n, msg), drops, latched=inp.get("latched", False)))
-        if self.clock_mode == "sim" and self.clock_source:
+        if self.lockstep:
+            self.steps: queue.Queue = queue.Queue()
+            self._stepped = threading.Event()
+            self._subs.append(subscribe_typed(self.session, topic_key(self.graph, self.node_id, "_step"), Step,
+                                              lambda m, _s: self.steps.put(m), DropCounter(f"{self.node_id}.step")))
+        if self.clock_mode == "sim" and self.clock_source and not self.is_clock_source:
             node, _, out = self.clock_source.partition("/")
             self.inbox.add_input(CLOCK_INPUT, "block" if self.lockstep else "latest", 1 << 20 if self.lockstep else 1)
             self.drops[CLOCK_INPUT] = DropCounter(f"{self.node_id}.clock", self.log)
@@ -269,6 +295,26 @@ class Runner:
         if self._ack_pub is not None:
             self._ack_pub.put(Ack(node=self.node_id, received=self.handled, sent=dict(self.sent), last_input=name))
 
+    def _announce_ready(self) -> None:
+        while not self._stepped.is_set() and not self.stop_event.is_set():
+            self._ack_pub.put(Ack(node=self.node_id, received=0, sent=dict(self.sent), last_input=READY))
+            self.stop_event.wait(0.2)
+
+    def _run_gated(self) -> None:
+        """Deterministic replay: handle exactly the input each Step names, in the order the
+        replayer sends them, so a node with several inputs sees them in recorded order."""
+        threading.Thread(target=self._announce_ready, daemon=True, name="ready").start()
+        while not self.stop_event.is_set():
+            try:
+                step = self.steps.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            self._stepped.set()
+            msg = self.inbox.take(step.input)
+            if msg is None:
+                return
+            self._handle(step.input, msg)
+
     def run(self) -> int:
         self.open()
         ctx = RunnerContext(self)
@@ -276,8 +322,10 @@ class Runner:
         threading.Thread(target=self._diag_loop, daemon=True, name="diag").start()
         try:
             self.op.setup()
-            if self.timers.periods and self.clock_mode == "wall":
+            if self.timers.periods and (self.clock_mode == "wall" or self.is_clock_source):
                 threading.Thread(target=self._wall_timer_loop, daemon=True, name="timers").start()
+            if self.lockstep:
+                self._run_gated()
             while not self.stop_event.is_set():
                 item = self.inbox.get(0.2)
                 if item is not None:

@@ -2,9 +2,10 @@
 
 World frame z-up, the robot drives on z = 0. Per keyframe, valid depth pixels (subsampled)
 are back-projected; a point between ``z_min`` and ``z_max`` above the floor is an obstacle
-hit in its cell; a point below ``z_min`` is floor seen, its cell free; and every cell the
-camera's ray crosses (in 2-D, up to the point) on the way to a point below ``z_max`` is free
-(a ray to a point higher up may pass over low obstacles, so it clears nothing). Evidence is
+hit in its cell; a point below ``z_min`` is floor seen, its cell free, and so is every cell
+the camera's ray to it crosses (in 2-D): such a ray descends from the camera through the
+obstacle band to the floor. Rays to points higher up clear nothing, since one ray above a
+low obstacle proves nothing about the band beneath it. Evidence is
 kept as clamped log-odds, once per cell per frame, so a single stray point cannot outvote
 many observations. Cells: 0 unknown, 1 free, 2 occupied.
 """
@@ -61,9 +62,8 @@ class CoverageGrid:
         z = pts[:, 2]
         hit = (z >= self.z_min) & (z <= self.z_max)
         floor = z < self.z_min
-        clears = z <= self.z_max
-        # free cells along 2-D rays, sampled at half a cell, stopping short of the endpoint
-        ray = pts[clears, :2]
+        # free cells along 2-D rays to floor points, sampled at half a cell
+        ray = pts[floor, :2]
         free_cells = np.zeros(0, np.int64)
         if len(ray):
             d = ray - cam

@@ -106,7 +106,7 @@ def make_keyframe(rgb: np.ndarray, depth: np.ndarray, cam: Camera, T_wc: np.ndar
     W, H = width or W0, height or H0
     if (W, H) != (W0, H0):
         rgb = cv2.resize(np.ascontiguousarray(rgb), (W, H), interpolation=cv2.INTER_AREA)
-        depth = cv2.resize(np.ascontiguousarray(depth, dtype=np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
+        depth = resize_depth(np.asarray(depth, np.float32), W, H)
         cam = cam.scaled(W, H)
     d = torch.as_tensor(np.array(depth, np.float32), device=device)
     d = torch.where(torch.isfinite(d) & (d > 0) & (d <= max_depth), d, torch.zeros_like(d))
@@ -130,3 +130,31 @@ def backproject(kf: Keyframe, mask: Tensor) -> tuple[Tensor, Tensor]:
     cam = kf.cam
     pc = torch.stack([(u.to(z.dtype) - cam.cx) / cam.fx * z, (v.to(z.dtype) - cam.cy) / cam.fy * z, z], 1)
     return transform(kf.T_wc, pc), v * cam.width + u
+
+
+def resize_nearest_centred(img: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Nearest-sample resize that takes the source pixel under each target pixel's centre
+    (cv2's INTER_NEAREST takes the top-left one, shifting depth against area-averaged colour)."""
+    h0, w0 = img.shape[:2]
+    rows = np.minimum(np.floor((np.arange(height) + 0.5) * (h0 / height)).astype(np.int64), h0 - 1)
+    cols = np.minimum(np.floor((np.arange(width) + 0.5) * (w0 / width)).astype(np.int64), w0 - 1)
+    return np.ascontiguousarray(img[rows[:, None], cols[None, :]])
+
+
+def resize_depth(depth: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Downscale depth without inventing values across edges: for an integer factor, the median
+    of each block's valid samples (the majority surface wins, 0 if none are valid); otherwise
+    the source pixel under each target pixel's centre."""
+    h0, w0 = depth.shape
+    fy, fx = h0 / height, w0 / width
+    if fx == fy and fx == int(fx) and fx > 1:
+        f = int(fx)
+        blocks = depth[:height * f, :width * f].reshape(height, f, width, f).transpose(0, 2, 1, 3).reshape(height, width, f * f)
+        b = np.where(blocks > 0, blocks, np.nan)
+        with np.errstate(all="ignore"):
+            import warnings
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                med = np.nanmedian(b, axis=2)
+        return np.nan_to_num(med, nan=0.0).astype(np.float32)
+    return resize_nearest_centred(depth, width, height)

@@ -11,7 +11,9 @@ One :meth:`GaussianMapper.update` per keyframe (1 Hz in the graph):
 3. a few Adam iterations on the visible Gaussians of the local map against the keyframe (and,
    every other iteration, a recent keyframe of the window): L1 colour + L1 depth + L1 feature
    over valid-depth pixels, with SplaTAM's weights and learning rates as defaults;
-4. Gaussians whose opacity fell below ``prune_opacity`` are removed.
+4. Gaussians whose opacity fell below ``prune_opacity`` (or that grew past ``max_sigma``) are
+   removed. Optionally (``carve_margin`` > 0, off by default: SplaTAM has no such step)
+   Gaussians that the keyframe's depth shows to float in free space are removed first.
 """
 from __future__ import annotations
 
@@ -48,6 +50,8 @@ class MapperConfig:
     prune_opacity: float = 0.005
     max_sigma: float = 0.5               # metres; larger Gaussians are pruned (smear the map)
     add_stride: int = 1                  # back-project every n-th pixel of the mask
+    init_opacity: float = 0.5            # SplaTAM: logit 0
+    init_sigma_scale: float = 1.0        # σ = scale · depth / focal (SplaTAM: 1)
     feature_dim: int = 24
     keyframe_window: int = 2             # recent keyframes revisited during optimisation
     backend: str = "torch"
@@ -56,10 +60,13 @@ class MapperConfig:
     k: int = 32
     max_k: int = 256
     t_min: float = 1e-3
+    cutoff: float = 3.0                  # footprint half-width in σ
+    carve_margin: float = 0.0            # > 0: prune Gaussians this far (+3σ) in front of observed depth
     seed: int = 0
 
     def raster_kwargs(self) -> dict:
-        return {"backend": self.backend, "tile": self.tile, "k": self.k, "max_k": self.max_k, "t_min": self.t_min}
+        return {"backend": self.backend, "tile": self.tile, "k": self.k, "max_k": self.max_k, "t_min": self.t_min,
+                "cutoff": self.cutoff}
 
 
 @dataclass
@@ -73,6 +80,7 @@ class UpdateResult:
     offloaded: list[int]
     loaded: list[int]
     seconds: float
+    carved: int = 0
 
 
 def render_gaussians(g: GaussianSet, T_cw: np.ndarray | Tensor, cam: Camera, *, features: bool = True,
@@ -101,6 +109,31 @@ def _render_cam(means_cam: Tensor, g: GaussianSet, cam: Camera, features: bool, 
     return out
 
 
+class Adam:
+    """Plain Adam (Kingma & Ba) over a few parameter groups. torch.optim.Adam would do the same,
+    but its first construction imports torch._dynamo (seconds of start-up per process)."""
+
+    def __init__(self, groups: list[dict], betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:
+        self.groups = groups
+        self.b1, self.b2 = betas
+        self.eps = eps
+        self.t = 0
+        self.state = [(torch.zeros_like(g["params"][0]), torch.zeros_like(g["params"][0])) for g in groups]
+
+    @torch.no_grad()
+    def step(self) -> None:
+        self.t += 1
+        c1 = 1.0 - self.b1 ** self.t
+        c2 = 1.0 - self.b2 ** self.t
+        for g, (m, v) in zip(self.groups, self.state):
+            p = g["params"][0]
+            if p.grad is None or g["lr"] == 0:
+                continue
+            m.mul_(self.b1).add_(p.grad, alpha=1.0 - self.b1)
+            v.mul_(self.b2).addcmul_(p.grad, p.grad, value=1.0 - self.b2)
+            p.addcdiv_(m, v.div(c2).sqrt_().add_(self.eps), value=-g["lr"] / c1)
+
+
 class GaussianMapper:
     """The mapping core: a :class:`SubmapStore` plus the densify / optimise / prune step."""
 
@@ -119,6 +152,7 @@ class GaussianMapper:
         cfg, store = self.cfg, self.store
         offloaded, loaded = store.update_local(kf.position)
         sub, spawned = store.active(kf.T_wc, kf.stamp)
+        carved = self._carve(kf) if cfg.carve_margin > 0 else 0
         added = self._densify(kf, sub.id)
         frames = [kf] + [w for w in self.window if w is not kf]
         losses, optimised, pruned = self._optimise(frames)
@@ -127,7 +161,7 @@ class GaussianMapper:
             self.window.append(kf)
         self.updates += 1
         return UpdateResult(sub.id, spawned, added, pruned, optimised, losses, offloaded, loaded,
-                            time.perf_counter() - t0)
+                            time.perf_counter() - t0, carved)
 
     @torch.no_grad()
     def render(self, T_wc: np.ndarray, cam: Camera, sids: list[int] | None = None, features: bool = True,
@@ -178,11 +212,43 @@ class GaussianMapper:
                  else torch.zeros(n, cfg.feature_dim, device=pw.device))
         if feats.shape[1] != cfg.feature_dim:
             raise ValueError(f"feature map has dim {feats.shape[1]}, mapper feature_dim is {cfg.feature_dim}")
-        new = GaussianSet(pw @ A_inv[:3, :3].T + A_inv[:3, 3], torch.log(z / kf.cam.focal), torch.zeros(n, device=pw.device),
+        logit = float(np.log(cfg.init_opacity / (1.0 - cfg.init_opacity)))
+        new = GaussianSet(pw @ A_inv[:3, :3].T + A_inv[:3, 3], torch.log(cfg.init_sigma_scale * z / kf.cam.focal),
+                          torch.full((n,), logit, device=pw.device),
                           kf.rgb.reshape(-1, 3)[flat].clone(), feats.clone())
         old = store.load(sid)
         store.set_gaussians(sid, GaussianSet.cat([old, new]) if len(old) else new)
         return n
+
+    @torch.no_grad()
+    def _carve(self, kf: Keyframe) -> int:
+        """Free-space carving: a Gaussian whose whole footprint (centre + 3σ) lies in front of the
+        surface this keyframe observes around its pixel (3×3 minimum, so thin structures that
+        the pixel grid misses survive) is in space seen to be empty; prune it."""
+        store = self.store
+        d = kf.depth
+        big = torch.where(d > 0, d, torch.full_like(d, float("inf")))
+        dmin = -torch.nn.functional.max_pool2d(-big[None, None], 3, stride=1, padding=1)[0, 0]
+        dmin = torch.where(torch.isfinite(dmin), dmin, torch.zeros_like(dmin))
+        cam, n_carved = kf.cam, 0
+        for i, M in self._local_cam(kf.T_wc, store.local_ids()):
+            g = store.submaps[i].gaussians
+            if g is None or len(g) == 0:
+                continue
+            pc = g.means @ M[:3, :3].T + M[:3, 3]
+            z = pc[:, 2]
+            zc = z.clamp(min=0.05)
+            u = torch.round(cam.fx * pc[:, 0] / zc + cam.cx).long()
+            v = torch.round(cam.fy * pc[:, 1] / zc + cam.cy).long()
+            inside = (z > 0.05) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+            obs = torch.zeros_like(z)
+            obs[inside] = dmin[v[inside], u[inside]]
+            bad = inside & (obs > 0) & (z + 3.0 * g.sigma() + self.cfg.carve_margin < obs)
+            nb = int(bad.sum())
+            if nb:
+                store.set_gaussians(i, g.subset(~bad))
+                n_carved += nb
+        return n_carved
 
     def _gather(self, sids: list[int], T_wc: np.ndarray, index: dict[int, Tensor] | None = None
                 ) -> tuple[GaussianSet, Tensor]:
@@ -231,7 +297,7 @@ class GaussianMapper:
                   {"params": [leaves["logit_opacity"]], "lr": cfg.lr_opacity}]
         if use_feat:
             groups.append({"params": [leaves["features"]], "lr": cfg.lr_features})
-        opt = torch.optim.Adam(groups, eps=1e-15)
+        opt = Adam(groups, eps=1e-15)
         anchors = [store.submaps[i].anchor for i in sids]
         losses = []
         for it in range(cfg.iterations):
@@ -245,7 +311,8 @@ class GaussianMapper:
                 a += n
             r = _render_cam(torch.cat(chunks), g, f.cam, use_feat and f.features is not None, cfg.raster_kwargs())
             loss = self._loss(r, f)
-            opt.zero_grad(set_to_none=True)
+            for grp in groups:
+                grp["params"][0].grad = None
             loss.backward()
             opt.step()
             losses.append(float(loss.detach()))

@@ -12,23 +12,33 @@ channels ``c`` is composited at once (RGB, camera depth, the language features, 
 Backends, one function (:func:`rasterize`):
 
 - ``"torch"`` (default, CPU or CUDA): tile-based. Gaussians are projected, their 2-D footprint
-  (``cutoff``·sigma, a box) is binned into square tiles, and **each tile keeps only the ``k``
-  Gaussians nearest to the camera among those that touch it**. That bound is the documented
-  approximation: where more than ``k`` Gaussians overlap a tile, the farther ones are dropped for
-  the whole tile, which is harmless behind an opaque surface but can leave thin gaps where many
-  small Gaussians of one surface share a tile (then lower ``tile`` or raise ``k``;
-  :func:`tile_overflow` reports how often it happens). With ``k`` at least the largest
-  per-tile count the result equals the dense reference exactly.
-- ``"dense"``: every Gaussian against every pixel (chunked, checkpointed). Exact; the baseline
-  for benchmarks and the cross-check in tests. Slow.
+  (a box of half-width ``cutoff``·sigma_pi) is binned into ``tile``×``tile`` tiles, and each tile
+  keeps a depth-sorted list of **at most ``max_k`` Gaussians, nearest first** — the documented
+  approximation: where more Gaussians touch a tile, the farther ones are dropped for the whole
+  tile (harmless behind an opaque surface; :func:`tile_stats` counts such tiles). Each list is
+  composited in chunks of ``k`` behind the transmittance the earlier chunks left, and a tile
+  stops early once every one of its pixels has transmittance below ``t_min`` (as 3DGS's CUDA
+  kernels stop a pixel; exact to within ``t_min``). With ``max_k`` ≥ the largest per-tile count
+  and ``t_min`` = 0 the result equals the dense reference to rounding (tested).
+
+  Why chunks rather than one bounded list of ``k``: on real data the per-tile bound alone is
+  a poor approximation. Rendering held-out ICL view 5 from the back-projected frames 1–4
+  (17k visible Gaussians, 160×120), a single list of 32 per 16-px tile gave 6.7 dB PSNR and
+  1 % coverage where the exact image gives 28.3 dB and 91 % — the 32 nearest Gaussians of a
+  tile sit on its near side and the rest of the tile is empty. Chunked lists with early
+  termination reproduce the exact image at 8 px tiles in about the same time.
+  ``k = max_k = 32`` at ``tile = 16`` is the fast bounded setting (kept for benchmarks).
+- ``"dense"``: every Gaussian against every pixel (chunked over pixels, checkpointed). Exact;
+  the baseline for benchmarks and the cross-check in tests. Slow.
 - ``"gsplat"`` (CUDA only): nerfstudio's gsplat kernels. gsplat projects with the full
   perspective Jacobian and a 0.3 px low-pass, so it agrees with the torch path to within those
   effects (see the CUDA parity test), not bit for bit.
 
-Both torch paths use the same per-Gaussian footprint: a box of half-width ``cutoff``·sigma_pi
-around the projected centre, alpha clamped below 0.99 (via the opacity) as in 3DGS.
-The tile path's compositing has a hand-written backward (:class:`_Composite`): it saves three
-(tiles × pixels × k) tensors and is measurably faster than autograd over the log-space scan.
+Both torch paths use the same footprint and clamp alpha below 0.99 (via the opacity) as 3DGS
+does. The tile path has a hand-written backward (:class:`_TileRaster`): per chunk it keeps
+one (tiles × pixels × k) tensor and recomputes alpha from its separable factors, which
+measured ~1.5× faster than autograd over the same ops (and far lighter in memory). The dense
+path composites with :class:`_Composite` (same formula, one chunk).
 """
 from __future__ import annotations
 
@@ -54,6 +64,10 @@ class Camera:
     height: int
 
     def __post_init__(self) -> None:
+        for name in ("fx", "fy", "cx", "cy"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        for name in ("width", "height"):
+            object.__setattr__(self, name, int(getattr(self, name)))
         if self.fx <= 0 or self.fy <= 0:
             raise ValueError(f"focal lengths must be positive (got fx={self.fx}, fy={self.fy}); "
                              "convert negative-focal datasets to the OpenCV convention first")
@@ -321,7 +335,7 @@ class _TileRaster(torch.autograd.Function):
             s_a = s_after.index_select(0, active)
             # (g_acc T_end - S_k): S_k = (chunk total - cumsum) + later chunks
             rest = cs.sub_(tot).sub_(s_a.unsqueeze(-1)).add_(num.index_select(0, active).unsqueeze(-1))
-            g_a = rest.div_(1.0 - a).add_(tg.mul_(gc))
+            g_a = rest.div_(1.0 - a).add_(tg * gc)
             s_after[active] = s_a + tot.squeeze(-1)
             g4 = g_a.view(A, tile, tile, kc)                 # (tile, row py, col px, k)
             g_gx = (g4 * ogy[:, :, None, :]).sum(1)          # A × px × k
@@ -332,7 +346,6 @@ class _TileRaster(torch.autograd.Function):
             gu.index_add_(0, flat, (-g_dx.sum(1) * inv_i).reshape(-1))
             gv.index_add_(0, flat, (-g_dy.sum(1) * inv_i).reshape(-1))
             ginv.index_add_(0, flat, (((g_dx * dx).sum(1) + (g_dy * dy).sum(1)) / inv_i).reshape(-1))
-        ctx.chunks = None
         return gu, gv, ginv, go, gch, None, None, None, None, None, None, None, None, None
 
 

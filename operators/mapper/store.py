@@ -176,6 +176,15 @@ class SubmapStore:
             g = GaussianSet(**{k: v.pin_memory() for k, v in g.tensors().items()})
         s.gaussians, s.tier = g, "host"
 
+    def release(self, sid: int, tier: str) -> None:
+        """Send a submap back to ``tier`` after a temporary load (e.g. a query scan)."""
+        if tier not in TIERS:
+            raise ValueError(f"unknown tier {tier!r}")
+        if tier != "device":
+            self.offload(sid)
+        if tier == "disk":
+            self.to_disk(sid)
+
     def to_disk(self, sid: int) -> None:
         s = self.submaps[sid]
         if s.tier == "disk":

@@ -326,7 +326,7 @@ class RGBDDataset:
         w, h = self.intrinsics.width, self.intrinsics.height
         if (w, h) != (raw.width, raw.height):
             rgb = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA)
-            depth = cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST)
+            depth = resize_nearest_centred(depth, w, h)
         return Frame(fid, rgb, depth, T, self.intrinsics, stamp)
 
 
@@ -348,3 +348,12 @@ def backproject(depth: np.ndarray, intr: CameraIntrinsics, T_wc: np.ndarray, str
     u, v = u * stride, v * stride
     pc = np.stack([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z], 1)
     return pc @ T_wc[:3, :3].T + T_wc[:3, 3]
+
+
+def resize_nearest_centred(img: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Nearest-sample resize that takes the source pixel under each target pixel's centre
+    (cv2's INTER_NEAREST takes the top-left one, shifting depth against area-averaged colour)."""
+    h0, w0 = img.shape[:2]
+    rows = np.minimum(np.floor((np.arange(height) + 0.5) * (h0 / height)).astype(np.int64), h0 - 1)
+    cols = np.minimum(np.floor((np.arange(width) + 0.5) * (w0 / width)).astype(np.int64), w0 - 1)
+    return np.ascontiguousarray(img[rows[:, None], cols[None, :]])

@@ -35,15 +35,10 @@ def use_child_env() -> None:
     os.environ.update(child_env())
 
 
-def chain_graph(name: str, port: int, *, rate_hz: float = 50, limit: int = 60, gated: bool = False,
+def chain_graph(name: str, port: int, *, rate_hz: float = 50, limit: int = 60,
                 factor: float = 2.0, mix: bool = True, clock: str = "wall", delay_s: float = 1.0) -> str:
-    """src (timer) -> double -> mix (also fed by src: a diamond). ``gated`` runs double and mix
-    under the reference gated-lockstep runner (command nodes)."""
+    """src (timer) -> double -> mix (also fed by src: a diamond)."""
     def node(nid: str, op: str, inputs: str, outputs: str, params: str = "") -> str:
-        if gated:
-            return (f"  - id: {nid}\n    command: [{PY}, -m, recplay_gated_runner]\n"
-                    f"    env: {{RECPLAY_OPERATOR: \"recplay_ops:{op}\"}}\n    inputs: {inputs}\n"
-                    f"    outputs: {outputs}\n" + (f"    params: {params}\n" if params else ""))
         return (f"  - id: {nid}\n    operator: recplay_ops:{op}\n    inputs: {inputs}\n"
                 + (f"    params: {params}\n" if params else ""))
     text = f"name: {name}\nnetwork: {{listen: [tcp/127.0.0.1:{port}]}}\n"

@@ -121,7 +121,7 @@ def test_diff_counts_and_arrays(tmp_path):
 
 
 def test_replay_cli_deterministic_into_a_graph(tmp_path):
-    g = H.write(str(tmp_path / "g.yaml"), H.chain_graph("recplay", H.free_port(), gated=True))
+    g = H.write(str(tmp_path / "g.yaml"), H.chain_graph("recplay", H.free_port()))
     outs = []
     for n in "ab":
         out = str(tmp_path / f"{n}.mcap")

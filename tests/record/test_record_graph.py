@@ -58,9 +58,9 @@ def test_replace_drives_downstream_on_the_recorded_clock(tmp_path):
 
 
 def test_deterministic_twice_identical_changed_operator_differs(tmp_path):
-    """Gated lockstep (reference runner): a node merging two paths from one sample still sees
+    """Gated lockstep in the runner: a node merging two paths from one sample still sees
     the same input order every time."""
-    g = _graph(tmp_path, gated=True)
+    g = _graph(tmp_path)
     a, b, c = (str(tmp_path / f"{n}.mcap") for n in "abc")
     _, sa, ra = _run(tmp_path, CHAIN, g, a, deterministic=True)
     _, sb, rb = _run(tmp_path, CHAIN, g, b, deterministic=True)

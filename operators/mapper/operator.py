@@ -1,0 +1,281 @@
+"""Mapper operator: the thin shell around :class:`operators.mapper.mapping.GaussianMapper`.
+
+Inputs: ``rgbd`` (RGBD, pose = T_wc at capture), ``features`` (FeatureMap with the stamp of its
+RGBD frame; optional in a graph), ``task`` (TaskEmbedding, latched, optional: kept and saved
+with the map so ``atlas-flow query`` can decode features), ``pose_correction``
+(PoseCorrection: updates submap anchors only — and the poses of frames still waiting in the
+buffer; frames received later are taken to carry corrected poses), ``tick`` (1 Hz: map the latest synced frame).
+Outputs per update: ``local_map``, ``coverage``, ``map_stats``; ``submap_summary`` for every
+submap offloaded from the local map, and every ``summary_every`` updates for local submaps that
+changed (so a clusterer sees submaps of a small world that is never offloaded).
+"""
+from __future__ import annotations
+
+from collections import OrderedDict, deque
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import torch
+
+from atlas_flow.messages import NDArray, Tick
+from atlas_flow.operator import Operator
+from operators.msgs import (RGBD, Coverage, FeatureMap, LocalMap, MapStats, Pose, PoseCorrection, SubmapSummary,
+                            TaskEmbedding)
+
+from .coverage import CoverageGrid
+from .geometry import make_keyframe, matrix_to_tq, pose_to_matrix
+from .mapping import GaussianMapper, MapperConfig
+from .raster import Camera
+from .store import SubmapStore, read_extras
+
+FEATURE_MODES = ("auto", "required", "none")
+
+
+class MapperParams(msgspec.Struct, forbid_unknown_fields=True):
+    width: int = 0                       # working resolution; 0: 160×120 on CPU, 320×240 on CUDA
+    height: int = 0
+    iterations: int = 10
+    lr_means: float = 1e-4
+    lr_colors: float = 2.5e-3
+    lr_log_sigma: float = 1e-3
+    lr_opacity: float = 5e-2
+    lr_features: float = 2.5e-3
+    w_color: float = 0.5
+    w_depth: float = 1.0
+    w_features: float = 0.5
+    sil_threshold: float = 0.5
+    depth_error_factor: float = 50.0
+    prune_opacity: float = 0.005
+    keyframe_window: int = 2
+    submap_radius: float = 2.0
+    local_radius: float = 10.0
+    host_budget_mb: float = 512.0
+    disk_dir: str = ""
+    feature_dim: int = 24
+    max_depth: float = 5.0
+    load_map: str = ""
+    save_map_on_exit: str = ""
+    device: str = "cpu"
+    backend: str = "torch"
+    tile: int = 8
+    k: int = 32
+    max_k: int = 256
+    local_map_max: int = 200_000
+    summary_samples: int = 5000
+    summary_every: int = 5               # updates; 0: summaries only on offload
+    features: str = "auto"               # auto: use features once any arrive | required | none
+    sync_tolerance_ms: float = 0.5
+    buffer: int = 8
+    coverage_resolution: float = 0.25
+    coverage_z_min: float = 0.1
+    coverage_z_max: float = 1.5
+    coverage_stride: int = 2
+    threads: int = 1                     # torch CPU threads (0: torch's default); operators share the cores
+    seed: int = 0
+
+
+def _pose(T: np.ndarray) -> Pose:
+    t, q = matrix_to_tq(T)
+    return Pose(t=t, q=q)
+
+
+def _opencv(intr, T_wc: np.ndarray) -> tuple[Camera, np.ndarray]:
+    """Standard pinhole camera; negative focals are flipped as the dataset source does."""
+    sx, sy = (1.0 if intr.fx > 0 else -1.0), (1.0 if intr.fy > 0 else -1.0)
+    cam = Camera(abs(intr.fx), abs(intr.fy), intr.cx, intr.cy, intr.width, intr.height)
+    if sx > 0 and sy > 0:
+        return cam, T_wc
+    S = np.diag([sx, sy, 1.0, 1.0])
+    return cam, (T_wc @ S if sx * sy > 0 else S @ T_wc @ S)
+
+
+class Mapper(Operator):
+    Params = MapperParams
+    inputs = {"rgbd": RGBD, "features": FeatureMap, "task": TaskEmbedding, "pose_correction": PoseCorrection,
+              "tick": Tick}
+    outputs = {"local_map": LocalMap, "submap_summary": SubmapSummary, "coverage": Coverage, "map_stats": MapStats}
+
+    def setup(self) -> None:
+        p: MapperParams = self.params
+        if p.features not in FEATURE_MODES:
+            raise ValueError(f"mapper: features must be one of {', '.join(FEATURE_MODES)}, got {p.features!r}")
+        if p.device.startswith("cuda") and not torch.cuda.is_available():
+            raise RuntimeError("mapper: device 'cuda' requested but CUDA is not available")
+        if p.threads > 0:
+            torch.set_num_threads(p.threads)
+        cuda = p.device.startswith("cuda")
+        width, height = (p.width, p.height) if p.width > 0 and p.height > 0 else ((320, 240) if cuda else (160, 120))
+        self.cfg = MapperConfig(
+            width=width, height=height, iterations=p.iterations, lr_means=p.lr_means, lr_colors=p.lr_colors,
+            lr_log_sigma=p.lr_log_sigma, lr_opacity=p.lr_opacity, lr_features=p.lr_features, w_color=p.w_color,
+            w_depth=p.w_depth, w_features=p.w_features, sil_threshold=p.sil_threshold,
+            depth_error_factor=p.depth_error_factor, max_depth=p.max_depth, prune_opacity=p.prune_opacity,
+            feature_dim=p.feature_dim, keyframe_window=p.keyframe_window, backend=p.backend, device=p.device,
+            tile=p.tile, k=p.k, max_k=p.max_k, seed=p.seed)
+        kw = dict(device=p.device, submap_radius=p.submap_radius, local_radius=p.local_radius,
+                  host_budget_bytes=int(p.host_budget_mb * (1 << 20)), disk_dir=p.disk_dir or None)
+        self.coverage = CoverageGrid(p.coverage_resolution, p.coverage_z_min, p.coverage_z_max)
+        self.task: TaskEmbedding | None = None
+        if p.load_map:
+            store = SubmapStore.open(p.load_map, feature_dim=p.feature_dim, **kw)
+            self.coverage.restore(read_extras(p.load_map))
+            self.log.info("mapper: loaded map %s (%d submaps, %d Gaussians)", p.load_map, len(store.submaps),
+                          store.stats()["num_gaussians"])
+        else:
+            store = SubmapStore(p.feature_dim, **kw)
+        self.mapper = GaussianMapper(self.cfg, store)
+        self.frames: deque[RGBD] = deque(maxlen=max(1, p.buffer))
+        self.feats: OrderedDict[int, FeatureMap] = OrderedDict()
+        self.seen_features = False
+        self.last_stamp: int | None = None
+        self.last_cam: Camera | None = None
+        self.updates = 0
+
+    # ------------------------------------------------------------------ inputs
+    def on_input(self, name: str, msg) -> None:
+        if name == "rgbd":
+            self.frames.append(msg)
+        elif name == "features":
+            self.seen_features = True
+            self.feats[msg.header.stamp] = msg
+            while len(self.feats) > max(1, self.params.buffer):
+                self.feats.popitem(last=False)
+        elif name == "task":
+            self.task = msg
+        elif name == "pose_correction":
+            delta = pose_to_matrix(msg.delta)
+            moved = self.mapper.correct(int(msg.since_stamp), delta)
+            # frames already buffered carry the old estimate; later frames come corrected
+            for f in self.frames:
+                if f.header.stamp >= msg.since_stamp:
+                    f.pose = _pose(delta @ pose_to_matrix(f.pose))
+            self.log.info("mapper: pose correction since %d moved %d submap anchors", msg.since_stamp, len(moved))
+        elif name == "tick":
+            self._tick()
+
+    def _match(self, frame: RGBD) -> FeatureMap | None:
+        tol = int(self.params.sync_tolerance_ms * 1e6)
+        best = None
+        for stamp, fm in self.feats.items():
+            d = abs(stamp - frame.header.stamp)
+            if d <= tol and (best is None or d < best[0]):
+                best = (d, fm)
+        return best[1] if best else None
+
+    def _pick(self) -> tuple[RGBD, FeatureMap | None] | None:
+        mode = self.params.features
+        for frame in reversed(self.frames):
+            if self.last_stamp is not None and frame.header.stamp <= self.last_stamp:
+                return None
+            if mode == "none":
+                return frame, None
+            fm = self._match(frame)
+            if fm is not None:
+                return frame, fm
+            if mode == "auto" and not self.seen_features:
+                return frame, None
+        return None
+
+    # ------------------------------------------------------------------ one mapping update
+    def _tick(self) -> None:
+        picked = self._pick()
+        if picked is None:
+            return
+        frame, fm = picked
+        p = self.params
+        cam, T_wc = _opencv(frame.intrinsics, pose_to_matrix(frame.pose))
+        feats = None
+        if fm is not None:
+            feats = fm.features.array()
+            if feats.ndim != 3 or feats.shape[2] != p.feature_dim:
+                self.log.warning("mapper: feature map of shape %s does not match feature_dim %d; ignored",
+                                 tuple(feats.shape), p.feature_dim)
+                feats = None
+        kf = make_keyframe(frame.rgb.array(), frame.depth.array(), cam, T_wc, stamp=frame.header.stamp,
+                           features=feats, width=self.cfg.width, height=self.cfg.height, max_depth=p.max_depth,
+                           device=p.device)
+        res = self.mapper.update(kf)
+        self.last_stamp = frame.header.stamp
+        self.last_cam = kf.cam
+        self.updates += 1
+        self._integrate_coverage(kf)
+        store = self.mapper.store
+        for sid in res.offloaded:
+            self._send_summary(sid)
+        if p.summary_every > 0 and self.updates % p.summary_every == 0:
+            for sid in store.local_ids():
+                if store.submaps[sid].changed and store.submaps[sid].count > 0:
+                    self._send_summary(sid)
+        self._send_local_map(kf)
+        self._send_coverage(kf.stamp)
+        st = store.stats()
+        self.send("map_stats", MapStats(header=self.ctx.header("world", kf.stamp), num_gaussians=st["num_gaussians"],
+                                        submaps_total=st["submaps_total"], submaps_local=st["submaps_local"],
+                                        submaps_host=st["submaps_host"], submaps_disk=st["submaps_disk"],
+                                        device_bytes=st["device_bytes"], host_bytes=st["host_bytes"],
+                                        update_s=float(res.seconds)))
+
+    def _integrate_coverage(self, kf) -> None:
+        s = max(1, self.params.coverage_stride)
+        d = kf.depth[::s, ::s].cpu().numpy()
+        v, u = np.nonzero(d > 0)
+        z = d[v, u].astype(np.float64)
+        cam = kf.cam
+        pc = np.stack([(u * s - cam.cx) / cam.fx * z, (v * s - cam.cy) / cam.fy * z, z], 1)
+        pw = pc @ kf.T_wc[:3, :3].T + kf.T_wc[:3, 3]
+        self.coverage.integrate(pw, kf.T_wc[:3, 3])
+
+    def _send_summary(self, sid: int) -> None:
+        store = self.mapper.store
+        s = store.submaps[sid]
+        sm = store.summary(sid, self.params.summary_samples, self.params.seed)
+        self.send("submap_summary", SubmapSummary(
+            header=self.ctx.header("world"), submap_id=sid, anchor=_pose(s.anchor),
+            positions=NDArray.of(sm["positions"]), features=NDArray.of(sm["features"].astype(np.float16)),
+            sigma=NDArray.of(sm["sigma"].astype(np.float32)), opacity=NDArray.of(sm["opacity"].astype(np.float32)),
+            num_gaussians=int(sm["count"])))
+
+    def _send_local_map(self, kf) -> None:
+        store = self.mapper.store
+        g, _ = store.world_gaussians()
+        n = len(g)
+        if n > self.params.local_map_max:
+            rng = np.random.default_rng(self.params.seed + self.updates)
+            idx = torch.from_numpy(np.sort(rng.choice(n, self.params.local_map_max, replace=False))).to(g.device)
+            g = g.subset(idx)
+        g = g.to("cpu")
+        colors = (g.colors.clamp(0, 1) * 255).round().to(torch.uint8)
+        self.send("local_map", LocalMap(
+            header=self.ctx.header("world", kf.stamp), positions=NDArray.of(g.means.numpy().astype(np.float32)),
+            sigma=NDArray.of(g.sigma().numpy().astype(np.float32)), opacity=NDArray.of(g.opacity().numpy().astype(np.float32)),
+            features=NDArray.of(g.features.numpy().astype(np.float16)), colors=NDArray.of(colors.numpy()),
+            submap_ids=store.local_ids(), robot=[float(c) for c in kf.position]))
+
+    def _send_coverage(self, stamp: int) -> None:
+        c = self.coverage
+        self.send("coverage", Coverage(header=self.ctx.header("world", stamp), origin=[float(c.origin[0]), float(c.origin[1])],
+                                       resolution=c.res, grid=NDArray.of(c.grid())))
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, directory: str | Path) -> Path:
+        """Save the whole map (with the coverage grid and, if known, the task's PCA basis)."""
+        meta = {"mapper": self.mapper.config_dict()}
+        extras = self.coverage.state()
+        c = self.last_cam
+        if c is not None:
+            meta["camera"] = {"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "width": c.width, "height": c.height}
+        if self.task is not None:
+            t = self.task
+            meta["task"] = {"text": t.text, "backend": t.backend, "privileged": t.privileged}
+            extras |= {"task_embedding": np.array(t.embedding.array()), "task_negatives": np.array(t.negatives.array()),
+                       "pca_mean": np.array(t.pca_mean.array()), "pca_components": np.array(t.pca_components.array())}
+        return self.mapper.store.save(directory, meta, extras)
+
+    def teardown(self) -> None:
+        if getattr(self, "mapper", None) is None:
+            return
+        if self.params.save_map_on_exit:
+            out = self.save(self.params.save_map_on_exit)
+            self.log.info("mapper: saved map to %s", out)
+        self.mapper.store.close()
