@@ -311,11 +311,32 @@ class Launcher:
                 self._zygote = None
             why = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(e))
             raise LaunchError(f"graph {self.spec.name}: cannot open the launcher's zenoh session: {why}") from None
-        for c in self.children:
+        recorders = [c for c in self.children if c.node.id == "_recorder"]
+        for c in recorders:  # first, so that it records the operators' first samples
             self._spawn(c)
+        if recorders:
+            self._wait_for_recorder(15.0)
+        for c in self.children:
+            if c.node.id != "_recorder":
+                self._spawn(c)
         where = f" on machine {self.machine}" if self.machine else ""
         self.say(f"graph {self.spec.name}{where}: started {len(self.children)} processes; logs in {self.run_dir}/logs")
         return self
+
+    def _wait_for_recorder(self, timeout_s: float) -> None:
+        """Until the recorder's liveliness token appears (it has subscribed), at most timeout_s."""
+        key = f"atlas/{self.spec.name}/_recorder/ready"
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            try:
+                if any(r.ok is not None for r in self.session.liveliness().get(key, timeout=0.5)):
+                    return
+            except Exception:  # liveliness unavailable: do not hold the graph back
+                return
+            rec = next(c for c in self.children if c.node.id == "_recorder")
+            if rec.proc is not None and rec.proc.poll() is not None:
+                return
+        self.say("the recorder did not report ready within %.0f s; starting the operators anyway" % timeout_s)
 
     def poll(self) -> int | None:
         """One supervision step; returns the graph's exit code once it has ended."""
