@@ -22,11 +22,11 @@ import msgspec
 
 from atlas_flow.messages import Clock, NDArray, Tick
 from atlas_flow.operator import Operator
+from operators.common.geometry import matrix_to_quat, yaw_quat
 from operators.msgs import (RGBD, Collisions, Intrinsics, Odometry, Pose, PoseCorrection, Twist)
 
 from .classes import CLASSES
 from .core import SimConfig, SimCore
-from .geometry import quat_from_matrix, yaw_quat
 from .odometry import DriftParams
 from .world import generate
 
@@ -184,7 +184,7 @@ class Sim(Operator):
             self.send("rgbd", RGBD(
                 header=self.ctx.header("camera", f.stamp_ns),
                 rgb=NDArray.of(fr.rgb), depth=NDArray.of(fr.depth), intrinsics=self._intr,
-                pose=Pose(t=[float(v) for v in f.t_wc], q=quat_from_matrix(f.R_wc)),
+                pose=Pose(t=[float(v) for v in f.t_wc], q=matrix_to_quat(f.R_wc)),
                 labels=NDArray.of(fr.labels) if labels else None,
                 instances=NDArray.of(fr.instances) if labels else None,
                 classes=self._classes if labels else []))

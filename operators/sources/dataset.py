@@ -38,6 +38,8 @@ from typing import Any, Sequence
 
 import cv2
 import numpy as np
+
+from operators.common.geometry import matrix_to_quat, quat_to_matrix
 import yaml
 
 YAML_KEYS = {"intrinsics", "depth_scale", "color", "depth", "frames", "poses"}
@@ -92,44 +94,12 @@ class Frame:
 
 # ------------------------------------------------------------------------------------ rotations
 
-def quat_to_matrix(q: Sequence[float]) -> np.ndarray:
-    """Rotation matrix of a quaternion (x, y, z, w); normalised first."""
-    x, y, z, w = (float(c) for c in q)
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    if n < 1e-12:
-        raise DatasetError(f"zero quaternion {list(q)}")
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
-    R = np.asarray(R, np.float64)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
 def pose_matrix(t: Sequence[float], q: Sequence[float]) -> np.ndarray:
     T = np.eye(4)
-    T[:3, :3] = quat_to_matrix(q)
+    try:
+        T[:3, :3] = quat_to_matrix(q)
+    except ValueError as e:  # a zero quaternion in a poses file
+        raise DatasetError(str(e)) from None
     T[:3, 3] = [float(c) for c in t]
     return T
 

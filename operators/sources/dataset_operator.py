@@ -14,7 +14,9 @@ from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
 from operators.msgs import RGBD, Intrinsics, Pose
 
-from .dataset import RGBDDataset, matrix_to_quat
+from operators.common.geometry import matrix_to_quat
+
+from .dataset import RGBDDataset
 
 
 class DatasetSourceParams(msgspec.Struct, forbid_unknown_fields=True):

@@ -20,6 +20,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+from operators.common.geometry import yaw_quat
 import rerun as rr
 
 from operators.msgs import (RGBD, LocalMap, LocalRelevance, Odometry, Path, RegionGraph,
@@ -62,10 +64,6 @@ def region_relevance(regions: list) -> np.ndarray:
     children's, so it grows with their number); graphs without mean scores fall back to ``score``."""
     mean = np.array([getattr(r, "mean_score", 0.0) for r in regions], np.float64)
     return mean if np.any(mean != 0) else np.array([r.score for r in regions], np.float64)
-
-
-def yaw_quaternion(theta: float) -> list[float]:
-    return [0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)]
 
 
 class RerunLogger:
@@ -119,7 +117,7 @@ class RerunLogger:
 
     def odom(self, msg: Odometry, name: str = "robot") -> None:
         self.rec.log(f"world/{name}", rr.Transform3D(translation=[msg.x, msg.y, 0.0],
-                                                      quaternion=yaw_quaternion(msg.theta)))
+                                                      quaternion=yaw_quat(msg.theta)))
         self.track.append([msg.x, msg.y, 0.02])
         if len(self.track) > self.trajectory_max:
             self.track = self.track[::2]   # thin the old part; the shape stays, memory stays bounded

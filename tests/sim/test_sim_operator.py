@@ -11,7 +11,8 @@ from atlas_flow.harness import Harness
 from atlas_flow.messages import Tick
 from operators.msgs import Twist
 from operators.sim.classes import CLASSES
-from operators.sim.geometry import camera_pose, matrix_from_quat
+from operators.common.geometry import quat_to_matrix as matrix_from_quat
+from operators.sim.geometry import camera_pose
 from operators.sim.kinematics import unicycle_step
 from operators.sim.operator import Sim
 from operators.sim.world import generate
