@@ -12,9 +12,8 @@ import msgspec
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
-from operators.msgs import RGBD, Intrinsics, Pose
-
 from operators.common.geometry import matrix_to_quat
+from operators.msgs import RGBD, Intrinsics, Pose
 
 from .dataset import RGBDDataset
 
