@@ -239,10 +239,18 @@ class _Positions:
         return self.values.get((), (1, 1))
 
 
+_PLAIN_KEY = re.compile(r"^[A-Za-z0-9_\-/]+$")
+
+
 def _fmt_path(path: PathT) -> str:
     s = ""
     for p in path:
-        s += f"[{p}]" if isinstance(p, int) else (f".{p}" if s else str(p))
+        if isinstance(p, int):
+            s += f"[{p}]"
+        elif not _PLAIN_KEY.match(str(p)):  # odd keys (spaces, control characters) quoted, one line
+            s += f"[{str(p)!r}]"
+        else:
+            s += f".{p}" if s else str(p)
     return s or "(top level)"
 
 
