@@ -43,7 +43,11 @@ class Clusterer(Operator):
         z_min: float = 0.05              # height band of the local grid (world z up, floor 0)
         z_max: float = 2.0
         grid_radius: float = 15.0        # ignore local-map Gaussians farther (xy) from the robot; 0 = off
-        mode: str = "pairwise"           # relevance mode (operators.common.relevance)
+        mode: str = "calibrated"         # relevance mode (operators.common.relevance): on the calibrated
+                                         # scale (1 = the task itself) targets and associations separate
+                                         # (cushions 0.82 / couch 0.75 / chair 0.6 / floor 0.2); pairwise
+                                         # saturates (couch 0.95 vs cushion 0.97) and lifts floors to 0.66
+                                         # for "find a bed" — the planner's thresholds are on this scale
         publish_features: bool = True    # mean compressed feature per region node
         threads: int = 1                 # BLAS threads of this process (0 = library default);
                                          # more threads on a busy CPU made re-scoring 10x slower

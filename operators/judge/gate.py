@@ -2,6 +2,11 @@
 
 Plain numpy: features (H'×W'×d compressed) and depth (H×W) of the same frame -> a relevance
 map at feature resolution, masked beyond ``max_depth`` and where depth is missing.
+
+With the camera's ``intrinsics`` (fx, fy, cx, cy in image pixels) the range test is on the
+distance from the camera along each pixel's ray, ``depth·|K⁻¹(u, v, 1)|``, rather than on the z
+depth: at the edge of a 75° view a pixel of depth 3 m is 3.8 m away, and "the target is this close"
+is what a task judge must mean (a mission counts a "yes" only within a radius of the target).
 """
 from __future__ import annotations
 
@@ -31,10 +36,29 @@ def downsample_depth(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return depth[np.ix_(rows, cols)]
 
 
+def ray_factor(shape: tuple[int, int], image_shape: tuple[int, int],
+               intrinsics: tuple[float, float, float, float]) -> np.ndarray:
+    """|K⁻¹(u, v, 1)| at the image pixels that :func:`downsample_depth` samples for ``shape``:
+    range = depth × factor."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    if fx <= 0 or fy <= 0:
+        raise ValueError(f"focal lengths must be > 0, got fx={fx}, fy={fy}")
+    h, w = image_shape
+    fh, fw = shape
+    rows = (np.arange(fh) * h / fh + h / fh / 2).astype(int).clip(0, h - 1)
+    cols = (np.arange(fw) * w / fw + w / fw / 2).astype(int).clip(0, w - 1)
+    x = (cols - cx) / fx
+    y = (rows - cy) / fy
+    return np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2).astype(np.float32)
+
+
 def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold: float,
-         max_depth: float = 5.0, mode: str = "pairwise", quantile: float = 0.98) -> GateResult:
+         max_depth: float = 5.0, mode: str = "pairwise", quantile: float = 0.98,
+         intrinsics: tuple[float, float, float, float] | None = None) -> GateResult:
     fh, fw, _ = features.shape
     d = downsample_depth(np.asarray(depth, np.float32), (fh, fw))
+    if intrinsics is not None:
+        d = d * ray_factor((fh, fw), np.asarray(depth).shape[:2], intrinsics)     # ray length
     valid = (d > 0.05) & (d <= max_depth)
     rel = np.full((fh, fw), np.nan, np.float32)
     if valid.any():

@@ -21,7 +21,11 @@ class Judge(Operator):
         backend: str = "relevance"          # relevance | llava-onevision | sim-oracle
         threshold: float = 0.79             # calibrated relevance above which a pixel is "hot"
         mode: str = "calibrated"            # see operators.common.relevance
-        max_depth: float = 3.0              # the target must be this close to count
+        max_depth: float = 2.3              # the target must be this close to the camera to count:
+                                            # along the pixel's ray (range_gate) — 2.3 m + the camera's
+                                            # 0.15 m ahead of the base centre stays inside a 2.5 m
+                                            # success radius from anywhere in the view
+        range_gate: bool = True             # max_depth bounds the ray length, not the z depth
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02
         min_valid_fraction: float = 0.05
@@ -67,7 +71,10 @@ class Judge(Operator):
         p = self.params
         depth = frame.depth.array()
         rgb = frame.rgb.array()
-        g = gate(fm.features.array(), depth, self.task, threshold=p.threshold, max_depth=p.max_depth, mode=p.mode)
+        k = frame.intrinsics
+        intr = (k.fx, k.fy, k.cx, k.cy) if p.range_gate and k.fx > 0 and k.fy > 0 else None
+        g = gate(fm.features.array(), depth, self.task, threshold=p.threshold, max_depth=p.max_depth, mode=p.mode,
+                 intrinsics=intr)
         label_name = self._label_at(frame, g.peak_uv)
         if isinstance(self.backend, SimOracleJudge):
             if frame.labels is None:

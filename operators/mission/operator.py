@@ -35,7 +35,7 @@ class MissionMonitor(Operator):
     inputs = {"odom": Odometry, "collisions": Collisions, "verdict": Verdict, "map_stats": MapStats,
               "set_task": TaskPrompt, "tick": Tick}
     outputs = {"task": TaskPrompt, "summary": MissionSummary}
-    latched = {"task"}
+    latched = {"task", "summary"}
 
     def setup(self) -> None:
         env_task = os.environ.get("ATLAS_FLOW_TASK")
@@ -66,6 +66,7 @@ class MissionMonitor(Operator):
         assert self.xy is not None
         rec = MissionRecord(task=prompt, start_xy=self.xy, started_sim_ns=self.ctx.now(),
                             started_wall_s=time.monotonic())
+        rec.add_position(*self.xy)   # the path is measured from here
         try:
             rec.shortest_path_m = float(shortest_path_length(self._ground_truth(), self.xy, self._targets(prompt),
                                                              self.params.robot_radius))
@@ -95,18 +96,19 @@ class MissionMonitor(Operator):
         rec = self.current
         assert rec is not None
         dist = self._distance_to_target(rec.task)
-        success = success_claimed and dist <= self.params.success_radius
+        radius = self.params.success_radius
+        success = success_claimed and dist <= radius
         if success_claimed and not success:
-            reason = f"judge said yes {dist:.1f} m from the nearest target"
+            reason = f"judge said yes {dist:.1f} m from the nearest target (needs {radius:.1f} m)"
         seg = dict(task=rec.task, success=success, reason=reason, path_length_m=rec.path_length_m,
                    shortest_path_m=rec.shortest_path_m, sp_pl=sp_over_pl(success, rec.shortest_path_m, rec.path_length_m),
-                   distance_to_target_m=dist, sim_s=(self.ctx.now() - rec.started_sim_ns) / 1e9,
+                   distance_to_target_m=dist, success_radius_m=radius, sim_s=(self.ctx.now() - rec.started_sim_ns) / 1e9,
                    wall_s=time.monotonic() - rec.started_wall_s, verdict=verdict)
         self.segments.append(seg)
         self.log.info("task %r ended: %s", rec.task, json.dumps(seg, default=float))
         self.current = None
 
-    def _finish(self) -> None:
+    def _finish(self, stop: bool = True) -> None:
         segs = self.segments
         # a task replaced from outside neither fails nor passes the mission
         scored = [s for s in segs if not s["reason"].startswith("re-tasked")]
@@ -126,13 +128,24 @@ class MissionMonitor(Operator):
         with open(path, "w") as f:
             f.write(summary.to_json())
         self.log.info("mission summary (%s):\n%s", path, format_table(summary))
+        self.done = True
+        if not stop:
+            return
         self.send("summary", MissionSummary(
             task=summary.task, success=summary.success, reason=summary.reason, path_length_m=pl,
             shortest_path_m=sp, sp_pl=summary.sp_pl, collisions=self.collisions, wall_s=summary.wall_s,
             sim_s=summary.sim_s, gaussians=summary.gaussians, submaps=summary.submaps, header=self.ctx.header()))
-        self.done = True
         if self.params.stop_when_done:
             self.ctx.request_stop(0)
+
+    def teardown(self) -> None:
+        """Stopped from outside (a wall-clock limit, Ctrl-C) before the tasks ended: the summary
+        is still written, with the unfinished task as a failure."""
+        if getattr(self, "done", True) or (self.current is None and not self.segments):
+            return
+        if self.current is not None:
+            self._close_segment(False, "stopped before the task ended")
+        self._finish(stop=False)
 
     # ---- inputs
     def on_input(self, name: str, msg) -> None:
@@ -166,3 +179,18 @@ class MissionMonitor(Operator):
         elif name == "tick":
             if self.current is not None and (self.ctx.now() - self.current.started_sim_ns) / 1e9 > self.params.timeout_s:
                 self._end_task(False, f"timed out after {self.params.timeout_s:.0f} s")
+
+
+class EndOnSummary(Operator):
+    """Ends the graph of its machine when the mission summary arrives (``ends_graph: true``).
+
+    In a graph split over machines the mission node ends only its own machine's launcher; this
+    node, on each other machine, ends that one too (the sim, driver, ... of the robot)."""
+
+    inputs = {"summary": MissionSummary}
+    outputs = {}
+
+    def on_input(self, name: str, msg) -> None:
+        self.log.info("mission over (%s): stopping this machine's graph",
+                      "success" if msg.success else f"failed: {msg.reason}")
+        self.ctx.request_stop(0)

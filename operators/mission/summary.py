@@ -40,7 +40,7 @@ class Summary:
     sim_s: float
     gaussians: int = 0
     submaps: int = 0
-    peak_rss_mb: float = 0.0
+    peak_rss_mb: float = 0.0          # summed PSS of the graph's processes (RSS where no PSS)
     verdict: str = ""
     distance_to_target_m: float = float("nan")
     segments: list[dict] = field(default_factory=list)
@@ -56,7 +56,7 @@ def sp_over_pl(success: bool, shortest: float, travelled: float) -> float:
     return min(1.0, shortest / max(travelled, 1e-6))
 
 
-def format_table(s: Summary) -> str:
+def format_table(s: Summary, extra: list[tuple[str, str]] | None = None) -> str:
     rows = [
         ("task", s.task), ("success", "yes" if s.success else f"no ({s.reason})"),
         ("path length PL", f"{s.path_length_m:.1f} m"), ("shortest path SP", f"{s.shortest_path_m:.1f} m"),
@@ -64,7 +64,7 @@ def format_table(s: Summary) -> str:
         ("distance to target", f"{s.distance_to_target_m:.2f} m"),
         ("wall time", f"{s.wall_s:.0f} s"), ("sim time", f"{s.sim_s:.0f} s"),
         ("Gaussians", f"{s.gaussians:,}"), ("submaps", str(s.submaps)),
-        ("peak memory (all operators)", f"{s.peak_rss_mb:.0f} MB"), ("judge", s.verdict),
-    ]
+        ("peak memory (all operators, PSS)", f"{s.peak_rss_mb:.0f} MB"), ("judge", s.verdict),
+    ] + list(extra or [])
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)

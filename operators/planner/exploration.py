@@ -11,12 +11,19 @@ How a frontier is scored.
 - Distance ``D(c)``: shortest path length from the robot through traversable cells (Dijkstra,
   8-connected), so only frontiers the robot can actually reach count, and a room behind a wall is
   as far as the way round through the door.
-- Information ``I(c)``: unknown area (m²) in the square of half-size ``info_radius_m`` around the
-  cell — what the robot can expect to see from there.
+- Information ``I(c)``: the unknown area (m²) the robot could see from the cell: within
+  ``view_radius_m``, along ``view_rays`` rays that stop at the first occupied cell (``gain:
+  visible``, default) — unknown space behind a wall is not information, and a corridor frontier
+  next to two unexplored rooms would otherwise beat the open door of a third; or (``gain: box``)
+  the unknown area in the square of half-size ``info_radius_m`` around the cell.
 - Semantic prior ``S(c)``: when the region graph has submaps, the excess relevance
   ``max(0, rel - baseline) / (1 - baseline)`` of the nearest submap within ``submap_radius_m``
-  (a *frontier submap*: explored space with unexplored space next to it); 0 elsewhere.
-- Score ``I(c) * exp(-D(c) / distance_scale_m) * (1 + semantic_weight * S(c))``.
+  (a *frontier submap*: explored space with unexplored space next to it); 0 elsewhere.  The
+  caller may pass a second prior (the planner's: the best excess relevance of the local relevance
+  grid within ``submap_radius_m``, which exists before any submap is clustered); the larger counts.
+- Score ``I(c) * exp(-D(c) / distance_scale_m) * (1 + semantic_weight * S(c))``, times
+  ``min(1, D / near_m)``: from a frontier a step away the robot sees little it cannot see from
+  where it stands (it has usually just looked around there), and every such step is path length.
 The best cell wins, unless the current target still scores within ``hysteresis`` of it (no
 dithering between two similar frontiers); cells nearer than the caller's ``min_distance`` are
 skipped.  With no reachable frontier, :func:`scan_target` gives a point to look around from.  Nearby frontiers win over far ones, which makes the
@@ -27,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from scipy.ndimage import binary_dilation, label
@@ -34,6 +42,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 UNKNOWN, FREE, OCCUPIED = 0, 1, 2
+_VISIBLE_CANDIDATES = 400
 _NB8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
@@ -41,6 +50,10 @@ _NB8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 class ExplorationConfig:
     inflate_m: float = 0.25
     info_radius_m: float = 2.0
+    gain: str = "visible"            # visible: unknown area in line of sight | box: unknown area in a square
+    view_radius_m: float = 3.0       # ... within this distance (visible)
+    view_rays: int = 32
+    near_m: float = 1.5              # frontiers nearer than this (path) count D/near_m of their score
     distance_scale_m: float = 8.0
     min_cells: int = 3
     semantic_weight: float = 1.0
@@ -162,6 +175,28 @@ def information_gain(grid: np.ndarray, radius_cells: int, res: float) -> np.ndar
     return s * res * res
 
 
+def visible_gain(info: GridInfo, xy: np.ndarray, radius: float, n_rays: int = 32) -> np.ndarray:
+    """Unknown area (m²) in line of sight from each point (K×2) within ``radius``: rays stop at
+    the first occupied cell (or the grid's edge); area elements r·dr·dθ."""
+    g = info.grid
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    step = info.res / 2
+    ts = np.arange(step / 2, radius, step)
+    ang = np.linspace(0.0, 2 * math.pi, n_rays, endpoint=False)
+    d = np.stack([np.cos(ang), np.sin(ang)], 1)
+    out = np.zeros(len(xy))
+    w = ts * step * (2 * math.pi / n_rays)
+    for lo in range(0, len(xy), 256):               # bounded memory: 256 × rays × samples
+        p = xy[lo:lo + 256, None, None, :] + ts[None, None, :, None] * d[None, :, None, :]
+        c = np.floor((p - info.origin) / info.res).astype(np.int64)
+        inside = (c[..., 0] >= 0) & (c[..., 0] < g.shape[1]) & (c[..., 1] >= 0) & (c[..., 1] < g.shape[0])
+        val = np.full(inside.shape, OCCUPIED, np.uint8)
+        val[inside] = g[c[..., 1][inside], c[..., 0][inside]]
+        open_ = np.cumsum(val == OCCUPIED, axis=2) == 0
+        out[lo:lo + 256] = (((val == UNKNOWN) & open_) * w).sum(axis=(1, 2))
+    return out
+
+
 def frontier_mask(grid: np.ndarray, trav: np.ndarray, min_cells: int) -> np.ndarray:
     unk = grid == UNKNOWN
     nb_unknown = np.zeros_like(unk)
@@ -195,10 +230,12 @@ class FrontierChoice:
 def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig,
                     submaps_xy: np.ndarray | None = None, submap_rel: np.ndarray | None = None,
                     exclude: list[tuple[float, float, float]] | None = None,
-                    current: np.ndarray | None = None, min_distance: float = 0.0) -> FrontierChoice | None:
+                    current: np.ndarray | None = None, min_distance: float = 0.0,
+                    prior: Callable[[np.ndarray], np.ndarray] | None = None) -> FrontierChoice | None:
     """Best frontier to explore (see the module docstring); None when no frontier is reachable.
     Frontiers nearer than ``min_distance`` (path length) are skipped: standing on one, the robot
-    would 'reach' it without moving or looking."""
+    would 'reach' it without moving or looking.  ``prior(xy)`` (K×2 -> K in [0, 1]) is a second
+    semantic prior, e.g. from the local relevance grid; the larger of the two counts."""
     g = np.asarray(info.grid)
     if g.ndim != 2 or g.size == 0:
         raise ValueError(f"coverage grid must be a non-empty 2-D array, got shape {g.shape}")
@@ -222,6 +259,8 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
         rc, xy = rc[keep], xy[keep]
         if rc.size == 0:
             return None
+    if cfg.gain not in ("visible", "box"):
+        raise ValueError(f"exploration gain must be 'visible' or 'box', got {cfg.gain!r}")
     gain = information_gain(g, max(1, int(round(cfg.info_radius_m / info.res))), info.res)[rc[:, 0], rc[:, 1]]
     d = dist[rc[:, 0], rc[:, 1]]
     sem = np.zeros(len(rc))
@@ -234,7 +273,17 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
         rel = np.nan_to_num(np.asarray(submap_rel, np.float64), nan=0.0, neginf=0.0, posinf=0.0)
         excess = np.clip((rel[j] - base) / max(1e-9, 1.0 - base), 0.0, 1.0)
         sem = np.where(near, excess, 0.0)
-    score = gain * np.exp(-d / cfg.distance_scale_m) * (1.0 + cfg.semantic_weight * sem)
+    if prior is not None:
+        sem = np.maximum(sem, np.clip(np.nan_to_num(np.asarray(prior(xy), np.float64)), 0.0, 1.0))
+    near = np.clip(d / cfg.near_m, 0.0, 1.0) if cfg.near_m > 0 else 1.0
+    score = gain * np.exp(-d / cfg.distance_scale_m) * (1.0 + cfg.semantic_weight * sem) * near
+    if cfg.gain == "visible":
+        # the box gain bounds the visible one from above (nearly): ray-cast the best few hundred only
+        top = np.argsort(-score)[:_VISIBLE_CANDIDATES] if len(score) > _VISIBLE_CANDIDATES else np.arange(len(score))
+        vis = np.zeros(len(score))
+        vis[top] = visible_gain(info, xy[top], cfg.view_radius_m, cfg.view_rays)
+        gain = vis
+        score = gain * np.exp(-d / cfg.distance_scale_m) * (1.0 + cfg.semantic_weight * sem) * near
     b = int(np.argmax(score))
     if current is not None:
         near_cur = np.hypot(xy[:, 0] - current[0], xy[:, 1] - current[1]) <= 1.0
@@ -271,6 +320,84 @@ def path_on_grid(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, cf
     path = info.center(cells)
     path[0] = np.asarray(robot_xy, np.float64)[:2]
     return np.concatenate([path, np.asarray(target_xy, np.float64)[None, :2]])
+
+
+def clear_lines(info: GridInfo, a: np.ndarray, b: np.ndarray, stop_short: float = 0.0,
+                passable: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """For each pair of rows of ``a`` and ``b`` (K×2): no occupied cell on the segment from a to
+    ``stop_short`` metres before b (unknown cells count as clear: they may be free).  Occupied
+    points where ``passable(xy)`` (M×2 -> M bool) holds do not block: the target's own cells."""
+    a = np.asarray(a, np.float64).reshape(-1, 2)
+    b = np.asarray(b, np.float64).reshape(-1, 2)
+    v = b - a
+    n = np.linalg.norm(v, axis=1)
+    end = np.clip(1.0 - stop_short / np.maximum(n, 1e-9), 0.0, 1.0)
+    m = max(2, int(np.ceil(n.max() / (info.res / 2))) + 1) if len(n) else 2
+    t = np.linspace(0.0, 1.0, m)[None, :] * end[:, None]
+    pts = a[:, None, :] + t[..., None] * v[:, None, :]
+    c = np.floor((pts - info.origin) / info.res).astype(np.int64)
+    g = info.grid
+    inside = (c[..., 0] >= 0) & (c[..., 0] < g.shape[1]) & (c[..., 1] >= 0) & (c[..., 1] < g.shape[0])
+    occ = np.zeros(inside.shape, bool)
+    occ[inside] = g[c[..., 1][inside], c[..., 0][inside]] == OCCUPIED
+    if passable is not None and occ.any():
+        occ[occ] = ~np.asarray(passable(pts[occ]), bool)
+    return ~occ.any(axis=1)
+
+
+def approach_path(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, cfg: ExplorationConfig,
+                  reach_m: float, exclude: list[tuple[float, float, float]] | None = None,
+                  target_margin_m: float = 0.5, passable: Callable[[np.ndarray], np.ndarray] | None = None
+                  ) -> tuple[np.ndarray, bool] | None:
+    """A way towards a target the robot has seen: ``(waypoints, via_frontier)``.
+
+    When known free space gets within ``reach_m`` of the target with nothing occupied in between
+    (the target's last ``target_margin_m`` and ``passable`` points — the target's own cells —
+    aside), the shortest path to the traversable cell nearest it, then the target itself:
+    ``via_frontier=False``.  Otherwise — seen through a door, or across a room not mapped yet — the
+    nearest known cell is on the wrong side of a wall, and the way leads to the frontier cell that
+    minimises path length plus the straight distance left to the target, among the frontier cells
+    that see it: ``via_frontier=True``, the caller re-plans from there.  When no frontier sees it
+    either, the direct way (as near as known ground gets).  None when nothing is reachable."""
+    trav = traversable(info, robot_xy, cfg)
+    start = info.cell(robot_xy)
+    if not info.inside(*start):
+        return None
+    dist, pred = grid_dijkstra(trav, start, info.res)
+    # cells the start clearing made traversable may be a wall next to the robot: not a way there
+    reach = np.argwhere(np.isfinite(dist) & (info.grid != OCCUPIED))
+    if reach.size == 0:
+        return None
+    t = np.asarray(target_xy, np.float64)[:2]
+    xy = info.center(reach)
+    dd = np.hypot(xy[:, 0] - t[0], xy[:, 1] - t[1])
+    k = int(np.argmin(dd))
+
+    def path_to(rc: tuple[int, int]) -> np.ndarray:
+        cells = simplify_path(grid_path(pred, info.grid.shape, rc), trav)
+        p = info.center(cells)
+        p[0] = np.asarray(robot_xy, np.float64)[:2]
+        return p
+
+    direct = np.concatenate([path_to((int(reach[k, 0]), int(reach[k, 1]))), t[None]])
+    if dd[k] <= reach_m and clear_lines(info, xy[k][None], t[None], target_margin_m, passable)[0]:
+        return direct, False
+    rc = np.argwhere(frontier_mask(info.grid, trav, cfg.min_cells) & np.isfinite(dist))
+    if rc.size:
+        fxy = info.center(rc)
+        keep = np.ones(len(rc), bool)
+        if exclude:
+            for ex, ey, er in exclude:
+                keep &= np.hypot(fxy[:, 0] - ex, fxy[:, 1] - ey) > er
+        rc, fxy = rc[keep], fxy[keep]
+        if len(rc):
+            sees = clear_lines(info, fxy, np.repeat(t[None], len(fxy), 0), target_margin_m, passable)
+            if sees.any():
+                rc, fxy = rc[sees], fxy[sees]
+                cost = dist[rc[:, 0], rc[:, 1]] + np.hypot(fxy[:, 0] - t[0], fxy[:, 1] - t[1])
+                b = int(np.argmin(cost))
+                return path_to((int(rc[b, 0]), int(rc[b, 1]))), True
+    return direct, False
 
 
 def scan_target(info: GridInfo, robot_xy: np.ndarray, heading: float, radius: float = 2.5,

@@ -6,20 +6,31 @@ Per plan it considers, in this order of preference by utility:
    this is how the robot approaches a relevant thing it sees before any submap is clustered;
 3. exploration of the coverage grid's frontiers (see :mod:`operators.planner.exploration`).
 The better of 1 and 2 by distance-weighted utility wins; 3 only when neither has any utility.
+
+Two more behaviours make the path short (SP/PL counts translation only):
+- *Scans* (:mod:`operators.planner.scan`): at the start of a task and on arriving at a target, when
+  many directions round the robot still lead into unknown space, the robot first turns a full
+  circle on the spot (plan kind ``scan``, local goal status ``scan``) and only then decides.
+- *Tiers*: with ``target_threshold`` set, a candidate whose relevance reaches it (the thing itself,
+  not an association such as a couch for "find cushions") gets ``target_bonus`` of utility, and a
+  place visited for an association does not hide a target found there later.  A new local
+  relevance grid that shows a candidate while exploring (or a target while approaching an
+  association) re-plans at once instead of at the next tick.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.ndimage import uniform_filter
+from scipy.ndimage import maximum_filter, rank_filter, uniform_filter
 from scipy.sparse.csgraph import dijkstra
 
-from .exploration import (ExplorationConfig, GridInfo, OCCUPIED, choose_frontier, path_on_grid, scan_target,
-                          traversable)
+from .exploration import (ExplorationConfig, GridInfo, OCCUPIED, approach_path, choose_frontier, clear_lines,
+                          path_on_grid, scan_target, traversable)
 from .global_planner import (Layer, build_submap_graph, budgeted_search, local_goal_on_path,
                              refine_over_regions)
+from .scan import Turn, unseen_fraction
 from .scores import RegionTable
 
 
@@ -31,6 +42,7 @@ class GlobalConfig:
     relevance_threshold: float = 0.5
     local_relevance_threshold: float | None = None
     local_relevance_min_cells: int = 3
+    local_relevance_filter: str = "max"       # max (the cell) | second (2nd-largest of its 3×3) | mean (of 3×3)
     score_normalisation: str = "mean"
     max_expansions: int = 2000
     max_targets: int = 32
@@ -46,6 +58,19 @@ class GlobalConfig:
     collapse_timeout_s: float = 5.0
     retry_after_s: float = 60.0
     target_hysteresis: float = 0.2
+    target_threshold: float | None = None     # relevance of the thing itself (None: no tiers)
+    target_bonus: float = 1.0
+    local_prior: bool = True                  # frontier prior from the local relevance grid too
+    replan_on_local: bool = True              # a new local relevance grid may re-plan at once
+    scan_at_start: bool = True
+    scan_on_arrival: bool = True
+    scan_angle_rad: float = 5.2               # 2π less about a camera field of view
+    scan_min_unseen: float = 0.25             # scan when this fraction of directions is unseen
+    scan_radius_m: float = 3.0
+    scan_spacing_m: float = 1.5               # no second scan this close to an earlier one
+    scan_timeout_s: float = 15.0              # give a scan up when the turn stops growing
+    scan_while_exploring: float | None = 0.3   # scan on the way when this fraction is unseen (None: off)
+    wait_for_task: bool = True                # no task embedding yet: stay (nothing to look for)
     explore: ExplorationConfig = field(default_factory=ExplorationConfig)
 
 
@@ -59,6 +84,8 @@ class Plan:
     vantage: list[tuple[int, int, np.ndarray]] = field(default_factory=list)  # (region id, submap id, xy)
     note: str = ""
     approach: float = 0.0               # distance from the target to where the robot can stand
+    tier: bool = False                  # the target scores as the thing itself (target_threshold)
+    via_frontier: bool = False          # the path ends at a frontier on the way (target not yet reachable)
 
 
 def _none_plan(robot: np.ndarray, note: str = "") -> Plan:
@@ -82,14 +109,26 @@ class GlobalPlannerCore:
         self.plan: Plan | None = None
         self.dwell_until: float = -math.inf
         self._progress = (math.inf, 0.0)        # (best distance to target, time it was reached)
+        self.turn: Turn | None = None           # the scan under way
+        self.scan_spots: list[tuple[float, float]] = []
+        self._start_pending = True              # the first plan with a coverage grid may scan
+        self._arrival_pending = False           # ... and the first one after reaching a target
+        self._smooth_cache: tuple | None = None
+        self._next_look = -math.inf               # rate limit of the check for a scan on the way
+        self._last_lr, self._last_task = None, ""
 
     # ------------------------------------------------------------------ candidates
     def _deferred(self) -> list[tuple[float, float, float]]:
         return [(x, y, r) for x, y, r, until in self.deferred if until > self._now]
 
-    def _excluded(self) -> list[tuple[float, float, float]]:
-        """Places not to target now: looked at, given up, or deferred for a while."""
+    def _excluded(self) -> list[tuple]:
+        """Places not to target now: looked at, given up, or deferred for a while.  A place visited
+        for an association carries the target threshold: a target there still counts."""
         return self.visited_points + self.blacklist + self._deferred()
+
+    def _bonus(self, rel: float) -> float:
+        t = self.cfg.target_threshold
+        return self.cfg.target_bonus if t is not None and rel >= t else 0.0
 
     def _table(self, graph) -> RegionTable:
         """Per-message cache: the graph arrives at most every few seconds, plans come more often."""
@@ -119,7 +158,8 @@ class GlobalPlannerCore:
             return None
         valid = not (graph.task and task and graph.task != task)
         sc = self._table(graph).scores(cfg.relevance_threshold, self.visited_regions, valid,
-                                       self.visited_submaps, self._excluded())
+                                       self.visited_submaps, self._excluded(), cfg.target_threshold,
+                                       cfg.target_bonus)
         if not np.any(sc.utility > 0):
             return None
         edge_ok = self._edge_ok(info)
@@ -159,42 +199,115 @@ class GlobalPlannerCore:
         vantage = [(rid, sid, ref.points[k + 1].copy()) for k, (rid, sid, v)
                    in enumerate(zip(ref.region_ids, ref.submaps, ref.valuable)) if v]
         path = self._densify(ref.points, info)
+        top = max(float(sc.relevance[j]) for j in seq if sc.utility[j] > 0)
         return Plan("relevance", "ok", path, ref.points[-1].copy(), res.utility, vantage,
-                    f"{len(seq)} submaps, {res.expansions} expansions, optimal={res.optimal}")
+                    f"{len(seq)} submaps, {res.expansions} expansions, optimal={res.optimal}, best {top:.3f}",
+                    tier=self._bonus(top) > 0)
+
+    def _smoothed(self, lr, task: str):
+        """Relevance of each cell of the local grid as the planner uses it, and the cell centres,
+        once per message: ``local_relevance_filter`` ``max`` (default) the cell's own relevance,
+        ``second`` the second-largest value of its 3×3 neighbourhood ("at least two cells here are
+        this relevant"), ``mean`` the 3×3 mean.  Small things are few cells: a pillow on a bed seen
+        from 3 m was one cell at 0.78 (calibrated) in the simulated missions, its 3×3 mean 0.6, and a
+        cushion standing against a wall is one cell thick — a false high cell costs a short approach
+        that the judge settles, a missed target costs the search.  Cells with fewer than
+        ``local_relevance_min_cells`` neighbours with features: -inf."""
+        c = self._smooth_cache
+        if c is not None and c[0] is lr:
+            return c[1]
+        out = None
+        if lr is not None and not (lr.task and task and lr.task != task):
+            s = np.asarray(lr.score.array(), np.float64)
+            if s.ndim == 2 and s.size:
+                valid = np.isfinite(s)
+                vals = np.where(valid, s, 0.0)
+                cnt = uniform_filter(valid.astype(np.float64), 3, mode="constant") * 9.0
+                if self.cfg.local_relevance_filter == "mean":
+                    mean = uniform_filter(vals, 3, mode="constant") * 9.0 / np.maximum(cnt, 1e-9)
+                elif self.cfg.local_relevance_filter == "second":
+                    mean = rank_filter(np.where(valid, s, -np.inf), rank=-2, size=3, mode="constant",
+                                       cval=-np.inf)
+                else:
+                    mean = np.where(valid, s, -np.inf)
+                mean[(cnt + 1e-6 < self.cfg.local_relevance_min_cells) | ~valid] = -np.inf
+                rows, cols = np.indices(s.shape)
+                x = lr.origin[0] + (cols + 0.5) * lr.resolution
+                y = lr.origin[1] + (rows + 0.5) * lr.resolution
+                out = (mean, x, y, float(lr.resolution), (float(lr.origin[0]), float(lr.origin[1])))
+        self._smooth_cache = (lr, out)
+        return out
+
+    def _local_threshold(self) -> float:
+        cfg = self.cfg
+        return cfg.relevance_threshold if cfg.local_relevance_threshold is None else cfg.local_relevance_threshold
 
     def local_plan(self, lr, robot: np.ndarray, info: GridInfo | None, task: str) -> Plan | None:
         cfg = self.cfg
-        if lr is None or (lr.task and task and lr.task != task):
+        sm = self._smoothed(lr, task)
+        if sm is None:
             return None
-        s = np.asarray(lr.score.array(), np.float64)
-        if s.ndim != 2 or s.size == 0:
-            return None
-        thr = cfg.relevance_threshold if cfg.local_relevance_threshold is None else cfg.local_relevance_threshold
-        valid = np.isfinite(s)
-        vals = np.where(valid, s, 0.0)
-        cnt = uniform_filter(valid.astype(np.float64), 3, mode="constant") * 9.0
-        mean = uniform_filter(vals, 3, mode="constant") * 9.0 / np.maximum(cnt, 1e-9)
-        mean[(cnt + 1e-6 < cfg.local_relevance_min_cells) | ~valid] = -np.inf
-        rows, cols = np.indices(s.shape)
-        x = lr.origin[0] + (cols + 0.5) * lr.resolution
-        y = lr.origin[1] + (rows + 0.5) * lr.resolution
-        for ex, ey, er in self._excluded():
-            mean[np.hypot(x - ex, y - ey) <= er] = -np.inf
+        mean, x, y = sm[0].copy(), sm[1], sm[2]
+        thr = self._local_threshold()
+        for e in self._excluded():
+            hit = np.hypot(x - e[0], y - e[1]) <= e[2]
+            if len(e) > 3:
+                hit &= ~(mean >= e[3])
+            mean[hit] = -np.inf
         dist = np.hypot(x - robot[0], y - robot[1])
-        util = (mean - thr) * np.exp(-dist / cfg.distance_scale_m)
+        bonus = 0.0
+        if cfg.target_threshold is not None:
+            bonus = np.where(mean >= cfg.target_threshold, cfg.target_bonus, 0.0)
+        util = np.where(mean > thr, mean - thr + bonus, -np.inf) * np.exp(-dist / cfg.distance_scale_m)
         k = int(np.argmax(util))
         if not np.isfinite(util.flat[k]) or util.flat[k] <= 0:
             return None
         target = np.array([x.flat[k], y.flat[k]])
-        path = None
+        way = None
         if info is not None:
-            # as near as known free space gets; seen through a door, it may be far from the target
-            path = path_on_grid(info, robot[:2], target, cfg.explore, max_snap_m=math.inf)
-        if path is None:
-            path = np.stack([robot[:2], target])
-        return Plan("local", "ok", path, target, float(util.flat[k]), [], f"local relevance {mean.flat[k]:.3f}")
+            # through known free space when it gets near the target, else by the frontier on the way
+            way = approach_path(info, robot[:2], target, cfg.explore, cfg.reach_radius_m,
+                                self.blacklist + self._deferred(), passable=self._passable(lr, task))
+        path, via = (np.stack([robot[:2], target]), False) if way is None else way
+        rel = float(mean.flat[k])
+        return Plan("local", "ok", path, target, float(util.flat[k]), [],
+                    f"local relevance {rel:.3f}{' via a frontier' if via else ''}",
+                    tier=self._bonus(rel) > 0, via_frontier=via)
 
-    def explore_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str) -> Plan | None:
+    def _local_prior(self, lr, task: str):
+        """Frontier prior from the local relevance grid: the best excess relevance
+        ``clip((rel - baseline) / (1 - baseline), 0, 1)`` within ``submap_radius_m`` of a point
+        (max-pooled to ~0.5 m blocks first, so the window filter stays cheap)."""
+        sm = self._smoothed(lr, task)
+        if sm is None or not self.cfg.local_prior:
+            return None
+        mean, _, _, res, origin = sm
+        ex = self.cfg.explore
+        base = ex.relevance_baseline
+        exc = np.clip((np.where(np.isfinite(mean), mean, base) - base) / max(1e-9, 1.0 - base), 0.0, 1.0)
+        if not exc.any():
+            return None
+        b = max(1, int(round(0.5 / res)))
+        h, w = exc.shape
+        H, W = -(-h // b), -(-w // b)
+        pad = np.zeros((H * b, W * b))
+        pad[:h, :w] = exc
+        pooled = pad.reshape(H, b, W, b).max(axis=(1, 3))
+        k = 2 * int(math.ceil(ex.submap_radius_m / (b * res))) + 1
+        field_ = maximum_filter(pooled, size=k, mode="constant", cval=0.0)
+        cell = b * res
+
+        def prior(xy: np.ndarray) -> np.ndarray:
+            c = np.floor((np.asarray(xy)[:, 0] - origin[0]) / cell).astype(int)
+            r = np.floor((np.asarray(xy)[:, 1] - origin[1]) / cell).astype(int)
+            inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+            out = np.zeros(len(c))
+            out[inside] = field_[r[inside], c[inside]]
+            return out
+
+        return prior
+
+    def explore_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str, lr=None) -> Plan | None:
         if info is None:
             return None
         sxy = srel = None
@@ -205,12 +318,21 @@ class GlobalPlannerCore:
             sxy = sc.anchors[:, :2]
             srel = sc.relevance if valid else np.zeros(len(sc.ids))
         cur = self.plan.target if self.plan is not None and self.plan.kind == "explore" else None
+        prior = self._local_prior(lr, task)
         ch = choose_frontier(info, robot[:2], self.cfg.explore, sxy, srel, self.blacklist + self._deferred(), cur,
-                             min_distance=self.cfg.explore_reach_m + 0.25)
+                             min_distance=self.cfg.explore_reach_m + 0.25, prior=prior)
+        if ch is None and self.cfg.explore.inflate_m > 0:
+            # the 0.25 m coverage cells inflated by a cell can close a door the robot came in by:
+            # try without inflating (the local planner still keeps the robot clear of everything)
+            ch = choose_frontier(info, robot[:2], replace(self.cfg.explore, inflate_m=0.0), sxy, srel,
+                                 self.blacklist + self._deferred(), cur,
+                                 min_distance=self.cfg.explore_reach_m + 0.25, prior=prior)
         if ch is None:
             # nothing reachable to explore: look around once from here before giving up
             if self.plan is not None and self.plan.note == "look around" and self.plan.status == "explore":
                 return self.plan                  # still on the way to look
+            if (self.cfg.scan_at_start or self.cfg.scan_on_arrival) and not self._scanned_near(robot):
+                return self._scan_plan(self._now, robot, "nothing reachable to explore")
             if any(np.hypot(robot[0] - x, robot[1] - y) <= r for x, y, r in self.scans):
                 return None
             t = scan_target(info, robot[:2], float(robot[2]))
@@ -241,8 +363,22 @@ class GlobalPlannerCore:
     # ------------------------------------------------------------------ the plan
     def replan(self, now: float, robot: np.ndarray, graph, lr, info: GridInfo | None, task: str) -> Plan:
         self._now = now
+        self._last_lr, self._last_task = lr, task
         if now < self.dwell_until and self.plan is not None:
             return self.plan
+        if self.plan is not None and self.plan.kind == "scan":
+            return self.plan                       # finish looking first (on_pose ends it)
+        cfg = self.cfg
+        if cfg.wait_for_task and not task:
+            # every metre driven before the task is known is wasted (and the judge is not up yet)
+            return self._set_plan(_none_plan(robot, "waiting for a task"), robot, now, info)
+        if info is not None and (self._start_pending or self._arrival_pending):
+            want = cfg.scan_at_start if self._start_pending else cfg.scan_on_arrival
+            why = "start" if self._start_pending else "arrival"
+            self._start_pending = self._arrival_pending = False
+            if want and not self._scanned_near(robot) and \
+                    unseen_fraction(info, robot[:2], cfg.scan_radius_m) >= cfg.scan_min_unseen:
+                return self._set_plan(self._scan_plan(now, robot, f"scan on {why}"), robot, now, info)
         rel = self.relevance_plan(graph, robot, info, task)
         loc = self.local_plan(lr, robot, info, task)
         best = None
@@ -252,9 +388,12 @@ class GlobalPlannerCore:
             if best is None or p.utility > best.utility * (1.0 + self._bias(p)) / (1.0 + self._bias(best)):
                 best = p
         if best is None:
-            best = self.explore_plan(graph, robot, info, task)
+            best = self.explore_plan(graph, robot, info, task, lr)
         if best is None:
             best = _none_plan(robot, "nothing relevant and no reachable frontier")
+        return self._set_plan(best, robot, now, info)
+
+    def _set_plan(self, best: Plan, robot: np.ndarray, now: float, info: GridInfo | None) -> Plan:
         if self.plan is None or self.plan.kind != best.kind or \
                 np.linalg.norm(self.plan.target - best.target) > self.cfg.reach_radius_m:
             self._progress = (float(np.linalg.norm(best.target - robot[:2])), now)
@@ -262,6 +401,30 @@ class GlobalPlannerCore:
         best.approach = self._approach(best.target, info) if best.kind in ("relevance", "local") else 0.0
         self.plan = best
         return best
+
+    def _scanned_near(self, robot: np.ndarray) -> bool:
+        return any(math.hypot(robot[0] - x, robot[1] - y) < self.cfg.scan_spacing_m for x, y in self.scan_spots)
+
+    def _scan_plan(self, now: float, robot: np.ndarray, note: str) -> Plan:
+        self.scan_spots.append((float(robot[0]), float(robot[1])))
+        self.turn = Turn(last=float(robot[2]), started_s=now)
+        return Plan("scan", "scan", robot[None, :2].copy(), robot[:2].copy(), 0.0, [], note)
+
+    def wants_replan(self, now: float, robot: np.ndarray | None, lr, info: GridInfo | None, task: str) -> bool:
+        """On a new local relevance grid: re-plan now when it shows a candidate while exploring, or
+        a target (tier) while the robot approaches an association."""
+        p = self.plan
+        if not self.cfg.replan_on_local or robot is None or p is None or now < self.dwell_until:
+            return False
+        if p.kind == "scan" or p.status == "reached" or p.tier:
+            return False
+        self._now = now
+        loc = self.local_plan(lr, robot, info, task)
+        if loc is None:
+            return False
+        if p.kind in ("explore", "none"):
+            return True
+        return loc.tier and np.linalg.norm(loc.target - p.target) > self.cfg.reach_radius_m
 
     def _approach(self, target: np.ndarray, info: GridInfo | None) -> float:
         """How close the robot can get to a target: distance to the nearest traversable coverage
@@ -289,12 +452,31 @@ class GlobalPlannerCore:
         p = self.plan
         if p is None or p.kind == "none":
             return False
+        if p.kind == "scan":
+            t = self.turn
+            if t is None:
+                self.plan = None
+                return True
+            turned = t.update(float(robot[2]), now)
+            if turned >= self.cfg.scan_angle_rad or now - t.progress_s > self.cfg.scan_timeout_s:
+                self.plan, self.turn = None, None
+                return True
+            return False
         if p.status == "reached":
             if now >= self.dwell_until:
                 self.plan = None
+                self._arrival_pending = True
                 return True
             return False
         cfg = self.cfg
+        if p.kind == "explore" and cfg.scan_while_exploring is not None and info is not None and \
+                now >= self._next_look:
+            # through a door into a room: the sides are unknown — look before choosing where next
+            self._next_look = now + 1.0
+            if not self._scanned_near(robot) and \
+                    unseen_fraction(info, robot[:2], cfg.scan_radius_m) >= cfg.scan_while_exploring:
+                self.plan = self._scan_plan(now, robot, "scan on the way")
+                return True
         for rid, sid, xy in p.vantage:
             if np.linalg.norm(xy - robot[:2]) <= cfg.reach_radius_m:
                 if rid >= 0:
@@ -303,8 +485,13 @@ class GlobalPlannerCore:
                     self.visited_submaps.add(sid)
         d = float(np.linalg.norm(p.target - robot[:2]))
         reach = cfg.explore_reach_m if p.kind == "explore" else max(cfg.reach_radius_m, p.approach + cfg.approach_margin_m)
-        if d <= reach:
+        if d <= reach and (p.kind == "explore" or self._in_view(robot, p, info)):
             return self._reached(now, robot)
+        if p.via_frontier and np.linalg.norm(p.path[-1] - robot[:2]) <= cfg.explore_reach_m:
+            # at the frontier on the way to a seen target: blacklist it (it did its job), then
+            # re-plan with what the robot sees from here
+            self.blacklist.append((float(p.path[-1][0]), float(p.path[-1][1]), cfg.explore_reach_m))
+            return True
         best, t0 = self._progress
         if d < best - cfg.stuck_progress_m:
             self._progress = (d, now)
@@ -321,6 +508,35 @@ class GlobalPlannerCore:
         else:
             self._collapsed_since = None
         return False
+
+    def _passable(self, lr, task: str):
+        """Occupied coverage cells that are part of a relevant thing (local relevance above the
+        threshold there) do not hide it: the couch under the cushions, the bed itself."""
+        sm = self._smoothed(lr, task)
+        if sm is None:
+            return None
+        mean, _, _, res, origin = sm
+        thr = self._local_threshold()
+        h, w = mean.shape
+
+        def passable(xy: np.ndarray) -> np.ndarray:
+            c = np.floor((xy[:, 0] - origin[0]) / res).astype(int)
+            r = np.floor((xy[:, 1] - origin[1]) / res).astype(int)
+            ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+            out = np.zeros(len(xy), bool)
+            out[ok] = mean[r[ok], c[ok]] > thr
+            return out
+
+        return passable
+
+    def _in_view(self, robot: np.ndarray, p: Plan, info: GridInfo | None) -> bool:
+        """No wall between the robot and a target it is near (occupied cells that are part of the
+        relevant thing, and its last 0.5 m, do not count): a target behind a wall is near, not
+        reached."""
+        if info is None or not self.cfg.line_of_sight:
+            return True
+        return bool(clear_lines(info, robot[None, :2], p.target[None], 0.5,
+                                self._passable(self._last_lr, self._last_task))[0])
 
     def _give_up(self, p: Plan, now: float, why: str) -> bool:
         x, y = float(p.target[0]), float(p.target[1])
@@ -340,9 +556,14 @@ class GlobalPlannerCore:
             # standing on it and it is still a frontier (a sensing gap): do not come back for it
             self.blacklist.append((float(p.target[0]), float(p.target[1]), self.cfg.explore_reach_m))
             self.plan = None
+            self._arrival_pending = True
             return True
         # the same thing may appear in several submaps and in the local map: remember the place
-        self.visited_points.append((float(p.target[0]), float(p.target[1]), self.cfg.visited_radius_m))
+        # (visited for an association, a target found there later still counts)
+        spot = (float(p.target[0]), float(p.target[1]), self.cfg.visited_radius_m)
+        if not p.tier and self.cfg.target_threshold is not None:
+            spot = spot + (float(self.cfg.target_threshold),)
+        self.visited_points.append(spot)
         # relevance targets: stay a moment so the judge can look, then go on
         self.dwell_until = now + self.cfg.dwell_s
         self.plan = Plan(p.kind, "reached", robot[None, :2].copy(), robot[:2].copy(), p.utility, [], "reached")
@@ -352,6 +573,6 @@ class GlobalPlannerCore:
         p = self.plan
         if p is None:
             return robot[:2].copy(), "none"
-        if p.status in ("reached", "none"):
+        if p.status in ("reached", "none", "scan"):
             return robot[:2].copy(), p.status
         return local_goal_on_path(p.path, robot[:2], self.cfg.local_goal_distance, self._edge_ok(info)), p.status

@@ -46,9 +46,13 @@ class GlobalPlanner(Operator):
         adjacency_m: float = 4.0              # submap edge when anchors are closer than this
         budget_m: float = 40.0                # path-length budget of the submap path
         distance_scale_m: float = 20.0        # utility weight exp(-length / scale)
-        relevance_threshold: float = 0.5      # normalised relevance a target must exceed (pairwise: 0.5 = tie)
+        relevance_threshold: float = 0.62     # relevance a target must exceed; on the clusterer's default
+                                              # `calibrated` scale (1 = the task itself): sim-labels
+                                              # couches score ~0.75 for cushions, chairs ~0.6, floors ≤ 0.5
         local_relevance_threshold: float | None = None   # default: relevance_threshold
         local_relevance_min_cells: int = 3
+        local_relevance_filter: str = "max"   # a cell's relevance: its own (max; small things are one or two
+                                              # cells) | second (2nd-largest of its 3×3) | mean (of its 3×3)
         score_normalisation: str = "mean"     # mean (mean_score, else score/leaves) | leaf_mean | sum
         max_expansions: int = 2000           # branch-and-bound expansions (anytime beyond)
         max_targets: int = 32                 # submaps with utility the search orders at most
@@ -73,6 +77,27 @@ class GlobalPlanner(Operator):
         explore_submap_radius_m: float = 3.0
         explore_hysteresis: float = 0.3
         explore_relevance_baseline: float = 0.5
+        # --- semantic-blind baseline switch (tools/eval_nav.py): false = ignore the region graph
+        # and the local relevance, plan only frontier exploration (no semantic prior); same judge
+        semantic: bool = True
+        explore_local_prior: bool = True      # frontier prior from the local relevance grid too
+        explore_gain: str = "visible"         # visible: unknown area in line of sight | box (square)
+        explore_view_radius_m: float = 3.0    # ... within this distance
+        explore_near_m: float = 1.5           # frontiers nearer (path) than this score D/near of it
+        target_threshold: float | None = 0.76  # relevance of the thing itself: a tier above associations
+                                              # (calibrated: targets' local-grid cells 0.77-0.95); None: off
+        target_bonus: float = 1.0             # utility added to a target of that tier
+        replan_on_local: bool = True          # a local relevance grid showing a candidate re-plans at once
+        scan_at_start: bool = True            # turn a full circle on the spot before the first decision ...
+        scan_on_arrival: bool = True          # ... and on reaching a target, when it would show unseen space
+        scan_angle_rad: float = 5.2           # a scan ends after this much turning (2π less a field of view)
+        scan_min_unseen: float = 0.25         # fraction of directions that must lead into unknown space
+        scan_radius_m: float = 3.0            # ... within this distance
+        scan_spacing_m: float = 1.5           # no scan this close to an earlier one
+        scan_timeout_s: float = 15.0          # give a scan up when the turn stops growing this long
+        wait_for_task: bool = True            # do not move before the task embedding arrives
+        scan_while_exploring: float | None = 0.3   # scan on the way to a frontier when this fraction of
+                                              # directions is unseen (entering a room); None: off
 
     inputs = {"region_graph": RegionGraph, "odom": Odometry, "coverage": Coverage, "tick": Tick,
               "task": TaskEmbedding, "local_relevance": LocalRelevance}
@@ -85,20 +110,33 @@ class GlobalPlanner(Operator):
                              f"got {p.score_normalisation!r}")
         if not (p.adjacency_m > 0 and p.budget_m > 0 and p.local_goal_distance > 0):
             raise ValueError("adjacency_m, budget_m and local_goal_distance must be > 0")
+        if p.local_relevance_filter not in ("max", "second", "mean"):
+            raise ValueError(f"local_relevance_filter must be max, second or mean, got {p.local_relevance_filter!r}")
+        if p.explore_gain not in ("visible", "box"):
+            raise ValueError(f"explore_gain must be 'visible' or 'box', got {p.explore_gain!r}")
+        if p.scan_angle_rad <= 0 or not (0.0 < p.scan_min_unseen <= 1.0):
+            raise ValueError("scan_angle_rad must be > 0 and scan_min_unseen in (0, 1]")
         ex = ExplorationConfig(inflate_m=p.explore_inflate_m, info_radius_m=p.explore_info_radius_m,
                                distance_scale_m=p.explore_distance_scale_m, min_cells=p.explore_min_cells,
                                semantic_weight=p.explore_semantic_weight, submap_radius_m=p.explore_submap_radius_m,
-                               hysteresis=p.explore_hysteresis, relevance_baseline=p.explore_relevance_baseline)
+                               hysteresis=p.explore_hysteresis, relevance_baseline=p.explore_relevance_baseline,
+                               gain=p.explore_gain, view_radius_m=p.explore_view_radius_m, near_m=p.explore_near_m)
         self.core = GlobalPlannerCore(GlobalConfig(
             adjacency_m=p.adjacency_m, budget_m=p.budget_m, distance_scale_m=p.distance_scale_m,
             relevance_threshold=p.relevance_threshold, local_relevance_threshold=p.local_relevance_threshold,
-            local_relevance_min_cells=p.local_relevance_min_cells, score_normalisation=p.score_normalisation,
+            local_relevance_min_cells=p.local_relevance_min_cells, local_relevance_filter=p.local_relevance_filter,
+            score_normalisation=p.score_normalisation,
             max_expansions=p.max_expansions, max_targets=p.max_targets, local_goal_distance=p.local_goal_distance,
             line_of_sight=p.line_of_sight, reach_radius_m=p.reach_radius_m, approach_margin_m=p.approach_margin_m,
             explore_reach_m=p.explore_reach_m, visited_radius_m=p.visited_radius_m,
             dwell_s=p.dwell_s, stuck_timeout_s=p.stuck_timeout_s, stuck_progress_m=p.stuck_progress_m,
             collapse_timeout_s=p.collapse_timeout_s, retry_after_s=p.retry_after_s,
-            target_hysteresis=p.target_hysteresis, explore=ex))
+            target_hysteresis=p.target_hysteresis, target_threshold=p.target_threshold,
+            target_bonus=p.target_bonus, local_prior=p.explore_local_prior, replan_on_local=p.replan_on_local,
+            scan_at_start=p.scan_at_start, scan_on_arrival=p.scan_on_arrival, scan_angle_rad=p.scan_angle_rad,
+            scan_min_unseen=p.scan_min_unseen, scan_radius_m=p.scan_radius_m, scan_spacing_m=p.scan_spacing_m,
+            scan_timeout_s=p.scan_timeout_s, wait_for_task=p.wait_for_task,
+            scan_while_exploring=p.scan_while_exploring, explore=ex))
         self.graph: RegionGraph | None = None
         self.local_rel: LocalRelevance | None = None
         self.info: GridInfo | None = None
@@ -120,8 +158,12 @@ class GlobalPlanner(Operator):
             self.graph = msg
         elif name == "coverage":
             self.info = _grid_info(msg)
+            if self.robot is not None and self.core.plan is not None and self.core.plan.kind == "none":
+                self._replan()                    # e.g. the first grid: decide (or scan) now, not at the next tick
         elif name == "local_relevance":
             self.local_rel = msg
+            if self.params.semantic and self.core.wants_replan(self._now_s(), self.robot, msg, self.info, self.task):
+                self._replan()
         elif name == "odom":
             self.robot = _pose(msg)
             if self.core.plan is None or self.core.on_pose(self._now_s(), self.robot, self.info):
@@ -135,7 +177,9 @@ class GlobalPlanner(Operator):
         if self.robot is None:
             return
         t0 = time.perf_counter()
-        plan = self.core.replan(self._now_s(), self.robot, self.graph, self.local_rel, self.info, self.task)
+        semantic = self.params.semantic   # the baseline switch: no relevance in, nothing relevant out
+        plan = self.core.replan(self._now_s(), self.robot, self.graph if semantic else None,
+                                self.local_rel if semantic else None, self.info, self.task)
         self.plans += 1
         pts = np.zeros((len(plan.path), 3), np.float32)
         pts[:, :2] = plan.path
@@ -204,6 +248,12 @@ class LocalPlanner(Operator):
         k_x: float = 1.0
         k_y: float = 3.0
         k_theta: float = 2.0
+        scan_w: float = 0.8                # turn rate of a scan (local goal status "scan"); the mapper
+                                           # takes ~1 frame/s, so 0.8 rad/s keeps views overlapping
+        turn_in_place_rad: float = 1.6     # a goal this far off the heading: first turn on the spot ...
+        turn_until_rad: float = 0.6        # ... towards it until it is this close to straight ahead
+                                           # (with the goal behind, A* re-planned every second flips
+                                           # between turning left and right and the robot stays put)
 
     inputs = {"local_goal": LocalGoal, "odom": Odometry, "local_map": LocalMap, "coverage": Coverage,
               "tick": Tick}
@@ -232,6 +282,7 @@ class LocalPlanner(Operator):
         self.last_plan_ns: int | None = None
         self.plan_ms: list[float] = []
         self.r_star = p.r_star_m
+        self._turn_dir: float | None = None
 
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:
@@ -292,13 +343,41 @@ class LocalPlanner(Operator):
         if g.status == "reached":
             self._set(None, "reached", now)
             return
+        if g.status == "scan":
+            self._set(None, "scan", now)             # turning on the spot: nothing to collide with
+            return
         if self.checker is None:
             self._set(None, "idle", now)              # no local map yet: nothing known to plan in
+            return
+        turn = self._turn_towards(g)
+        if turn is not None:
+            self._set(turn, "ok", now)
             return
         t0 = time.perf_counter()
         res = self.core.plan(self.robot, np.array([g.x, g.y]), self.checker, self.costs)
         self.plan_ms.append(1e3 * (time.perf_counter() - t0))
         self._set(res, res.status, now)
+
+    def _turn_towards(self, g: LocalGoal) -> PlanResult | None:
+        """A turn on the spot towards a goal that lies behind the robot (committed to one direction
+        until the goal is nearly ahead), as a trajectory; None when A* should plan."""
+        p = self.params
+        x, y, th = self.robot
+        d = math.hypot(g.x - x, g.y - y)
+        bearing = float(wrap_angle(math.atan2(g.y - y, g.x - x) - th))
+        if d <= self.cfg.goal_tolerance or p.turn_in_place_rad <= 0 or not (
+                abs(bearing) > p.turn_in_place_rad or (self._turn_dir is not None and abs(bearing) > p.turn_until_rad)):
+            self._turn_dir = None
+            return None
+        if self._turn_dir is None:
+            self._turn_dir = 1.0 if bearing >= 0 else -1.0
+        w = self._turn_dir * p.w_max
+        dur = max(0.2, (abs(bearing) - 0.5 * p.turn_until_rad) / p.w_max)
+        t = np.append(np.arange(0.0, dur, 0.1), dur)
+        states = np.stack([np.full_like(t, x), np.full_like(t, y), wrap_angle(th + w * t)], 1)
+        controls = np.zeros((len(t), 2))
+        controls[:-1, 1] = w
+        return PlanResult(status="ok", states=states, times=t, controls=controls, note="turn on the spot")
 
     def _set(self, res: PlanResult | None, status: str, now: int) -> None:
         self.status = status
@@ -343,7 +422,9 @@ class LocalPlanner(Operator):
 
     def _send_cmd(self) -> None:
         v = w = 0.0
-        if self.status == "ok" and self.robot is not None:
+        if self.status == "scan":
+            w = float(np.clip(self.params.scan_w, -self.params.w_max, self.params.w_max))
+        elif self.status == "ok" and self.robot is not None:
             t = (self.ctx.now() - self.traj_t0) / NS
             r = self._reference(t)
             if r is not None:

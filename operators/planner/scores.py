@@ -128,10 +128,15 @@ class RegionTable:
 
     def scores(self, threshold: float, visited_regions: set[int] | None = None, scores_valid: bool = True,
                visited_submaps: set[int] | None = None,
-               excluded_xy: list[tuple[float, float, float]] | None = None) -> SubmapScores:
+               excluded_xy: list[tuple] | None = None, target_threshold: float | None = None,
+               target_bonus: float = 0.0) -> SubmapScores:
         """Per-submap relevance and utility.  ``scores_valid=False`` (the graph was scored for
         another task) zeroes every utility.  Nodes within ``(x, y, radius)`` of ``excluded_xy``
-        (places already looked at, or given up) count as visited."""
+        (places already looked at, or given up) count as visited; an entry ``(x, y, radius,
+        keep_above)`` spares the nodes scoring ``keep_above`` or more (the robot looked at the
+        couch, not yet at the cushion on it).  A submap whose relevance reaches
+        ``target_threshold`` (the thing itself, not an association) gets ``target_bonus`` on top
+        of its utility."""
         m = len(self.sub_ids)
         rel = np.where(self.reg_rel == self.reg_rel, self.reg_rel, -np.inf)    # NaN -> -inf
         if visited_regions:
@@ -140,8 +145,12 @@ class RegionTable:
                 vis.update(self.below(v))
             rel = np.where(np.isin(self.reg_ids, np.fromiter(vis, np.int64)), -np.inf, rel)
         if excluded_xy:
-            for x, y, r in excluded_xy:
-                rel = np.where(np.hypot(self.reg_pos[:, 0] - x, self.reg_pos[:, 1] - y) <= r, -np.inf, rel)
+            for e in excluded_xy:
+                x, y, r = e[:3]
+                hit = np.hypot(self.reg_pos[:, 0] - x, self.reg_pos[:, 1] - y) <= r
+                if len(e) > 3:
+                    hit &= ~(rel >= e[3])
+                rel = np.where(hit, -np.inf, rel)
         best = np.full(m, -np.inf)
         np.maximum.at(best, self.reg_sub, rel)
         vantage = self.anchors.copy()
@@ -163,20 +172,23 @@ class RegionTable:
                 ok = self.sub_ids[s] not in vs and not _excluded(self.anchors[s], excluded_xy)
                 best[s] = self.sub_score[s] if ok else -np.inf
         util = np.where(np.isfinite(best), np.maximum(0.0, best - threshold), 0.0)
+        if target_threshold is not None and target_bonus:
+            util = util + np.where(np.isfinite(best) & (best >= target_threshold) & (util > 0), target_bonus, 0.0)
         if not scores_valid:
             util = np.zeros_like(util)
         return SubmapScores(ids=list(self.sub_ids), anchors=self.anchors, relevance=best, utility=util,
                             vantage=vantage, vantage_id=vid, regions=self.regions)
 
 
-def _excluded(p: np.ndarray, excl: list[tuple[float, float, float]] | None) -> bool:
-    return bool(excl) and any(np.hypot(p[0] - x, p[1] - y) <= r for x, y, r in excl)
+def _excluded(p: np.ndarray, excl: list[tuple] | None) -> bool:
+    return bool(excl) and any(np.hypot(p[0] - e[0], p[1] - e[1]) <= e[2] for e in excl)
 
 
 def submap_scores(graph, threshold: float, normalisation: str = "mean",
                   visited_regions: set[int] | None = None, scores_valid: bool = True,
                   visited_submaps: set[int] | None = None,
-                  excluded_xy: list[tuple[float, float, float]] | None = None) -> SubmapScores:
+                  excluded_xy: list[tuple] | None = None, target_threshold: float | None = None,
+                  target_bonus: float = 0.0) -> SubmapScores:
     """One-shot :meth:`RegionTable.scores` of a ``RegionGraph`` message."""
     return RegionTable(graph, normalisation).scores(threshold, visited_regions, scores_valid,
-                                                    visited_submaps, excluded_xy)
+                                                    visited_submaps, excluded_xy, target_threshold, target_bonus)

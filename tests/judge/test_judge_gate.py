@@ -83,3 +83,20 @@ def test_judge_operator_says_yes_once_with_evidence():
     verdicts = h.take("verdict")
     assert [v.done for v in verdicts] == [False, True]   # then silent: the task is done
     assert verdicts[1].evidence is not None and verdicts[1].task == "find it"
+
+
+def test_range_gate_measures_along_the_ray():
+    rng = np.random.default_rng(3)
+    ts = _space(rng)
+    feats = _features(12, 16, 4, (4, 8, 0, 4))            # the target at the left edge of the view
+    depth = np.full((48, 64), 2.0, np.float32)
+    # a wide lens: at the left edge the ray is ~1.5x longer than the z depth
+    intr = (24.0, 24.0, 31.5, 23.5)
+    assert gate(feats, depth, ts, threshold=0.6, max_depth=2.3).hot_fraction > 0
+    g = gate(feats, depth, ts, threshold=0.6, max_depth=2.3, intrinsics=intr)
+    assert g.hot_fraction == 0.0                           # 2 m deep but ~3 m away: out of range
+    assert 0.0 < g.valid_fraction < 1.0                    # the centre of the view stays in range
+    near = gate(feats, np.full((48, 64), 1.4, np.float32), ts, threshold=0.6, max_depth=2.3, intrinsics=intr)
+    assert near.hot_fraction > 0
+    with pytest.raises(ValueError):
+        gate(feats, depth, ts, threshold=0.6, intrinsics=(0.0, 24.0, 31.5, 23.5))

@@ -1,0 +1,123 @@
+# Pre-built map, run 2 of 2 (the paper's Outdoor 1): load the map that graphs/sim_pier_build.yaml
+# saved and "navigate to the entrance of the pier".
+#   atlas-flow run graphs/sim_pier_build.yaml && atlas-flow mission graphs/sim_pier.yaml
+# The mapper starts from runs/maps/sim-pier (its submaps, Gaussians and coverage grid) and keeps
+# mapping on top of it; the region graph of the loaded submaps lets the global planner pick the
+# relevant submap at once instead of exploring. Same world as the build run (outdoor, seed 2).
+name: sim-pier
+network: {mode: peer, listen: [tcp/127.0.0.1:7458]}
+clock: {mode: sim, source: sim/clock}
+stop_grace_s: 5.0
+record:
+  path: runs/{run}/mission.mcap
+  topics: [sim/odom, sim/collisions, mission/*, judge/verdict, global_planner/*, local_planner/trajectory,
+           driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
+
+nodes:
+  - id: mission
+    operator: operators.mission.operator:MissionMonitor
+    params:
+      world: outdoor
+      seed: 2
+      scale: 1.0
+      tasks: ["navigate to the entrance of the pier"]
+      timeout_s: 1200
+    inputs:
+      odom: sim/odom
+      collisions: sim/collisions
+      verdict: {source: judge/verdict, queue: {policy: fifo, size: 8}, feedback: true}
+      map_stats: mapper/map_stats
+      set_task: {source: external/task, latched: true}
+      tick: timer/hz/1
+    ends_graph: true
+    required: true
+
+  - id: sim
+    operator: operators.sim.operator:Sim
+    params:
+      world: outdoor
+      seed: 2
+      scale: 1.0
+      width: 320
+      height: 240
+      camera_hz: 5
+      tick_hz: 20
+      real_time_factor: 0.5
+      robot_radius: 0.3
+    inputs:
+      cmd_vel: {source: driver/cmd_vel, feedback: true}
+    required: true
+
+  - id: encoder
+    operator: operators.encoder.operator:FeatureEncoder
+    params: {backend: sim-labels}
+    inputs:
+      rgbd: sim/rgbd
+      task: {source: mission/task, latched: true}
+
+  - id: mapper
+    operator: operators.mapper.operator:Mapper
+    params: {width: 160, height: 120, iterations: 10, submap_radius: 5.0, local_radius: 10.0,
+             load_map: runs/maps/sim-pier}
+    inputs:
+      rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 8}}
+      features: {source: encoder/features, queue: {policy: fifo, size: 8}}
+      task: {source: encoder/task_embedding, latched: true}
+      pose_correction: {source: sim/pose_correction, queue: {policy: fifo, size: 8}}
+      tick: timer/hz/1
+    restart: {policy: on-failure, max: 5, backoff_s: 0.5}
+
+  - id: clusterer
+    operator: operators.clusterer.operator:Clusterer
+    params: {adjacency_distance: 10.0}
+    inputs:
+      submap_summary: {source: mapper/submap_summary, queue: {policy: fifo, size: 64}}
+      task: {source: encoder/task_embedding, latched: true}
+      local_map: mapper/local_map
+
+  - id: global_planner
+    operator: operators.planner.operator:GlobalPlanner
+    params: {adjacency_m: 10.0, budget_m: 120.0, distance_scale_m: 40.0}
+    inputs:
+      region_graph: {source: clusterer/region_graph, latched: true}
+      odom: sim/odom
+      coverage: mapper/coverage
+      local_relevance: clusterer/local_relevance
+      task: {source: encoder/task_embedding, latched: true}
+      tick: timer/ms/5000
+
+  - id: local_planner
+    operator: operators.planner.operator:LocalPlanner
+    inputs:
+      local_goal: global_planner/local_goal
+      odom: sim/odom
+      local_map: mapper/local_map
+      coverage: mapper/coverage
+      tick: timer/hz/2
+
+  - id: driver
+    operator: operators.driver.operator:Driver
+    inputs:
+      cmd_in: local_planner/cmd_vel
+      estop: external/estop
+      tick: timer/hz/20
+
+  - id: judge
+    operator: operators.judge.operator:Judge
+    inputs:
+      rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 4}}
+      features: {source: encoder/features, queue: {policy: fifo, size: 4}}
+      task: {source: encoder/task_embedding, latched: true}
+
+  - id: viewer
+    operator: operators.viewer.operator:Viewer
+    params: {image_every: 2}
+    inputs:
+      rgbd: sim/rgbd
+      odom: sim/odom
+      local_map: mapper/local_map
+      region_graph: {source: clusterer/region_graph, latched: true}
+      reference_path: global_planner/reference_path
+      trajectory: local_planner/trajectory
+      verdict: judge/verdict
+      local_relevance: clusterer/local_relevance

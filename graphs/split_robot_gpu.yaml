@@ -1,0 +1,146 @@
+# The indoor mission split over two machines, as on the real robot: the robot runs the sim
+# (its sensors and base), the driver and the local planner; the gpu machine runs the encoder,
+# mapper, clusterer, global planner and judge (and the mission node and viewer, the operator's
+# station). One file for both; on each machine:
+#   atlas-flow run graphs/split_robot_gpu.yaml --machine robot
+#   atlas-flow mission graphs/split_robot_gpu.yaml --machine gpu      (prints the summary)
+# On one box both launchers meet on loopback as written; across machines put each machine's
+# own address in its `listen` and the gpu machine's in the robot's `connect` (see
+# docs/multi-machine.md). When the mission ends on the gpu machine, `end` stops the robot's side.
+name: split-robot-gpu
+network:
+  mode: peer
+  multicast: false
+machines:
+  robot:
+    description: sensors, base, driver, local planner
+    listen: [tcp/127.0.0.1:7455]
+    connect: [tcp/127.0.0.1:7456]     # the robot dials the gpu machine
+  gpu:
+    description: encoder, mapper, clusterer, global planner, judge, mission, viewer
+    listen: [tcp/127.0.0.1:7456]
+    connect: []
+clock: {mode: sim, source: sim/clock}
+stop_grace_s: 5.0
+record:
+  path: runs/{run}/mission-{machine}.mcap
+  topics: [sim/odom, sim/collisions, mission/*, judge/verdict, global_planner/*, local_planner/trajectory,
+           driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
+
+nodes:
+  # ------------------------------------------------------------------ robot
+  - id: sim
+    machine: robot
+    operator: operators.sim.operator:Sim
+    params:
+      <<: &world {world: indoor, seed: 0, scale: 0.4}
+      width: 320
+      height: 240
+      camera_hz: 5
+      tick_hz: 20
+      real_time_factor: 0.5
+      robot_radius: 0.3
+    inputs:
+      cmd_vel: {source: driver/cmd_vel, feedback: true}
+    required: true
+
+  - id: driver
+    machine: robot
+    operator: operators.driver.operator:Driver
+    inputs:
+      cmd_in: local_planner/cmd_vel
+      estop: external/estop
+      tick: timer/hz/20
+
+  - id: local_planner
+    machine: robot
+    operator: operators.planner.operator:LocalPlanner
+    inputs:
+      local_goal: global_planner/local_goal
+      odom: sim/odom
+      local_map: mapper/local_map
+      coverage: mapper/coverage
+      tick: timer/hz/2
+
+  - id: end
+    machine: robot
+    operator: operators.mission.operator:EndOnSummary
+    inputs:
+      summary: {source: mission/summary, latched: true}
+    ends_graph: true
+
+  # ------------------------------------------------------------------ gpu
+  - id: mission
+    machine: gpu
+    operator: operators.mission.operator:MissionMonitor
+    params: *world
+    inputs:
+      odom: sim/odom
+      collisions: sim/collisions
+      verdict: {source: judge/verdict, queue: {policy: fifo, size: 8}, feedback: true}
+      map_stats: mapper/map_stats
+      set_task: {source: external/task, latched: true}
+      tick: timer/hz/1
+    ends_graph: true
+    required: true
+
+  - id: encoder
+    machine: gpu
+    operator: operators.encoder.operator:FeatureEncoder
+    params: {backend: sim-labels}
+    inputs:
+      rgbd: sim/rgbd
+      task: {source: mission/task, latched: true}
+
+  - id: mapper
+    machine: gpu
+    operator: operators.mapper.operator:Mapper
+    params: {width: 160, height: 120, iterations: 10, submap_radius: 2.0, local_radius: 10.0}
+    inputs:
+      rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 8}}
+      features: {source: encoder/features, queue: {policy: fifo, size: 8}}
+      task: {source: encoder/task_embedding, latched: true}
+      pose_correction: {source: sim/pose_correction, queue: {policy: fifo, size: 8}}
+      tick: timer/hz/1
+    restart: {policy: on-failure, max: 5, backoff_s: 0.5}
+
+  - id: clusterer
+    machine: gpu
+    operator: operators.clusterer.operator:Clusterer
+    inputs:
+      submap_summary: {source: mapper/submap_summary, queue: {policy: fifo, size: 64}}
+      task: {source: encoder/task_embedding, latched: true}
+      local_map: mapper/local_map
+
+  - id: global_planner
+    machine: gpu
+    operator: operators.planner.operator:GlobalPlanner
+    inputs:
+      region_graph: {source: clusterer/region_graph, latched: true}
+      odom: sim/odom
+      coverage: mapper/coverage
+      local_relevance: clusterer/local_relevance
+      task: {source: encoder/task_embedding, latched: true}
+      tick: timer/ms/5000
+
+  - id: judge
+    machine: gpu
+    operator: operators.judge.operator:Judge
+    inputs:
+      rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 4}}
+      features: {source: encoder/features, queue: {policy: fifo, size: 4}}
+      task: {source: encoder/task_embedding, latched: true}
+
+  - id: viewer
+    machine: gpu
+    operator: operators.viewer.operator:Viewer
+    params: {image_every: 2}
+    inputs:
+      rgbd: sim/rgbd
+      odom: sim/odom
+      local_map: mapper/local_map
+      region_graph: {source: clusterer/region_graph, latched: true}
+      reference_path: global_planner/reference_path
+      trajectory: local_planner/trajectory
+      verdict: judge/verdict
+      local_relevance: clusterer/local_relevance

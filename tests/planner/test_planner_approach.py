@@ -1,0 +1,108 @@
+"""Approaching what the robot has seen: through the frontier on the way when known free space does
+not reach it, never 'reached' through a wall, doors the inflated grid closes, thin targets, and
+the line-of-sight information gain of frontiers."""
+import math
+
+import numpy as np
+
+from atlas_flow.harness import Harness
+from atlas_flow.messages import NDArray
+from operators.msgs import Coverage, LocalRelevance, Odometry, Pose, TaskEmbedding
+from operators.planner.exploration import (FREE, OCCUPIED, UNKNOWN, ExplorationConfig, GridInfo, approach_path,
+                                           choose_frontier, visible_gain)
+from operators.planner.operator import GlobalPlanner
+
+NS = 1_000_000_000
+
+
+def odom(x, y, th=0.0):
+    return Odometry(pose=Pose(t=[x, y, 0.0]), x=x, y=y, theta=th)
+
+
+def task(text="find the tv"):
+    e = NDArray.of(np.ones(4, np.float32) / 2)
+    return TaskEmbedding(text=text, embedding=e, negatives=NDArray.of(np.zeros((0, 4), np.float32)),
+                         pca_mean=NDArray.of(np.zeros(4, np.float32)), pca_components=NDArray.of(np.eye(4, dtype=np.float32)))
+
+
+def corridor_and_room():
+    """A corridor (y 5-7 m) known; a room south of it (y < 4.75 m) behind a wall with a 1.5 m door
+    at x 2-3.5 m; the room is unknown except what was seen through the door."""
+    g = np.zeros((40, 60), np.uint8)               # 15 m x 10 m, 0.25 m cells
+    g[20:28, :] = FREE                             # corridor y 5 .. 7
+    g[19, :] = OCCUPIED                            # the wall at y = 4.75
+    g[19, 8:14] = FREE                             # the door, x 2 .. 3.5
+    g[14:19, 8:14] = FREE                          # seen through it
+    return g
+
+
+def test_a_target_seen_through_a_door_is_approached_by_the_frontier_on_the_way():
+    info = GridInfo(corridor_and_room(), np.zeros(2), 0.25)
+    robot = np.array([10.0, 6.0])
+    target = np.array([9.0, 2.5])                  # in the room, behind the wall from the robot
+    path, via = approach_path(info, robot, target, ExplorationConfig(), reach_m=1.5)
+    assert via                                     # not reachable on known ground yet
+    end = path[-1]
+    assert 2.0 <= end[0] <= 3.5 and end[1] < 4.8   # the frontier inside the door, not the wall
+    # once the room is known the way goes through the door to the target
+    g = corridor_and_room()
+    g[2:19, 1:59] = FREE
+    path2, via2 = approach_path(GridInfo(g, np.zeros(2), 0.25), robot, target, ExplorationConfig(), reach_m=1.5)
+    assert not via2 and np.allclose(path2[-1], target)
+    assert any(2.0 <= p[0] <= 3.5 and 4.5 <= p[1] <= 5.1 for p in path2)   # through the door
+
+
+def test_near_a_target_behind_a_wall_is_not_reached_and_the_planner_goes_round():
+    h = Harness(GlobalPlanner, {"scan_at_start": False, "target_threshold": 0.76})
+    h.feed("task", task())
+    h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(corridor_and_room())))
+    s = np.full((100, 150), 0.3, np.float32)
+    s[40:44, 98:102] = 0.95                        # the tv at (10, 4.2), just behind the wall
+    h.feed("local_relevance", LocalRelevance(origin=[0.0, 0.0], resolution=0.1, score=NDArray.of(s),
+                                             task="find the tv"))
+    h.feed("odom", odom(10.0, 5.4, -math.pi / 2))  # 1.2 m from it, the wall in between
+    p = h.take("reference_path")[-1]
+    assert p.status == "ok" and h.op.core.plan.via_frontier
+    assert p.points.array()[-1][0] < 4.0           # off to the door
+    h.feed("odom", odom(10.0, 5.4, -math.pi / 2), at_ns=NS)
+    out = h.take("reference_path")
+    assert not out or out[-1].status != "reached"
+    assert h.op.core.plan.status == "ok" and not h.op.core.visited_points
+
+
+def test_a_door_closed_by_inflation_still_leads_out():
+    g = np.zeros((40, 40), np.uint8)
+    g[8:20, 8:20] = FREE                           # a room 3 m x 3 m ...
+    g[7, 7:21] = OCCUPIED; g[20, 7:21] = OCCUPIED
+    g[7:21, 7] = OCCUPIED; g[7:21, 20] = OCCUPIED
+    g[20, 13:15] = FREE                            # ... with a 0.5 m gap in the north wall
+    g[21:30, 13:15] = FREE                         # and a known passage beyond it
+    info = GridInfo(g, np.zeros(2), 0.25)
+    assert choose_frontier(info, np.array([3.5, 3.5]), ExplorationConfig(min_cells=1)) is None
+    h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "explore_min_cells": 1})
+    h.feed("task", task())
+    h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(g)))
+    h.feed("odom", odom(3.5, 3.5))
+    p = h.take("reference_path")[-1]
+    assert p.status == "explore" and p.points.array()[-1][1] > 5.0
+
+
+def test_a_one_cell_target_counts_with_the_max_filter_not_the_mean():
+    s = np.full((60, 60), 0.4, np.float32)
+    s[30, 40] = 0.8                                # a pillow on a bed: one cell
+    lr = LocalRelevance(origin=[0.0, 0.0], resolution=0.1, score=NDArray.of(s), task="find cushions")
+    for filt, want in (("max", "ok"), ("mean", "none")):
+        h = Harness(GlobalPlanner, {"scan_at_start": False, "local_relevance_filter": filt})
+        h.feed("task", task("find cushions"))
+        h.feed("local_relevance", lr)
+        h.feed("odom", odom(1.0, 1.0))
+        assert h.take("reference_path")[-1].status == want, filt
+
+
+def test_visible_gain_does_not_count_unknown_space_behind_walls():
+    g = np.full((40, 40), FREE, np.uint8)
+    g[:, 24:] = UNKNOWN                            # unknown beyond x = 6 m
+    open_ = visible_gain(GridInfo(g, np.zeros(2), 0.25), np.array([[5.5, 5.0]]), 3.0)[0]
+    g[:, 23] = OCCUPIED                            # a wall in front of it
+    walled = visible_gain(GridInfo(g, np.zeros(2), 0.25), np.array([[5.5, 5.0]]), 3.0)[0]
+    assert open_ > 10.0 and walled == 0.0

@@ -1,0 +1,236 @@
+"""Navigation benchmark: ATLAS against a semantic-blind frontier explorer, same worlds, same judge.
+
+    .venv/bin/python tools/eval_nav.py --worlds indoor,outdoor --seeds 1,2,3 --json runs/eval_nav.json
+    .venv/bin/python tools/eval_nav.py --worlds indoor --seeds 1,2 --tasks "find cushions,find plants"
+    .venv/bin/python tools/eval_nav.py --worlds outdoor --seeds 1 --scale outdoor=0.6 --dry-run
+
+Each mission is a real run of the world's mission graph (``graphs/sim_indoor.yaml``,
+``graphs/sim_outdoor.yaml``), headless (no viewer), on zenoh ports of its own, with the world's
+seed (and ``--scale``) set on the ``sim`` and ``mission`` nodes and one task. Every (world, seed,
+task) runs twice, back to back:
+
+- ``atlas``: the graph as it is;
+- ``frontier``: the same graph with ``global_planner.semantic=false`` — the global planner ignores
+  the region graph and the local relevance and only explores frontiers (its explorer: reachable
+  frontiers by path length, nearest first with an information-gain weight, no semantic prior).
+  The judge, the mapper, the local planner and the scoring are the same, so the difference is
+  what semantics buys.
+
+Scoring is the mission node's (ground truth of the simulator): success = the judge said yes within
+``success_radius`` of a target instance before the task's sim-time limit; SP = the ground-truth
+shortest path from the start to the nearest target instance; SP/PL per mission on success (capped
+at 1), 0 on failure, averaged over all missions (SPL-style); collisions summed. Tasks whose target
+cannot be reached from the start of a world are skipped (and listed). Results are written after
+every mission, so an interrupted run keeps what it measured.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+GRAPHS = {"indoor": "graphs/sim_indoor.yaml", "outdoor": "graphs/sim_outdoor.yaml"}
+DEFAULT_TASKS = {"indoor": ["find cushions"], "outdoor": ["find the parking lot"]}
+METHODS = {
+    "atlas": [],
+    "frontier": ["global_planner.semantic=false"],
+}
+GOALS = {"success_rate": 0.90, "sp_pl": 0.75, "ratio": 1.5}
+
+
+def _pairs(text: str | None) -> dict[str, str]:
+    out = {}
+    for item in filter(None, (text or "").split(",")):
+        k, eq, v = item.partition("=")
+        if not eq:
+            raise SystemExit(f"eval_nav: expected WORLD=VALUE, got {item!r}")
+        out[k.strip()] = v.strip()
+    return out
+
+
+def tasks_for(world: str, tasks: list[str] | None) -> list[str]:
+    """The tasks of ``tasks`` that belong to ``world`` (catalogue tasks name their worlds)."""
+    from operators.sim.groundtruth import task_for
+
+    if not tasks:
+        return list(DEFAULT_TASKS[world])
+    out = []
+    for t in tasks:
+        cat = task_for(t)
+        if cat is None or world in cat.worlds:
+            out.append(t)
+    return out
+
+
+def graph_world(path: str) -> tuple[float, int]:
+    """(scale, seed) the graph's sim node uses."""
+    from atlas_flow.graph import load_graph
+
+    spec = load_graph(path)
+    p = spec.node("sim").params
+    return float(p.get("scale", 1.0)), int(p.get("seed", 0))
+
+
+def shortest(world: str, seed: int, scale: float, task: str) -> float:
+    from operators.sim import groundtruth as gt
+    from operators.sim.world import generate
+
+    w = generate(world, seed, scale)
+    try:
+        return float(gt.shortest_path_length(w, w.start[:2], gt.targets_for(task)))
+    except KeyError:
+        return math.inf
+
+
+def slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text.lower()).strip("_")
+
+
+def run_one(method: str, world: str, seed: int, scale: float, task: str, graph: str, out_dir: Path,
+            extra_sets: list[str], wall_timeout: float, keep_viewer: bool, verbose: bool) -> dict:
+    from operators.mission.graphs import load_mission_graph, world_overrides
+    from operators.mission.run import run_mission
+
+    run_dir = out_dir / f"{method}-{world}-s{seed}-{slug(task)}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    sets = world_overrides(world, seed, scale) + [f"mission.tasks={json.dumps([task])}"] + METHODS[method] + extra_sets
+    spec = load_mission_graph(ROOT / graph, sets, own_ports=True, write_to=run_dir / "graph.yaml")
+    exclude = set() if keep_viewer else {n.id for n in spec.nodes if n.operator and n.operator.startswith("operators.viewer")}
+    t0 = time.monotonic()
+    res = run_mission(spec, run_dir=str(run_dir), timeout_s=wall_timeout, exclude=exclude,
+                      console=sys.stdout if verbose else None)
+    row = {"method": method, "world": world, "seed": seed, "scale": scale, "task": task, "run_dir": str(run_dir),
+           "exit_code": res.code, "wall_s": round(time.monotonic() - t0, 1)}
+    s = res.summary
+    if s is None:
+        row.update(success=False, sp=math.nan, pl=math.nan, sp_pl=0.0, collisions=0, sim_s=math.nan,
+                   reason=f"no summary (exit {res.code}{', wall timeout' if res.timed_out else ''})")
+        return row
+    row.update(success=bool(s["success"]), sp=s["shortest_path_m"], pl=s["path_length_m"], sp_pl=s["sp_pl"],
+               collisions=int(s["collisions"]), sim_s=s["sim_s"], reason=s["reason"], gaussians=s.get("gaussians", 0),
+               submaps=s.get("submaps", 0), peak_rss_mb=s.get("peak_rss_mb", 0.0),
+               distance_to_target_m=s.get("distance_to_target_m"))
+    return row
+
+
+def aggregate(rows: list[dict]) -> dict:
+    n = len(rows)
+    ok = [r for r in rows if r["success"]]
+    return {
+        "missions_total": n,
+        "success_rate": len(ok) / n if n else 0.0,
+        "sp_pl": sum(r["sp_pl"] for r in rows) / n if n else 0.0,
+        "sp_pl_successes": sum(r["sp_pl"] for r in ok) / len(ok) if ok else 0.0,
+        "collisions": sum(r["collisions"] for r in rows),
+        "missions_with_collisions": sum(1 for r in rows if r["collisions"] > 0),
+        "missions": rows,
+    }
+
+
+def report(result: dict) -> str:
+    lines = [f"{'method':9} {'world':8} {'seed':>4} {'task':28} {'ok':>3} {'SP m':>6} {'PL m':>6} {'SP/PL':>5} "
+             f"{'coll':>4} {'sim s':>6} {'wall s':>6}  reason"]
+    for m in METHODS:
+        for r in result.get(m, {}).get("missions", []):
+            lines.append(f"{r['method']:9} {r['world']:8} {r['seed']:>4} {r['task'][:28]:28} {'yes' if r['success'] else 'no':>3} "
+                         f"{r['sp']:6.1f} {r['pl']:6.1f} {r['sp_pl']:5.2f} {r['collisions']:4d} {r['sim_s']:6.0f} "
+                         f"{r['wall_s']:6.0f}  {r['reason'][:60]}")
+    lines.append("")
+    lines.append(f"{'method':9} {'missions':>8} {'success':>8} {'SP/PL':>6} {'SP/PL (ok)':>10} {'collisions':>10}")
+    for m in METHODS:
+        a = result.get(m)
+        if a:
+            lines.append(f"{m:9} {a['missions_total']:8d} {a['success_rate']:8.0%} {a['sp_pl']:6.2f} "
+                         f"{a['sp_pl_successes']:10.2f} {a['collisions']:10d}")
+    a, f = result.get("atlas"), result.get("frontier")
+    if a and f and a["missions_total"]:
+        ratio = a["sp_pl"] / f["sp_pl"] if f["sp_pl"] > 0 else math.inf
+        result["sp_pl_ratio"] = ratio
+        lines.append("")
+        lines.append(f"goals: success >= {GOALS['success_rate']:.0%}: {'PASS' if a['success_rate'] >= GOALS['success_rate'] else 'FAIL'}"
+                     f" ({a['success_rate']:.0%});  SP/PL >= {GOALS['sp_pl']}: {'PASS' if a['sp_pl'] >= GOALS['sp_pl'] else 'FAIL'}"
+                     f" ({a['sp_pl']:.2f});  >= {GOALS['ratio']}x frontier: {'PASS' if ratio >= GOALS['ratio'] else 'FAIL'}"
+                     f" ({ratio:.2f}x);  zero collisions: {'PASS' if a['collisions'] == 0 else 'FAIL'} ({a['collisions']})")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--worlds", default="indoor,outdoor")
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--tasks", help="comma-separated task prompts (default: find cushions / find the parking lot); "
+                                    "each runs in the worlds its catalogue entry names")
+    ap.add_argument("--scale", help="WORLD=SCALE,... (default: the graph's)")
+    ap.add_argument("--graph", help="WORLD=PATH,... mission graph per world (default: graphs/sim_<world>.yaml)")
+    ap.add_argument("--methods", default="atlas,frontier")
+    ap.add_argument("--set", "-s", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="extra override for every mission (both methods)")
+    ap.add_argument("--wall-timeout", type=float, default=1800.0, help="wall-clock limit per mission, s")
+    ap.add_argument("--out", help="directory of the runs (default runs/eval_nav-<stamp>)")
+    ap.add_argument("--json", help="write the results here (also written as results.json in --out)")
+    ap.add_argument("--keep-viewer", action="store_true", help="keep the graphs' viewer node (writes .rrd files)")
+    ap.add_argument("--dry-run", action="store_true", help="list the missions with their shortest paths and stop")
+    ap.add_argument("--verbose", "-v", action="store_true")
+    args = ap.parse_args(argv)
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+    os.chdir(ROOT)
+    worlds = [w for w in args.worlds.split(",") if w]
+    bad = [w for w in worlds if w not in GRAPHS]
+    if bad:
+        raise SystemExit(f"eval_nav: unknown world(s) {bad} (indoor, outdoor)")
+    methods = [m for m in args.methods.split(",") if m]
+    if any(m not in METHODS for m in methods):
+        raise SystemExit(f"eval_nav: methods are {', '.join(METHODS)}")
+    seeds = [int(s) for s in args.seeds.split(",") if s]
+    tasks = [t.strip() for t in args.tasks.split(",")] if args.tasks else None
+    graphs = {**GRAPHS, **_pairs(args.graph)}
+    scales = {w: float(v) for w, v in _pairs(args.scale).items()}
+
+    plan, skipped = [], []
+    for w in worlds:
+        scale = scales.get(w, graph_world(graphs[w])[0])
+        for seed in seeds:
+            for t in tasks_for(w, tasks):
+                sp = shortest(w, seed, scale, t)
+                (plan if math.isfinite(sp) else skipped).append((w, seed, scale, t, sp))
+    for w, seed, scale, t, sp in plan:
+        print(f"mission {w:8} seed {seed} scale {scale:.2f}  {t!r:40} SP {sp:6.1f} m")
+    for w, seed, scale, t, _ in skipped:
+        print(f"skipped {w:8} seed {seed} scale {scale:.2f}  {t!r:40} (no reachable target from the start)")
+    if args.dry_run or not plan:
+        return 0
+
+    out = Path(args.out or ROOT / "runs" / f"eval_nav-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    rows: dict[str, list[dict]] = {m: [] for m in methods}
+    result: dict = {}
+    for w, seed, scale, t, sp in plan:
+        for m in methods:
+            print(f"[eval_nav] {m}: {w} seed {seed} {t!r} ...", flush=True)
+            r = run_one(m, w, seed, scale, t, graphs[w], out, args.set, args.wall_timeout, args.keep_viewer, args.verbose)
+            rows[m].append(r)
+            print(f"[eval_nav]   {'success' if r['success'] else 'FAILED'}: SP {r['sp']:.1f} m, PL {r['pl']:.1f} m, "
+                  f"SP/PL {r['sp_pl']:.2f}, {r['collisions']} collisions, {r['wall_s']:.0f} s wall ({r['reason']})", flush=True)
+            result = {m2: aggregate(v) for m2, v in rows.items()}
+            result["skipped"] = [{"world": w2, "seed": s2, "scale": sc2, "task": t2} for w2, s2, sc2, t2, _ in skipped]
+            for path in filter(None, [out / "results.json", args.json]):
+                Path(path).write_text(json.dumps(result, indent=2, default=float))
+    text = report(result)
+    print("\n" + text)
+    for path in filter(None, [out / "results.json", args.json]):
+        Path(path).write_text(json.dumps(result, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
