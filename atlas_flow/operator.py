@@ -19,6 +19,7 @@ The same class runs in its own process under the runner (over zenoh) or in-proce
 from __future__ import annotations
 
 import logging
+from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Generic, TypeVar
 
 import msgspec
@@ -33,19 +34,20 @@ class NoParams(msgspec.Struct, forbid_unknown_fields=True):
 P = TypeVar("P", bound=msgspec.Struct)
 
 
-class Context:
+class Context(ABC):
     """What the runtime gives an operator. Subclassed by the runner and by the harness."""
 
     node_id: str = ""
     graph: str = ""
     log: logging.Logger
 
+    @abstractmethod
     def now(self) -> int:
         """Graph-clock time in nanoseconds (wall, sim or replay clock)."""
-        raise NotImplementedError  # abstract: implemented by runner and harness contexts
 
+    @abstractmethod
     def send(self, output: str, msg: Message) -> None:
-        raise NotImplementedError  # abstract: implemented by runner and harness contexts
+        """Publish ``msg`` on this node's ``output``."""
 
     def stopping(self) -> bool:
         """True once a stop was requested; long-running work in a hook should return."""

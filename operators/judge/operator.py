@@ -13,7 +13,7 @@ from operators.common.relevance import TaskSpace
 from operators.msgs import RGBD, FeatureMap, TaskEmbedding, Verdict
 
 from .backends import LlavaOneVisionJudge, RelevanceJudge, SimOracleJudge
-from .gate import downsample_depth, gate
+from .gate import gate
 
 
 class Judge(Operator):
