@@ -5,7 +5,10 @@ from pathlib import Path
 import pytest
 import torch
 
-ICL = Path("/work/shared/data/icl-livingroom-5")
+# the shared data sits beside the checkout (../shared), as on our machines and in CI
+ICL = next((p for p in (Path(__file__).resolve().parents[2].parent / "shared/data/icl-livingroom-5",
+                        Path("/work/shared/data/icl-livingroom-5")) if p.is_dir()),
+           Path("/work/shared/data/icl-livingroom-5"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 torch.set_num_threads(1)
 

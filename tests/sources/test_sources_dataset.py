@@ -12,7 +12,10 @@ from atlas_flow.messages import Tick
 from operators.sources.dataset import DatasetError, RGBDDataset, backproject, matrix_to_quat, quat_to_matrix
 from operators.sources.dataset_operator import DatasetSource
 
-ICL = Path("/work/shared/data/icl-livingroom-5")
+# the shared data sits beside the checkout (../shared), as on our machines and in CI
+ICL = next((p for p in (Path(__file__).resolve().parents[2].parent / "shared/data/icl-livingroom-5",
+                        Path("/work/shared/data/icl-livingroom-5")) if p.is_dir()),
+           Path("/work/shared/data/icl-livingroom-5"))
 pytestmark = pytest.mark.skipif(not ICL.is_dir(), reason="shared ICL data not present")
 
 
