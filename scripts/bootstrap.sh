@@ -31,8 +31,12 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   # pulls a multi-GB CUDA build
   .venv/bin/python -m pip install -q "torch==2.13.0" || .venv/bin/python -m pip install -q "torch>=2.3,<2.14"
   .venv/bin/python -m pip install -q -e ".[test]"
-  # open_clip pulls torchvision, which cannot load beside a CPU torch wheel from PyPI; the CLIP
-  # backends use our own ViT-B/16 implementation when open_clip is not importable
+  # The CLIP backends take open_clip's BPE tokenizer and vocabulary from the installed
+  # open-clip-torch package. Its own dependencies would pull torchvision, which cannot load
+  # beside the CPU torch wheel, so it goes in without them plus what the tokenizer imports;
+  # the towers then come from our own ViT-B/16 (operators/encoder/backends/clip_model.py).
+  .venv/bin/python -m pip install -q --no-deps "open-clip-torch>=2.24,<5"
+  .venv/bin/python -m pip install -q "ftfy>=6" "regex>=2023"
   .venv/bin/python -m pip uninstall -y -q torchvision >/dev/null 2>&1 || true
   echo "$want" > "$stamp"
 fi
