@@ -21,9 +21,11 @@ nodes:
       <<: &world {world: outdoor, seed: 2, scale: 1.0}
       target: navigate to the entrance of the pier
       v_max: 0.8
+      wait_ready: true               # set off once the encoder's features flow (the map gets semantics)
     inputs:
       odom: sim/odom
       tick: timer/hz/10
+      ready: encoder/features
     ends_graph: true
     required: true
 

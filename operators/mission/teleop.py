@@ -14,7 +14,7 @@ import math
 import msgspec
 import numpy as np
 
-from atlas_flow.messages import Tick
+from atlas_flow.messages import Message, Tick
 from atlas_flow.operator import Operator
 from operators.msgs import Odometry, Twist
 
@@ -55,8 +55,10 @@ class Teleop(Operator):
         lookahead_m: float = 1.0
         arrive_m: float = 0.5           # arrived when this close to the path's end
         settle_s: float = 3.0           # stand still this long (sim time) before ending the run
+        wait_ready: bool = False        # do not move before the first sample on ``ready`` (e.g. the
+                                        # encoder's features: a map built before them has no semantics)
 
-    inputs = {"odom": Odometry, "tick": Tick}
+    inputs = {"odom": Odometry, "tick": Tick, "ready": Message}
     outputs = {"cmd_vel": Twist}
 
     def setup(self) -> None:
@@ -65,6 +67,7 @@ class Teleop(Operator):
         self.arrived_ns: int | None = None
         self.travelled = 0.0
         self.last_xy: tuple[float, float] | None = None
+        self.ready = not self.params.wait_ready
 
     def _plan(self, x: float, y: float) -> None:
         from operators.sim import groundtruth as gt
@@ -79,10 +82,10 @@ class Teleop(Operator):
         if not math.isfinite(res.length):
             res = gt.shortest_path(world, (x, y), targets, 0.35)
         if not math.isfinite(res.length):
-            raise RuntimeError(f"teleop: no path from ({x:.1f}, {y:.1f}) to {targets} in {self.params.world} "
+            raise RuntimeError(f"no path from ({x:.1f}, {y:.1f}) to {targets} in {self.params.world} "
                                f"seed {self.params.seed} scale {self.params.scale}")
         self.path = densify(res.points, 0.5)
-        self.log.info("teleop: driving %.1f m to %s (%d waypoints)", res.length, ", ".join(targets), len(self.path))
+        self.log.info("driving %.1f m to %s (%d waypoints)", res.length, ", ".join(targets), len(self.path))
 
     def on_input(self, name: str, msg) -> None:
         if name == "odom":
@@ -95,7 +98,11 @@ class Teleop(Operator):
             self.last_xy = (x, y)
             if self.path is None:
                 self._plan(x, y)
-        elif name == "tick" and self.pose is not None and self.path is not None:
+        elif name == "ready":
+            if not self.ready:
+                self.log.info("ready: driving off")
+            self.ready = True
+        elif name == "tick" and self.ready and self.pose is not None and self.path is not None:
             self._drive()
 
     def _drive(self) -> None:
@@ -103,7 +110,7 @@ class Teleop(Operator):
         assert self.pose is not None and self.path is not None
         if self.arrived_ns is None and math.hypot(self.pose[0] - self.path[-1][0], self.pose[1] - self.path[-1][1]) <= p.arrive_m:
             self.arrived_ns = self.ctx.now()
-            self.log.info("teleop: arrived after %.1f m; settling for %.0f s", self.travelled, p.settle_s)
+            self.log.info("arrived after %.1f m; settling for %.0f s", self.travelled, p.settle_s)
         if self.arrived_ns is not None:
             self.send("cmd_vel", Twist(header=self.ctx.header(), v=0.0, w=0.0))
             if (self.ctx.now() - self.arrived_ns) / 1e9 >= p.settle_s:
