@@ -35,8 +35,8 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   # open-clip-torch package. Its own dependencies would pull torchvision, which cannot load
   # beside the CPU torch wheel, so it goes in without them plus what the tokenizer imports;
   # the towers then come from our own ViT-B/16 (operators/encoder/backends/clip_model.py).
-  .venv/bin/python -m pip install -q --no-deps "open-clip-torch>=2.24,<5"
   .venv/bin/python -m pip install -q "ftfy>=6" "regex>=2023"
+  .venv/bin/python -m pip install -q --no-deps "open-clip-torch>=2.24,<5"
   .venv/bin/python -m pip uninstall -y -q torchvision >/dev/null 2>&1 || true
   echo "$want" > "$stamp"
 fi
