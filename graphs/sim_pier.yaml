@@ -88,6 +88,9 @@ nodes:
 
   - id: local_planner
     operator: operators.planner.operator:LocalPlanner
+    # outdoors no passage is as narrow as a door: r0 = 0.15 keeps Gaussians 0.64 m from the
+    # robot's centre (0.34 m beyond its footprint), so a gap in a hedge is not taken for a way
+    params: {r0: 0.15}
     inputs:
       local_goal: global_planner/local_goal
       odom: sim/odom

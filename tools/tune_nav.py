@@ -16,6 +16,14 @@ and confirmed during the first scan) counts 1, not 0.
 
 Missions take ~1-2 min of wall time each on two idle cores; `--jobs 2` is the most a shared
 machine should get.
+
+    .venv/bin/python tools/tune_nav.py --explain runs/tune/x/base-s0-0.4-find_the_tv --window 175,240
+
+replays a run's recorded planner inputs (odometry, coverage, local relevance, region graph — record
+them with `--record mapper/coverage --record clusterer/local_relevance`) into a fresh
+`GlobalPlanner` of this checkout and prints each change of its decision (kind, status, target, the
+plan's note, deferred targets): why the robot went where it went, and what a code change would do
+in the same situation.
 """
 from __future__ import annotations
 
@@ -212,8 +220,20 @@ def main(argv: list[str] | None = None) -> int:
                     help="record this topic too (e.g. clusterer/local_relevance)")
     ap.add_argument("--tree", default="", help="run the code of this source tree (put first on PYTHONPATH), "
                                                "e.g. a copy of the repository before a change")
+    ap.add_argument("--explain", metavar="RUN_DIR", help="replay a recorded run's planner inputs and print "
+                                                          "the planner's decisions (no missions are run)")
+    ap.add_argument("--window", default="0,1e9", help="with --explain: from,to sim seconds")
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args(argv)
+    if a.explain:
+        params = {}
+        for kv in a.set:
+            node, _, rest = kv.partition(".")
+            if node == "global_planner":
+                k, _, v = rest.partition("=")
+                params[k] = yaml.safe_load(v)
+        lo, hi = (float(v) for v in a.window.split(","))
+        return explain(a.explain, (lo, hi), params)
     global PYTHONPATH
     PYTHONPATH = os.path.abspath(a.tree) if a.tree else ""
     seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
@@ -251,6 +271,62 @@ def main(argv: list[str] | None = None) -> int:
         os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
         with open(a.json, "w") as f:
             json.dump([asdict(r) for r in rows], f, indent=1, default=float)
+    return 0
+
+
+def explain(run_dir: str, window: tuple[float, float], params: dict) -> int:
+    """Replay the planner inputs of a recorded mission into a GlobalPlanner (this checkout)."""
+    import numpy as np
+
+    from atlas_flow.harness import Harness
+    from atlas_flow.mcapio import McapReader
+    from atlas_flow.messages import NDArray, Tick, decode, resolve_type
+    from operators.msgs import TaskEmbedding
+    from operators.planner.operator import GlobalPlanner
+
+    mc = os.path.join(run_dir, "mission.mcap")
+    names = {"sim/odom": "odom", "mapper/coverage": "coverage", "clusterer/local_relevance": "local_relevance",
+             "clusterer/region_graph": "region_graph"}
+    seen: set[str] = set()
+    task = ""
+    for m in McapReader(mc).messages():
+        topic = m.topic.split("/", 2)[-1]
+        seen.add(topic)
+        if topic == "mission/task" and not task:
+            task = decode(resolve_type(m.channel.type_name), m.data).text
+    missing = [t for t in names if t not in seen]
+    if missing:
+        print(f"{mc}: not recorded: {', '.join(missing)} (re-run with --record for each)", file=sys.stderr)
+    h = Harness(GlobalPlanner, params, roundtrip=False)
+    one = NDArray.of(np.ones(4, np.float32))
+    # the planner uses only the task text; the embedding itself is the clusterer's business
+    h.feed("task", TaskEmbedding(text=task, embedding=one, negatives=NDArray.of(np.zeros((0, 4), np.float32)),
+                                 pca_mean=one, pca_components=NDArray.of(np.eye(4, dtype=np.float32))))
+    last, next_tick = None, 5.0
+    for m in McapReader(mc).messages():
+        name = names.get(m.topic.split("/", 2)[-1])
+        if name is None:
+            continue
+        msg = decode(resolve_type(m.channel.type_name), m.data)
+        ts = msg.header.stamp / 1e9
+        if ts > window[1]:
+            break
+        h.feed(name, msg, at_ns=msg.header.stamp)
+        if ts >= next_tick:                       # the graph's 0.2 Hz tick
+            h.feed("tick", Tick(count=int(ts)), at_ns=msg.header.stamp)
+            next_tick += 5.0
+        h.take("reference_path"), h.take("local_goal")
+        core = h.op.core
+        p = core.plan
+        if p is None or ts < window[0]:
+            continue
+        key = (p.kind, p.status, tuple(np.round(p.target, 1)), p.note.split(",")[0])
+        if key != last:
+            last = key
+            where = f"robot ({h.op.robot[0]:.1f}, {h.op.robot[1]:.1f})" if h.op.robot is not None else ""
+            deferred = [tuple(round(float(v), 1) for v in d[:2]) for d in core.deferred]
+            print(f"{ts:7.1f} [{name:15s}] {p.kind:9s} {p.status:8s} target ({p.target[0]:.1f}, {p.target[1]:.1f}) "
+                  f"{where}  {p.note}{'  deferred ' + str(deferred) if deferred else ''}")
     return 0
 
 

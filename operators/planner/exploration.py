@@ -4,8 +4,10 @@ Used whenever nothing scores above the relevance threshold, and in particular ea
 when the region graph is still empty (submaps are clustered only once they are offloaded).
 
 How a frontier is scored.
-- Traversable cells: known free, farther than ``inflate_m`` from occupied cells; the cells under
-  the robot are always traversable (a stale or noisy grid must never trap the start).
+- Traversable cells: known free; those within ``inflate_m`` of occupied cells cost
+  ``near_wall_cost`` per metre instead of 1 (:func:`walkable`: 0.25 m cells inflated by a whole
+  cell close real doors); the cells under the robot are always traversable (a stale or noisy grid
+  must never trap the start).
 - Frontier cells: traversable cells with an unknown 4-neighbour, grouped into 8-connected
   clusters; clusters smaller than ``min_cells`` are noise and dropped.
 - Distance ``D(c)``: shortest path length from the robot through traversable cells (Dijkstra,
@@ -26,7 +28,9 @@ How a frontier is scored.
   where it stands (it has usually just looked around there), and every such step is path length.
 The best cell wins, unless the current target still scores within ``hysteresis`` of it (no
 dithering between two similar frontiers); cells nearer than the caller's ``min_distance`` are
-skipped.  With no reachable frontier, :func:`scan_target` gives a point to look around from.  Nearby frontiers win over far ones, which makes the
+skipped.  With no reachable frontier, :func:`scan_target` gives a point to look around from.
+:func:`approach_path` leads towards a target the robot has seen but cannot reach on known ground
+yet (through the frontier on the way that sees it).  Nearby frontiers win over far ones, which makes the
 robot finish a room before it leaves through a door: room-by-room exploration.  Targets the robot
 has reached, or failed to approach for a while, are blacklisted by the caller (``exclude``).
 """
@@ -54,6 +58,8 @@ class ExplorationConfig:
     view_radius_m: float = 3.0       # ... within this distance (visible)
     view_rays: int = 32
     near_m: float = 1.5              # frontiers nearer than this (path) count D/near_m of their score
+    near_wall_cost: float = 4.0      # free cells within inflate_m of occupied ones cost this much per
+                                     # metre (inf: not traversable at all)
     distance_scale_m: float = 8.0
     min_cells: int = 3
     semantic_weight: float = 1.0
@@ -106,9 +112,42 @@ def traversable(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig,
     return trav
 
 
-def grid_dijkstra(trav: np.ndarray, start: tuple[int, int], res: float) -> tuple[np.ndarray, np.ndarray]:
-    """Path lengths (m) and predecessors (flat indices, -9999 none) from ``start`` over traversable
-    cells, 8-connected (diagonals only between two traversable side cells: no corner cutting)."""
+def walkable(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
+             ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """(cells a path may use, their cost per metre or None, the inflated traversable mask).
+
+    The coverage cells are 0.25 m and a door frame or an open door leaf marks a cell occupied:
+    inflating by a whole cell closed a 1.3 m door of the simulated building in the grid (two free
+    cells wide) while the local planner passes it.  So free cells near occupied ones are not
+    forbidden but ``near_wall_cost`` times dearer: paths keep to the middle, and a narrow door is
+    still a way (the local planner's chance constraint decides whether the robot fits)."""
+    hard = traversable(info, robot_xy, cfg)
+    if not math.isfinite(cfg.near_wall_cost):
+        return hard, None, hard
+    soft = hard | (info.grid == FREE)
+    cost = np.where(hard, 1.0, max(1.0, float(cfg.near_wall_cost)))
+    return soft, cost, hard
+
+
+def _simplify(cells: np.ndarray, hard: np.ndarray) -> np.ndarray:
+    """Line-of-sight shortcuts over the inflated mask, plus the cells of the path itself (a path
+    through a narrow door keeps its cells there, shortcuts do not graze walls elsewhere)."""
+    allowed = hard.copy()
+    allowed[cells[:, 0], cells[:, 1]] = True
+    return simplify_path(cells, allowed)
+
+
+def _hard_mask(info: GridInfo, hard: np.ndarray) -> np.ndarray:
+    """The inflated mask without the occupied cells the start clearing let in (a wall next to the
+    robot): shortcuts must not cut a door frame's corner."""
+    return hard & (info.grid != OCCUPIED)
+
+
+def grid_dijkstra(trav: np.ndarray, start: tuple[int, int], res: float,
+                  cost: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Path lengths (m, times the mean ``cost`` of the two cells of each step when given) and
+    predecessors (flat indices, -9999 none) from ``start`` over traversable cells, 8-connected
+    (diagonals only between two traversable side cells: no corner cutting)."""
     h, w = trav.shape
     idx = np.arange(h * w).reshape(h, w)
     rows, cols, wts = [], [], []
@@ -121,7 +160,12 @@ def grid_dijkstra(trav: np.ndarray, start: tuple[int, int], res: float) -> tuple
         src = idx[r0:r1, c0:c1][a]
         dst = idx[r0 + dr:r1 + dr, c0 + dc:c1 + dc][a]
         rows.append(src); cols.append(dst)
-        wts.append(np.full(src.shape, res * (math.sqrt(2.0) if dr and dc else 1.0)))
+        step = res * (math.sqrt(2.0) if dr and dc else 1.0)
+        if cost is None:
+            wts.append(np.full(src.shape, step))
+        else:
+            cf = cost.reshape(-1)
+            wts.append(step * 0.5 * (cf[src] + cf[dst]))
     m = coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)).tocsr()
     s = start[0] * w + start[1]
     d, pred = dijkstra(m, directed=True, indices=s, return_predecessors=True)
@@ -239,14 +283,14 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     g = np.asarray(info.grid)
     if g.ndim != 2 or g.size == 0:
         raise ValueError(f"coverage grid must be a non-empty 2-D array, got shape {g.shape}")
-    trav = traversable(info, robot_xy, cfg)
+    trav, cost, hard = walkable(info, robot_xy, cfg)
     start = info.cell(robot_xy)
     if not info.inside(*start):
         return None
     fr = frontier_mask(g, trav, cfg.min_cells)
     if not fr.any():
         return None
-    dist, pred = grid_dijkstra(trav, start, info.res)
+    dist, pred = grid_dijkstra(trav, start, info.res, cost)
     cand = fr & np.isfinite(dist) & (dist >= min_distance)
     rc = np.argwhere(cand)
     if rc.size == 0:
@@ -292,7 +336,7 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
             if score[k] * (1.0 + cfg.hysteresis) >= score[b]:
                 b = k
     target_rc = (int(rc[b, 0]), int(rc[b, 1]))
-    cells = simplify_path(grid_path(pred, g.shape, target_rc), trav)
+    cells = _simplify(grid_path(pred, g.shape, target_rc), _hard_mask(info, hard))
     path = info.center(cells)
     path[0] = np.asarray(robot_xy, np.float64)[:2]
     return FrontierChoice(target=xy[b], cell=target_rc, score=float(score[b]), distance=float(d[b]),
@@ -303,11 +347,11 @@ def path_on_grid(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, cf
                  max_snap_m: float = 2.0) -> np.ndarray | None:
     """Shortest traversable path from the robot to the traversable cell nearest ``target_xy``
     (within ``max_snap_m``), as world waypoints; None when unreachable."""
-    trav = traversable(info, robot_xy, cfg)
+    trav, cost, hard = walkable(info, robot_xy, cfg)
     start = info.cell(robot_xy)
     if not info.inside(*start):
         return None
-    dist, pred = grid_dijkstra(trav, start, info.res)
+    dist, pred = grid_dijkstra(trav, start, info.res, cost)
     reach = np.argwhere(np.isfinite(dist))
     if reach.size == 0:
         return None
@@ -316,7 +360,7 @@ def path_on_grid(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, cf
     k = int(np.argmin(dd))
     if dd[k] > max_snap_m:
         return None
-    cells = simplify_path(grid_path(pred, info.grid.shape, (int(reach[k, 0]), int(reach[k, 1]))), trav)
+    cells = _simplify(grid_path(pred, info.grid.shape, (int(reach[k, 0]), int(reach[k, 1]))), _hard_mask(info, hard))
     path = info.center(cells)
     path[0] = np.asarray(robot_xy, np.float64)[:2]
     return np.concatenate([path, np.asarray(target_xy, np.float64)[None, :2]])
@@ -359,11 +403,11 @@ def approach_path(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, c
     minimises path length plus the straight distance left to the target, among the frontier cells
     that see it: ``via_frontier=True``, the caller re-plans from there.  When no frontier sees it
     either, the direct way (as near as known ground gets).  None when nothing is reachable."""
-    trav = traversable(info, robot_xy, cfg)
+    trav, cost, hard = walkable(info, robot_xy, cfg)
     start = info.cell(robot_xy)
     if not info.inside(*start):
         return None
-    dist, pred = grid_dijkstra(trav, start, info.res)
+    dist, pred = grid_dijkstra(trav, start, info.res, cost)
     # cells the start clearing made traversable may be a wall next to the robot: not a way there
     reach = np.argwhere(np.isfinite(dist) & (info.grid != OCCUPIED))
     if reach.size == 0:
@@ -374,7 +418,7 @@ def approach_path(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, c
     k = int(np.argmin(dd))
 
     def path_to(rc: tuple[int, int]) -> np.ndarray:
-        cells = simplify_path(grid_path(pred, info.grid.shape, rc), trav)
+        cells = _simplify(grid_path(pred, info.grid.shape, rc), _hard_mask(info, hard))
         p = info.center(cells)
         p[0] = np.asarray(robot_xy, np.float64)[:2]
         return p

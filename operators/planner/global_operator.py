@@ -16,6 +16,12 @@ Two more behaviours make the path short (SP/PL counts translation only):
   place visited for an association does not hide a target found there later.  A new local
   relevance grid that shows a candidate while exploring (or a target while approaching an
   association) re-plans at once instead of at the next tick.
+- *Seen, not yet reachable*: a thing seen through a door is approached by the frontier on the
+  way that sees it (:func:`~operators.planner.exploration.approach_path`), and a target counts as
+  reached only with no wall between (occupied cells of the relevant thing itself do not count):
+  near a target behind a wall is not looking at it.
+- *No task, no motion*: before the task embedding arrives (the encoder may take a minute to load)
+  the plan is ``none``.
 """
 from __future__ import annotations
 
@@ -23,13 +29,13 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.ndimage import maximum_filter, rank_filter, uniform_filter
 from scipy.sparse.csgraph import dijkstra
 
 from .exploration import (ExplorationConfig, GridInfo, OCCUPIED, approach_path, choose_frontier, clear_lines,
                           path_on_grid, scan_target, traversable)
 from .global_planner import (Layer, build_submap_graph, budgeted_search, local_goal_on_path,
                              refine_over_regions)
+from .relevance_grid import RelevanceGrid
 from .scan import Turn, unseen_fraction
 from .scores import RegionTable
 
@@ -50,10 +56,11 @@ class GlobalConfig:
     line_of_sight: bool = True
     reach_radius_m: float = 1.5
     explore_reach_m: float = 0.5
+    explore_giveup_radius_m: float = 1.5      # frontiers this close to one given up are skipped too
     approach_margin_m: float = 0.6
     visited_radius_m: float = 1.5
     dwell_s: float = 3.0
-    stuck_timeout_s: float = 30.0
+    stuck_timeout_s: float = 20.0
     stuck_progress_m: float = 0.5
     collapse_timeout_s: float = 5.0
     retry_after_s: float = 60.0
@@ -88,6 +95,10 @@ class Plan:
     via_frontier: bool = False          # the path ends at a frontier on the way (target not yet reachable)
 
 
+def _family(kind: str) -> str:
+    return "target" if kind in ("relevance", "local") else kind
+
+
 def _none_plan(robot: np.ndarray, note: str = "") -> Plan:
     return Plan("none", "none", robot[None, :2].copy(), robot[:2].copy(), 0.0, [], note)
 
@@ -113,7 +124,7 @@ class GlobalPlannerCore:
         self.scan_spots: list[tuple[float, float]] = []
         self._start_pending = True              # the first plan with a coverage grid may scan
         self._arrival_pending = False           # ... and the first one after reaching a target
-        self._smooth_cache: tuple | None = None
+        self._grid_cache: tuple | None = None
         self._next_look = -math.inf               # rate limit of the check for a scan on the way
         self._last_lr, self._last_task = None, ""
 
@@ -204,39 +215,14 @@ class GlobalPlannerCore:
                     f"{len(seq)} submaps, {res.expansions} expansions, optimal={res.optimal}, best {top:.3f}",
                     tier=self._bonus(top) > 0)
 
-    def _smoothed(self, lr, task: str):
-        """Relevance of each cell of the local grid as the planner uses it, and the cell centres,
-        once per message: ``local_relevance_filter`` ``max`` (default) the cell's own relevance,
-        ``second`` the second-largest value of its 3×3 neighbourhood ("at least two cells here are
-        this relevant"), ``mean`` the 3×3 mean.  Small things are few cells: a pillow on a bed seen
-        from 3 m was one cell at 0.78 (calibrated) in the simulated missions, its 3×3 mean 0.6, and a
-        cushion standing against a wall is one cell thick — a false high cell costs a short approach
-        that the judge settles, a missed target costs the search.  Cells with fewer than
-        ``local_relevance_min_cells`` neighbours with features: -inf."""
-        c = self._smooth_cache
-        if c is not None and c[0] is lr:
-            return c[1]
-        out = None
-        if lr is not None and not (lr.task and task and lr.task != task):
-            s = np.asarray(lr.score.array(), np.float64)
-            if s.ndim == 2 and s.size:
-                valid = np.isfinite(s)
-                vals = np.where(valid, s, 0.0)
-                cnt = uniform_filter(valid.astype(np.float64), 3, mode="constant") * 9.0
-                if self.cfg.local_relevance_filter == "mean":
-                    mean = uniform_filter(vals, 3, mode="constant") * 9.0 / np.maximum(cnt, 1e-9)
-                elif self.cfg.local_relevance_filter == "second":
-                    mean = rank_filter(np.where(valid, s, -np.inf), rank=-2, size=3, mode="constant",
-                                       cval=-np.inf)
-                else:
-                    mean = np.where(valid, s, -np.inf)
-                mean[(cnt + 1e-6 < self.cfg.local_relevance_min_cells) | ~valid] = -np.inf
-                rows, cols = np.indices(s.shape)
-                x = lr.origin[0] + (cols + 0.5) * lr.resolution
-                y = lr.origin[1] + (rows + 0.5) * lr.resolution
-                out = (mean, x, y, float(lr.resolution), (float(lr.origin[0]), float(lr.origin[1])))
-        self._smooth_cache = (lr, out)
-        return out
+    def _grid(self, lr, task: str) -> RelevanceGrid | None:
+        """The local relevance as the planner reads it (:mod:`.relevance_grid`), once per message."""
+        c = self._grid_cache
+        if c is not None and c[0] is lr and c[1] == task:
+            return c[2]
+        g = RelevanceGrid.of(lr, task, self.cfg.local_relevance_filter, self.cfg.local_relevance_min_cells)
+        self._grid_cache = (lr, task, g)
+        return g
 
     def _local_threshold(self) -> float:
         cfg = self.cfg
@@ -244,10 +230,10 @@ class GlobalPlannerCore:
 
     def local_plan(self, lr, robot: np.ndarray, info: GridInfo | None, task: str) -> Plan | None:
         cfg = self.cfg
-        sm = self._smoothed(lr, task)
-        if sm is None:
+        grid = self._grid(lr, task)
+        if grid is None:
             return None
-        mean, x, y = sm[0].copy(), sm[1], sm[2]
+        mean, x, y = grid.rel.copy(), grid.x, grid.y
         thr = self._local_threshold()
         for e in self._excluded():
             hit = np.hypot(x - e[0], y - e[1]) <= e[2]
@@ -267,45 +253,12 @@ class GlobalPlannerCore:
         if info is not None:
             # through known free space when it gets near the target, else by the frontier on the way
             way = approach_path(info, robot[:2], target, cfg.explore, cfg.reach_radius_m,
-                                self.blacklist + self._deferred(), passable=self._passable(lr, task))
+                                self.blacklist + self._deferred(), passable=grid.passable(thr))
         path, via = (np.stack([robot[:2], target]), False) if way is None else way
         rel = float(mean.flat[k])
         return Plan("local", "ok", path, target, float(util.flat[k]), [],
                     f"local relevance {rel:.3f}{' via a frontier' if via else ''}",
                     tier=self._bonus(rel) > 0, via_frontier=via)
-
-    def _local_prior(self, lr, task: str):
-        """Frontier prior from the local relevance grid: the best excess relevance
-        ``clip((rel - baseline) / (1 - baseline), 0, 1)`` within ``submap_radius_m`` of a point
-        (max-pooled to ~0.5 m blocks first, so the window filter stays cheap)."""
-        sm = self._smoothed(lr, task)
-        if sm is None or not self.cfg.local_prior:
-            return None
-        mean, _, _, res, origin = sm
-        ex = self.cfg.explore
-        base = ex.relevance_baseline
-        exc = np.clip((np.where(np.isfinite(mean), mean, base) - base) / max(1e-9, 1.0 - base), 0.0, 1.0)
-        if not exc.any():
-            return None
-        b = max(1, int(round(0.5 / res)))
-        h, w = exc.shape
-        H, W = -(-h // b), -(-w // b)
-        pad = np.zeros((H * b, W * b))
-        pad[:h, :w] = exc
-        pooled = pad.reshape(H, b, W, b).max(axis=(1, 3))
-        k = 2 * int(math.ceil(ex.submap_radius_m / (b * res))) + 1
-        field_ = maximum_filter(pooled, size=k, mode="constant", cval=0.0)
-        cell = b * res
-
-        def prior(xy: np.ndarray) -> np.ndarray:
-            c = np.floor((np.asarray(xy)[:, 0] - origin[0]) / cell).astype(int)
-            r = np.floor((np.asarray(xy)[:, 1] - origin[1]) / cell).astype(int)
-            inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
-            out = np.zeros(len(c))
-            out[inside] = field_[r[inside], c[inside]]
-            return out
-
-        return prior
 
     def explore_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str, lr=None) -> Plan | None:
         if info is None:
@@ -318,7 +271,8 @@ class GlobalPlannerCore:
             sxy = sc.anchors[:, :2]
             srel = sc.relevance if valid else np.zeros(len(sc.ids))
         cur = self.plan.target if self.plan is not None and self.plan.kind == "explore" else None
-        prior = self._local_prior(lr, task)
+        grid = self._grid(lr, task) if self.cfg.local_prior else None
+        prior = grid.prior(self.cfg.explore.relevance_baseline, self.cfg.explore.submap_radius_m) if grid else None
         ch = choose_frontier(info, robot[:2], self.cfg.explore, sxy, srel, self.blacklist + self._deferred(), cur,
                              min_distance=self.cfg.explore_reach_m + 0.25, prior=prior)
         if ch is None and self.cfg.explore.inflate_m > 0:
@@ -394,7 +348,9 @@ class GlobalPlannerCore:
         return self._set_plan(best, robot, now, info)
 
     def _set_plan(self, best: Plan, robot: np.ndarray, now: float, info: GridInfo | None) -> Plan:
-        if self.plan is None or self.plan.kind != best.kind or \
+        # the stuck and collapse clocks run per target, not per kind of plan: the region graph and
+        # the local grid often name the same thing in turn (a robot stuck at a door for 100 s)
+        if self.plan is None or _family(self.plan.kind) != _family(best.kind) or \
                 np.linalg.norm(self.plan.target - best.target) > self.cfg.reach_radius_m:
             self._progress = (float(np.linalg.norm(best.target - robot[:2])), now)
             self._collapsed_since = None
@@ -509,39 +465,21 @@ class GlobalPlannerCore:
             self._collapsed_since = None
         return False
 
-    def _passable(self, lr, task: str):
-        """Occupied coverage cells that are part of a relevant thing (local relevance above the
-        threshold there) do not hide it: the couch under the cushions, the bed itself."""
-        sm = self._smoothed(lr, task)
-        if sm is None:
-            return None
-        mean, _, _, res, origin = sm
-        thr = self._local_threshold()
-        h, w = mean.shape
-
-        def passable(xy: np.ndarray) -> np.ndarray:
-            c = np.floor((xy[:, 0] - origin[0]) / res).astype(int)
-            r = np.floor((xy[:, 1] - origin[1]) / res).astype(int)
-            ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-            out = np.zeros(len(xy), bool)
-            out[ok] = mean[r[ok], c[ok]] > thr
-            return out
-
-        return passable
-
     def _in_view(self, robot: np.ndarray, p: Plan, info: GridInfo | None) -> bool:
         """No wall between the robot and a target it is near (occupied cells that are part of the
         relevant thing, and its last 0.5 m, do not count): a target behind a wall is near, not
         reached."""
         if info is None or not self.cfg.line_of_sight:
             return True
-        return bool(clear_lines(info, robot[None, :2], p.target[None], 0.5,
-                                self._passable(self._last_lr, self._last_task))[0])
+        grid = self._grid(self._last_lr, self._last_task)
+        passable = grid.passable(self._local_threshold()) if grid is not None else None
+        return bool(clear_lines(info, robot[None, :2], p.target[None], 0.5, passable)[0])
 
     def _give_up(self, p: Plan, now: float, why: str) -> bool:
         x, y = float(p.target[0]), float(p.target[1])
         if p.kind == "explore":
-            self.blacklist.append((x, y, self.cfg.explore_reach_m))
+            # the frontier cells next to it are as hard to get to (a blocked door): skip them all
+            self.blacklist.append((x, y, max(self.cfg.explore_reach_m, self.cfg.explore_giveup_radius_m)))
         else:
             # maybe reachable later, once more of the map is known
             self.deferred.append((x, y, self.cfg.visited_radius_m, now + self.cfg.retry_after_s))

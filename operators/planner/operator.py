@@ -14,7 +14,8 @@ from atlas_flow.operator import Operator
 from operators.msgs import (Coverage, LocalGoal, LocalMap, LocalRelevance, Odometry, Path,
                             RegionGraph, TaskEmbedding, Trajectory, Twist)
 
-from .collision import CollisionModel, GaussianIndex, check_radius, select_obstacles
+from .bumps import BumpConfig, BumpDetector
+from .collision import CollisionModel, GaussianIndex, check_radius, safe_distance, select_obstacles
 from .exploration import ExplorationConfig, GridInfo
 from .global_operator import GlobalConfig, GlobalPlannerCore
 from .local_planner import Checker, CostGrid, LocalPlanner as LocalPlannerCore, LocalPlannerConfig, PlanResult
@@ -61,9 +62,10 @@ class GlobalPlanner(Operator):
         reach_radius_m: float = 1.5           # a target is reached this close (its vantage)
         approach_margin_m: float = 0.6        # ... or this close to where the robot can get nearest
         explore_reach_m: float = 0.5          # a frontier target is reached this close
+        explore_giveup_radius_m: float = 1.5  # frontiers this close to one given up on are skipped too
         visited_radius_m: float = 1.5
         dwell_s: float = 3.0                  # pause at a reached relevant target (for the judge)
-        stuck_timeout_s: float = 30.0
+        stuck_timeout_s: float = 20.0         # no progress towards a target this long: give it up
         stuck_progress_m: float = 0.5
         collapse_timeout_s: float = 5.0       # give a target up when the path to it ends at the robot
         retry_after_s: float = 60.0           # ... and retry it after this long
@@ -84,6 +86,8 @@ class GlobalPlanner(Operator):
         explore_gain: str = "visible"         # visible: unknown area in line of sight | box (square)
         explore_view_radius_m: float = 3.0    # ... within this distance
         explore_near_m: float = 1.5           # frontiers nearer (path) than this score D/near of it
+        explore_near_wall_cost: float = 4.0   # cost per metre of free cells within explore_inflate_m of
+                                              # occupied ones (inf: forbidden; 0.25 m cells close doors)
         target_threshold: float | None = 0.76  # relevance of the thing itself: a tier above associations
                                               # (calibrated: targets' local-grid cells 0.77-0.95); None: off
         target_bonus: float = 1.0             # utility added to a target of that tier
@@ -112,6 +116,8 @@ class GlobalPlanner(Operator):
             raise ValueError("adjacency_m, budget_m and local_goal_distance must be > 0")
         if p.local_relevance_filter not in ("max", "second", "mean"):
             raise ValueError(f"local_relevance_filter must be max, second or mean, got {p.local_relevance_filter!r}")
+        if not (p.explore_near_wall_cost >= 1.0):
+            raise ValueError(f"explore_near_wall_cost must be >= 1 (inf: never), got {p.explore_near_wall_cost}")
         if p.explore_gain not in ("visible", "box"):
             raise ValueError(f"explore_gain must be 'visible' or 'box', got {p.explore_gain!r}")
         if p.scan_angle_rad <= 0 or not (0.0 < p.scan_min_unseen <= 1.0):
@@ -120,7 +126,8 @@ class GlobalPlanner(Operator):
                                distance_scale_m=p.explore_distance_scale_m, min_cells=p.explore_min_cells,
                                semantic_weight=p.explore_semantic_weight, submap_radius_m=p.explore_submap_radius_m,
                                hysteresis=p.explore_hysteresis, relevance_baseline=p.explore_relevance_baseline,
-                               gain=p.explore_gain, view_radius_m=p.explore_view_radius_m, near_m=p.explore_near_m)
+                               gain=p.explore_gain, view_radius_m=p.explore_view_radius_m, near_m=p.explore_near_m,
+                               near_wall_cost=p.explore_near_wall_cost)
         self.core = GlobalPlannerCore(GlobalConfig(
             adjacency_m=p.adjacency_m, budget_m=p.budget_m, distance_scale_m=p.distance_scale_m,
             relevance_threshold=p.relevance_threshold, local_relevance_threshold=p.local_relevance_threshold,
@@ -128,7 +135,8 @@ class GlobalPlanner(Operator):
             score_normalisation=p.score_normalisation,
             max_expansions=p.max_expansions, max_targets=p.max_targets, local_goal_distance=p.local_goal_distance,
             line_of_sight=p.line_of_sight, reach_radius_m=p.reach_radius_m, approach_margin_m=p.approach_margin_m,
-            explore_reach_m=p.explore_reach_m, visited_radius_m=p.visited_radius_m,
+            explore_reach_m=p.explore_reach_m, explore_giveup_radius_m=p.explore_giveup_radius_m,
+            visited_radius_m=p.visited_radius_m,
             dwell_s=p.dwell_s, stuck_timeout_s=p.stuck_timeout_s, stuck_progress_m=p.stuck_progress_m,
             collapse_timeout_s=p.collapse_timeout_s, retry_after_s=p.retry_after_s,
             target_hysteresis=p.target_hysteresis, target_threshold=p.target_threshold,
@@ -250,8 +258,13 @@ class LocalPlanner(Operator):
         k_theta: float = 2.0
         scan_w: float = 0.8                # turn rate of a scan (local goal status "scan"); the mapper
                                            # takes ~1 frame/s, so 0.8 rad/s keeps views overlapping
-        turn_in_place_rad: float = 1.6     # a goal this far off the heading: first turn on the spot ...
+        commit_margin: float = 0.15        # a new plan replaces the current trajectory only when it is
+                                           # this much cheaper than what is left of it (0: always)
+        turn_in_place_rad: float = 1.2     # a goal this far off the heading: first turn on the spot ...
         turn_until_rad: float = 0.6        # ... towards it until it is this close to straight ahead
+        bump_s: float = 1.5                # driving commanded this long (sim s) with no motion measured:
+                                           # an unseen obstacle ahead becomes a virtual one (0: off)
+        bump_sigma: float = 0.03           # ... a Gaussian of this sigma at its safe distance ahead
                                            # (with the goal behind, A* re-planned every second flips
                                            # between turning left and right and the robot stays put)
 
@@ -261,6 +274,8 @@ class LocalPlanner(Operator):
 
     def setup(self) -> None:
         p = self.params
+        if p.bump_s < 0 or p.bump_sigma <= 0:
+            raise ValueError(f"bump_s must be >= 0 and bump_sigma > 0, got {p.bump_s}, {p.bump_sigma}")
         if p.collision_mode not in ("max", "sum"):
             raise ValueError(f"collision_mode must be max or sum, got {p.collision_mode!r}")
         self.cfg = LocalPlannerConfig(
@@ -283,11 +298,18 @@ class LocalPlanner(Operator):
         self.plan_ms: list[float] = []
         self.r_star = p.r_star_m
         self._turn_dir: float | None = None
+        self.traj_goal: tuple[float, float] | None = None
+        self.bumps = BumpDetector(BumpConfig(hold_s=p.bump_s),
+                                  float(safe_distance(p.bump_sigma, p.r0, p.c, p.delta)) + 0.02)
+        self.last_cmd_v = 0.0
+        self._last_map: LocalMap | None = None
 
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:
         if name == "odom":
             self.robot = _pose(msg)
+            if self.bumps.update(self.ctx.now() / NS, self.robot, self.last_cmd_v) is not None:
+                self._bumped()
             if self.status == "ok" and self._needs_replan() and \
                     self.ctx.now() - (self.last_plan_ns or 0) >= 0.25 * NS:
                 self._plan()
@@ -299,6 +321,7 @@ class LocalPlanner(Operator):
                     math.hypot(old.x - msg.x, old.y - msg.y) > self.params.replan_goal_shift_m:
                 self._plan()
         elif name == "local_map":
+            self._last_map = msg
             self._build_index(msg)
             if self.status == "ok" and self.traj is not None and not self._trajectory_still_safe():
                 self._plan()
@@ -320,6 +343,10 @@ class LocalPlanner(Operator):
         probe = CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=1.0, mode=p.collision_mode,
                                z_min=p.z_min, z_max=p.z_max, min_opacity=p.min_opacity)
         xy, s = select_obstacles(pos, sig, op, probe)
+        felt = self.bumps.array()
+        if len(felt):
+            xy = np.concatenate([xy, felt])
+            s = np.concatenate([s, np.full(len(felt), p.bump_sigma)])
         r_star = p.r_star_m
         if r_star <= 0:
             r_star = max(check_radius(s, p.rho, p.r0, p.c, p.delta), 1e-3)
@@ -331,6 +358,14 @@ class LocalPlanner(Operator):
         grid = SafetyGrid(index, (float(center[0]), float(center[1])), self.cfg.window_m + 1.0,
                           p.grid_resolution)
         self.checker = Checker(index, grid)
+
+    def _bumped(self) -> None:
+        x, y = self.bumps.points[-1]
+        self.log.warning("blocked: driving commanded for %.1f s without motion; obstacle ahead at (%.2f, %.2f) "
+                         "(%d felt so far)", self.params.bump_s, x, y, len(self.bumps.points))
+        if self._last_map is not None:
+            self._build_index(self._last_map)
+        self._plan()
 
     # ------------------------------------------------------------------ planning
     def _plan(self) -> None:
@@ -356,7 +391,35 @@ class LocalPlanner(Operator):
         t0 = time.perf_counter()
         res = self.core.plan(self.robot, np.array([g.x, g.y]), self.checker, self.costs)
         self.plan_ms.append(1e3 * (time.perf_counter() - t0))
+        if self._keep_current(res, g, now):
+            self._send_cmd()
+            return
         self._set(res, res.status, now)
+        self.traj_goal = (g.x, g.y)
+
+    def _keep_current(self, res: PlanResult, g: LocalGoal, now: int) -> bool:
+        """Receding horizon with commitment: keep following the current trajectory when the new
+        plan is not better than what is left of it by ``commit_margin``.  A* from scratch every
+        second, with two ways round nearly as cheap, otherwise flips between them and the robot
+        only ever executes the first (turning) primitive of each — it stays where it is."""
+        p = self.params
+        tr = self.traj
+        if p.commit_margin <= 0 or tr is None or self.status != "ok" or res.status != "ok" or \
+                not tr.reached_goal or self.traj_goal is None or \
+                math.hypot(g.x - self.traj_goal[0], g.y - self.traj_goal[1]) > p.replan_goal_shift_m or \
+                self._needs_replan():
+            return False
+        t = (now - self.traj_t0) / NS
+        k = int(np.searchsorted(tr.times, t, side="right")) - 1
+        if k < 0 or k >= len(tr.times) - 2:
+            return False
+        rest = tr.states[k:]
+        if not bool(self.checker.index.safe(rest[:, :2]).all()):
+            return False
+        u = tr.controls[k:-1]
+        dts = np.diff(tr.times[k:])
+        left = float(np.sum((p.lam + u[:, 0] ** 2 + u[:, 1] ** 2) * dts))
+        return res.cost >= left * (1.0 - p.commit_margin)
 
     def _turn_towards(self, g: LocalGoal) -> PlanResult | None:
         """A turn on the spot towards a goal that lies behind the robot (committed to one direction
@@ -429,6 +492,7 @@ class LocalPlanner(Operator):
             r = self._reference(t)
             if r is not None:
                 v, w = self._track(r[0], r[1])
+        self.last_cmd_v = float(v)
         self.send("cmd_vel", Twist(header=self.ctx.header(), v=float(v), w=float(w)))
 
     def _track(self, ref: np.ndarray, u: np.ndarray) -> tuple[float, float]:

@@ -4,6 +4,7 @@ the line-of-sight information gain of frontiers."""
 import math
 
 import numpy as np
+import pytest
 
 from atlas_flow.harness import Harness
 from atlas_flow.messages import NDArray
@@ -70,7 +71,7 @@ def test_near_a_target_behind_a_wall_is_not_reached_and_the_planner_goes_round()
     assert h.op.core.plan.status == "ok" and not h.op.core.visited_points
 
 
-def test_a_door_closed_by_inflation_still_leads_out():
+def test_a_door_the_inflated_grid_closes_still_leads_out():
     g = np.zeros((40, 40), np.uint8)
     g[8:20, 8:20] = FREE                           # a room 3 m x 3 m ...
     g[7, 7:21] = OCCUPIED; g[20, 7:21] = OCCUPIED
@@ -78,7 +79,11 @@ def test_a_door_closed_by_inflation_still_leads_out():
     g[20, 13:15] = FREE                            # ... with a 0.5 m gap in the north wall
     g[21:30, 13:15] = FREE                         # and a known passage beyond it
     info = GridInfo(g, np.zeros(2), 0.25)
-    assert choose_frontier(info, np.array([3.5, 3.5]), ExplorationConfig(min_cells=1)) is None
+    # inflated by a whole cell the gap is closed ...
+    assert choose_frontier(info, np.array([3.5, 3.5]), ExplorationConfig(min_cells=1, near_wall_cost=math.inf)) is None
+    # ... near walls only dearer, it is the way out
+    ch = choose_frontier(info, np.array([3.5, 3.5]), ExplorationConfig(min_cells=1))
+    assert ch is not None and ch.target[1] > 5.0
     h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "explore_min_cells": 1})
     h.feed("task", task())
     h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(g)))
@@ -106,3 +111,23 @@ def test_visible_gain_does_not_count_unknown_space_behind_walls():
     g[:, 23] = OCCUPIED                            # a wall in front of it
     walled = visible_gain(GridInfo(g, np.zeros(2), 0.25), np.array([[5.5, 5.0]]), 3.0)[0]
     assert open_ > 10.0 and walled == 0.0
+
+
+def test_relevance_grid_filters_prior_and_passable():
+    from operators.planner.relevance_grid import RelevanceGrid
+    s = np.full((30, 30), 0.4, np.float32)
+    s[:5, :5] = np.nan                                     # nothing seen there
+    s[10, 10] = 0.9                                        # one hot cell
+    s[20:23, 20:23] = 0.7                                  # a 3×3 patch
+    g = {f: RelevanceGrid(s, (0.0, 0.0), 0.1, f) for f in ("max", "second", "mean")}
+    assert g["max"].at(np.array([[1.05, 1.05]]))[0] == np.float32(0.9)
+    assert g["second"].at(np.array([[1.05, 1.05]]))[0] == np.float32(0.4)   # a lone cell is rejected
+    assert g["second"].at(np.array([[2.15, 2.15]]))[0] == np.float32(0.7)   # a patch is not
+    assert g["mean"].at(np.array([[1.05, 1.05]]))[0] < 0.5
+    assert g["max"].at(np.array([[0.2, 0.2], [-1.0, 0.0]])).tolist() == [-np.inf, -np.inf]
+    pr = g["max"].prior(0.5, 1.0)
+    near, far = pr(np.array([[1.5, 1.0], [2.8, 0.3]]))
+    assert near == pytest.approx(0.8, abs=1e-6) and far == 0.0
+    assert g["max"].passable(0.62)(np.array([[1.05, 1.05], [2.5, 0.5]])).tolist() == [True, False]
+    with pytest.raises(ValueError):
+        RelevanceGrid(s, (0.0, 0.0), 0.1, "median")

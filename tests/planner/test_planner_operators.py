@@ -207,3 +207,38 @@ def test_a_target_seen_through_a_wall_is_approached_then_deferred():
         h.feed("odom", odom(float(end[0]), float(end[1])), at_ns=(1 + k) * NS)
     assert h.take("reference_path")[-1].status in ("explore", "none")
     assert h.op.core.deferred and abs(h.op.core.deferred[0][0] - 8.0) < 0.3
+
+
+def test_driving_without_moving_marks_an_obstacle_ahead_and_the_plan_avoids_it():
+    h = Harness(LocalPlanner, {"bump_s": 1.0})
+    h.feed("odom", odom(0.0, 0.0))
+    h.feed("local_map", wall_map(floor=True))               # the wall is at x = 3; nothing mapped at x = 0.4
+    h.feed("local_goal", LocalGoal(x=2.0, y=0.0, status="ok"))
+    assert h.take("trajectory")[-1].status == "ok"
+    assert h.take("cmd_vel")[-1].v > 0
+    for k in range(1, 16):                                  # the base does not move: something unseen
+        h.feed("odom", odom(0.0, 0.0), at_ns=k * NS // 10)
+    assert len(h.op.bumps.points) == 1
+    bx, by = h.op.bumps.points[0]
+    assert 0.4 < bx < 0.5 and abs(by) < 1e-9                # just ahead, at the safe distance
+    tr = h.take("trajectory")[-1]                           # re-planned at once, around the bump
+    st = tr.states.array()
+    assert tr.status == "ok" and np.hypot(st[-1, 0] - 2.0, st[-1, 1]) <= 0.4 + 1e-6
+    assert np.all(np.hypot(st[:, 0] - bx, st[:, 1] - by) >= bx - 0.02 - 1e-3)   # never within its safe distance
+    assert np.any(np.abs(st[:, 1]) > 0.2)                    # so: round it, not through it
+    assert bool(h.op.checker.index.safe(st[:1, :2])[0])      # the pose it stands on stays admissible
+
+
+def test_turning_or_creeping_is_not_a_bump():
+    from operators.planner.bumps import BumpConfig, BumpDetector
+    d = BumpDetector(BumpConfig(hold_s=1.0), 0.45)
+    pose = np.array([1.0, 2.0, math.pi / 2])
+    assert all(d.update(0.1 * k, pose, 0.0) is None for k in range(30))      # turning on the spot
+    for k in range(30):                                                     # driving, and moving
+        assert d.update(3 + 0.1 * k, pose + [0.0, 0.05 * k, 0.0], 0.5) is None
+    hits = [d.update(6 + 0.1 * k, pose, 0.5) for k in range(25)]            # driving, not moving
+    got = [p for p in hits if p is not None]
+    assert len(got) == 2 and np.allclose(got[0], (1.0, 2.45))
+    assert BumpDetector(BumpConfig(hold_s=0.0), 0.45).update(9.0, pose, 0.5) is None
+    with pytest.raises(ValueError):
+        BumpDetector(BumpConfig(), 0.0)

@@ -255,3 +255,27 @@ def test_a_goal_behind_is_faced_by_turning_one_way_not_dithering():
     turning = [s for s, v in signs if v == 0.0]
     assert turning and all(s < 0 for s in turning)          # never the other way
     assert any(v > 0 for _, v in signs)                      # then it drives off
+
+
+def test_local_planner_keeps_its_trajectory_unless_a_new_plan_is_clearly_better():
+    def run(margin):
+        h = Harness(LocalPlanner, {"commit_margin": margin})
+        h.feed("odom", odom(0.0, 0.0, 0.0))
+        y = np.linspace(-3, 3, 61)
+        wall = np.stack([np.full_like(y, 6.0), y, np.full_like(y, 0.5)], 1).astype(np.float32)
+        n = len(wall)
+        h.feed("local_map", LocalMap(positions=NDArray.of(wall), sigma=NDArray.of(np.full(n, 0.03, np.float32)),
+                                     opacity=NDArray.of(np.ones(n, np.float32)),
+                                     features=NDArray.of(np.zeros((n, 1), np.float16))))
+        h.feed("local_goal", LocalGoal(x=3.0, y=0.5, status="ok"))
+        tr = h.take("trajectory")[-1]
+        st, tt = tr.states.array(), tr.times.array()
+        k = int(np.searchsorted(tt, 1.0))
+        h.feed("odom", odom(float(st[k, 0]), float(st[k, 1]), float(st[k, 2])), at_ns=NS)   # on track
+        h.feed("tick", Tick(count=1), at_ns=NS)
+        return h.take("trajectory"), h.take("cmd_vel")
+
+    kept, cmds = run(0.15)
+    assert kept == [] and cmds[-1].v > 0          # still following the first plan
+    replaced, _ = run(0.0)
+    assert len(replaced) == 1 and replaced[0].status == "ok"
