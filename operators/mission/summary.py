@@ -64,7 +64,8 @@ def format_table(s: Summary, extra: list[tuple[str, str]] | None = None) -> str:
         ("distance to target", f"{s.distance_to_target_m:.2f} m"),
         ("wall time", f"{s.wall_s:.0f} s"), ("sim time", f"{s.sim_s:.0f} s"),
         ("Gaussians", f"{s.gaussians:,}"), ("submaps", str(s.submaps)),
-        ("peak memory (all operators, PSS)", f"{s.peak_rss_mb:.0f} MB"), ("judge", s.verdict),
+    ] + ([("peak memory (all operators, PSS)", f"{s.peak_rss_mb:.0f} MB")] if s.peak_rss_mb > 0 else []) + [
+        ("judge", s.verdict),
     ] + list(extra or [])
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
