@@ -38,9 +38,11 @@ nodes:
       camera_hz: 5
       tick_hz: 20
       real_time_factor: 0.5
+      pace_lead_s: 2.0              # wait for the mapper: sim time slows down on a loaded machine
       robot_radius: 0.3
     inputs:
       cmd_vel: {source: driver/cmd_vel, feedback: true}
+      pace: {source: mapper/map_stats, feedback: true}
     required: true
 
   - id: driver

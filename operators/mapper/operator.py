@@ -131,16 +131,21 @@ class Mapper(Operator):
         self.last_stamp: int | None = None
         self.last_cam: Camera | None = None
         self.updates = 0
+        self._owed = False          # a tick found nothing new: update as soon as a frame pairs up
 
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:
         if name == "rgbd":
             self.frames.append(msg)
+            if self._owed:
+                self._tick()
         elif name == "features":
             self.seen_features = True
             self.feats[msg.header.stamp] = msg
             while len(self.feats) > max(1, self.params.buffer):
                 self.feats.popitem(last=False)
+            if self._owed:
+                self._tick()
         elif name == "task":
             self.task = msg
         elif name == "pose_correction":
@@ -179,7 +184,11 @@ class Mapper(Operator):
 
     # ------------------------------------------------------------------ one mapping update
     def _tick(self) -> None:
+        # A tick with nothing new to map is owed, not lost: the first frame that pairs up with its
+        # features is mapped on arrival. A sim paced on map_stats (Sim.pace_lead_s) waits for
+        # this update, so without it a slow encoder could leave both waiting for a tick.
         picked = self._pick()
+        self._owed = picked is None
         if picked is None:
             return
         frame, fm = picked

@@ -8,6 +8,11 @@ inside). Who starts a round is ``drive``:
   that clock. When a round takes longer than its slot the sim does not catch up: sim time
   then runs slower than ``real_time_factor`` × wall time, and nothing downstream sees frames
   arrive faster than it was promised.
+  With a ``pace`` input and ``pace_lead_s > 0`` the sim also never runs more than
+  ``pace_lead_s`` sim seconds ahead of the newest stamp on ``pace`` (wire the mapper's
+  ``map_stats``): on a loaded machine sim time slows down to what perception keeps up with,
+  instead of the robot driving on a map that is minutes old. A ``pace`` source silent for
+  ``pace_timeout_s`` wall seconds (a crashed node) is waited for no longer, with a warning.
 - ``tick``: one round per ``tick`` input (tests, lock-step runs, a wall-clock timer).
 
 Everything published is stamped with sim time; ``clock`` carries it every round.
@@ -20,7 +25,7 @@ import time
 
 import msgspec
 
-from atlas_flow.messages import Clock, NDArray, Tick
+from atlas_flow.messages import Clock, Message, NDArray, Tick
 from atlas_flow.operator import Operator
 from operators.common.geometry import matrix_to_quat, yaw_quat
 from operators.msgs import (RGBD, Collisions, Intrinsics, Odometry, Pose, PoseCorrection, Twist)
@@ -62,8 +67,10 @@ class Sim(Operator):
         loop_closure_prob: float = 0.7
         max_sim_s: float = 0.0                # stop the graph after this much sim time (0: never)
         drive: str = "wall"                   # wall (self-paced) | tick (one round per tick input)
+        pace_lead_s: float = 0.0              # never more than this many sim s ahead of `pace` (0: off)
+        pace_timeout_s: float = 300.0         # ... unless `pace` has been silent this long (wall s)
 
-    inputs = {"cmd_vel": Twist, "tick": Tick}
+    inputs = {"cmd_vel": Twist, "tick": Tick, "pace": Message}
     outputs = {"rgbd": RGBD, "odom": Odometry, "clock": Clock, "collisions": Collisions,
                "pose_correction": PoseCorrection}
 
@@ -71,6 +78,8 @@ class Sim(Operator):
         p = self.params
         if p.tick_hz <= 0 or p.real_time_factor <= 0:
             raise ValueError("tick_hz and real_time_factor must be > 0")
+        if p.pace_lead_s < 0 or p.pace_timeout_s <= 0:
+            raise ValueError("pace_lead_s must be >= 0 and pace_timeout_s > 0")
         if p.drive not in ("wall", "tick"):
             raise ValueError(f"drive must be 'wall' or 'tick', got {p.drive!r}")
         if isinstance(p.start, str):
@@ -93,6 +102,10 @@ class Sim(Operator):
         self._acc = 0.0
         self._classes = list(CLASSES)
         self._lock = threading.Lock()
+        self._paced = threading.Condition()
+        self._pace_ns: int | None = None          # newest stamp seen on `pace`
+        self._pace_wall = time.monotonic()
+        self.pace_waits_s = 0.0                   # wall time spent waiting for `pace`
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.core: SimCore | None = None
@@ -121,6 +134,31 @@ class Sim(Operator):
                     self.core.set_cmd(msg.v, msg.w)
         elif name == "tick" and self.params.drive == "tick":
             self._round()
+        elif name == "pace":
+            with self._paced:
+                stamp = int(msg.header.stamp)
+                self._pace_ns = stamp if self._pace_ns is None else max(self._pace_ns, stamp)
+                self._pace_wall = time.monotonic()
+                self._paced.notify_all()
+
+    def _wait_for_pace(self) -> None:
+        """Block the next round while sim time is ``pace_lead_s`` ahead of the paced input."""
+        p = self.params
+        if p.pace_lead_s <= 0 or self.core is None:
+            return
+        lead_ns = int(p.pace_lead_s * 1e9)
+        t0 = time.monotonic()
+        with self._paced:
+            while not self._stop.is_set() and not self.ctx.stopping():
+                ahead = self.core.t_ns - (self._pace_ns if self._pace_ns is not None else 0)
+                if ahead <= lead_ns:
+                    break
+                if time.monotonic() - self._pace_wall > p.pace_timeout_s:
+                    self.log.warning("pace input silent for %.0f s: running on without it", p.pace_timeout_s)
+                    self._pace_wall = time.monotonic()   # warn again after another timeout
+                    break
+                self._paced.wait(0.05)
+        self.pace_waits_s += time.monotonic() - t0
 
     # ---- rounds of sim time
     def _round(self) -> None:
@@ -148,6 +186,9 @@ class Sim(Operator):
         deadline = time.monotonic()
         try:
             while not self._stop.is_set() and not self.ctx.stopping():
+                waited = time.monotonic()
+                self._wait_for_pace()
+                deadline += time.monotonic() - waited     # a paused sim owes no rounds
                 self._round()
                 deadline += period
                 slack = deadline - time.monotonic()

@@ -61,9 +61,11 @@ def test_tick_maps_latest_synced_frame():
     assert cell(1.6, 0.0) == 2 and cell(0.0, 0.0) == 1
     h.feed("tick", Tick(), at_ns=3 * SEC)               # nothing new: no second update
     assert not h.take("local_map")
-    h.feed("features", fm2, at_ns=3 * SEC)
+    h.feed("features", fm2, at_ns=3 * SEC)              # the owed tick: mapped on arrival
+    assert [m.header.stamp for m in h.take("local_map")] == [2 * SEC]
     h.feed("tick", Tick(), at_ns=3 * SEC + 1)
-    assert h.take("local_map")[0].header.stamp == 2 * SEC
+    h.feed("features", fm2, at_ns=3 * SEC + 2)          # owed once only, nothing new anyway
+    assert not h.take("local_map")
     h.close()
 
 

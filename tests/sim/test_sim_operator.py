@@ -152,3 +152,27 @@ def test_wall_drive_paces_sim_time_by_the_real_time_factor():
     assert 1.0 <= sim_s <= 2.0 * wall + 0.2
     stamps = [m.header.stamp for m in h.outputs["clock"]]
     assert stamps == sorted(stamps) and stamps[0] == 100_000_000
+
+
+def test_wall_drive_waits_for_the_paced_input():
+    import time
+
+    from operators.msgs import MapStats
+
+    h = Harness(Sim, {**SMALL, "drive": "wall", "tick_hz": 20, "real_time_factor": 4.0, "camera_hz": 2,
+                      "pace_lead_s": 1.0})
+    try:
+        time.sleep(1.0)                                   # nothing paced yet: at most the lead
+        held = h.op.core.t_ns / 1e9
+        assert 0.9 <= held <= 1.3, held
+        time.sleep(0.3)
+        assert h.op.core.t_ns / 1e9 == held               # ... and there it stays
+        h.feed("pace", MapStats(header=msgspec.structs.replace(MapStats().header, stamp=2_000_000_000)))
+        time.sleep(1.0)
+        moved = h.op.core.t_ns / 1e9
+        assert 2.9 <= moved <= 3.3, moved                 # caught up to 2 s + the lead, no further
+        assert h.op.pace_waits_s > 0.5
+    finally:
+        h.close()
+    with pytest.raises(ValueError):
+        Harness(Sim, {**SMALL, "pace_lead_s": -1.0})
