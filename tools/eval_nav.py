@@ -3,6 +3,7 @@
     .venv/bin/python tools/eval_nav.py --worlds indoor,outdoor --seeds 1,2,3 --json runs/eval_nav.json
     .venv/bin/python tools/eval_nav.py --worlds indoor --seeds 1,2 --tasks "find cushions,find plants"
     .venv/bin/python tools/eval_nav.py --worlds outdoor --seeds 1 --scale outdoor=0.6 --dry-run
+    .venv/bin/python tools/eval_nav.py --jobs 2 --set outdoor:mission.timeout_s=400
 
 Each mission is a real run of the world's mission graph (``graphs/sim_indoor.yaml``,
 ``graphs/sim_outdoor.yaml``), headless (no viewer), on zenoh ports of its own, with the world's
@@ -26,10 +27,12 @@ every mission, so an interrupted run keeps what it measured.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import json
 import math
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -89,6 +92,19 @@ def shortest(world: str, seed: int, scale: float, task: str) -> float:
         return math.inf
 
 
+def sets_for(world: str, sets: list[str]) -> list[str]:
+    """The ``--set`` overrides for one world: plain ones, and ``WORLD:NODE.PARAM=VALUE`` ones of it."""
+    out = []
+    for item in sets:
+        head, sep, rest = item.partition(":")
+        if sep and head in GRAPHS and "=" not in head:
+            if head == world:
+                out.append(rest)
+        else:
+            out.append(item)
+    return out
+
+
 def slug(text: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in text.lower()).strip("_")
 
@@ -100,7 +116,8 @@ def run_one(method: str, world: str, seed: int, scale: float, task: str, graph: 
 
     run_dir = out_dir / f"{method}-{world}-s{seed}-{slug(task)}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    sets = world_overrides(world, seed, scale) + [f"mission.tasks={json.dumps([task])}"] + METHODS[method] + extra_sets
+    sets = world_overrides(world, seed, scale) + [f"mission.tasks={json.dumps([task])}"] + METHODS[method] + \
+        sets_for(world, extra_sets)
     spec = load_mission_graph(ROOT / graph, sets, own_ports=True, write_to=run_dir / "graph.yaml")
     exclude = set() if keep_viewer else {n.id for n in spec.nodes if n.operator and n.operator.startswith("operators.viewer")}
     t0 = time.monotonic()
@@ -170,13 +187,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scale", help="WORLD=SCALE,... (default: the graph's)")
     ap.add_argument("--graph", help="WORLD=PATH,... mission graph per world (default: graphs/sim_<world>.yaml)")
     ap.add_argument("--methods", default="atlas,frontier")
-    ap.add_argument("--set", "-s", action="append", default=[], metavar="NODE.PARAM=VALUE",
-                    help="extra override for every mission (both methods)")
+    ap.add_argument("--set", "-s", action="append", default=[], metavar="[WORLD:]NODE.PARAM=VALUE",
+                    help="extra override for every mission (both methods), or only for WORLD's")
     ap.add_argument("--wall-timeout", type=float, default=1800.0, help="wall-clock limit per mission, s")
     ap.add_argument("--out", help="directory of the runs (default runs/eval_nav-<stamp>)")
     ap.add_argument("--json", help="write the results here (also written as results.json in --out)")
     ap.add_argument("--keep-viewer", action="store_true", help="keep the graphs' viewer node (writes .rrd files)")
     ap.add_argument("--dry-run", action="store_true", help="list the missions with their shortest paths and stop")
+    ap.add_argument("--jobs", "-j", type=int, default=1,
+                    help="missions at a time (each is a whole graph; the sim waits for its mapper, so missions "
+                         "sharing the cores run slower in wall time, not worse)")
     ap.add_argument("--verbose", "-v", action="store_true")
     args = ap.parse_args(argv)
 
@@ -212,19 +232,29 @@ def main(argv: list[str] | None = None) -> int:
 
     out = Path(args.out or ROOT / "runs" / f"eval_nav-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
-    rows: dict[str, list[dict]] = {m: [] for m in methods}
+    jobs = [(i, m, w, seed, scale, t) for i, (w, seed, scale, t, _) in enumerate(plan) for m in methods]
+    done: dict[tuple[int, str], dict] = {}
+    lock = threading.Lock()
     result: dict = {}
-    for w, seed, scale, t, sp in plan:
-        for m in methods:
-            print(f"[eval_nav] {m}: {w} seed {seed} {t!r} ...", flush=True)
-            r = run_one(m, w, seed, scale, t, graphs[w], out, args.set, args.wall_timeout, args.keep_viewer, args.verbose)
-            rows[m].append(r)
-            print(f"[eval_nav]   {'success' if r['success'] else 'FAILED'}: SP {r['sp']:.1f} m, PL {r['pl']:.1f} m, "
-                  f"SP/PL {r['sp_pl']:.2f}, {r['collisions']} collisions, {r['wall_s']:.0f} s wall ({r['reason']})", flush=True)
-            result = {m2: aggregate(v) for m2, v in rows.items()}
+
+    def one(job) -> None:
+        nonlocal result
+        i, m, w, seed, scale, t = job
+        print(f"[eval_nav] {m}: {w} seed {seed} {t!r} ...", flush=True)
+        r = run_one(m, w, seed, scale, t, graphs[w], out, args.set, args.wall_timeout, args.keep_viewer, args.verbose)
+        print(f"[eval_nav]   {m} {w} seed {seed}: {'success' if r['success'] else 'FAILED'}: SP {r['sp']:.1f} m, "
+              f"PL {r['pl']:.1f} m, SP/PL {r['sp_pl']:.2f}, {r['collisions']} collisions, {r['wall_s']:.0f} s wall "
+              f"({r['reason']})", flush=True)
+        with lock:      # rows in plan order whatever order they finish in; written after every mission
+            done[(i, m)] = r
+            result = {m2: aggregate([done[k] for k in sorted(done) if k[1] == m2]) for m2 in methods}
             result["skipped"] = [{"world": w2, "seed": s2, "scale": sc2, "task": t2} for w2, s2, sc2, t2, _ in skipped]
             for path in filter(None, [out / "results.json", args.json]):
                 Path(path).write_text(json.dumps(result, indent=2, default=float))
+
+    with cf.ThreadPoolExecutor(max(1, args.jobs)) as pool:
+        for f in [pool.submit(one, j) for j in jobs]:
+            f.result()
     text = report(result)
     print("\n" + text)
     for path in filter(None, [out / "results.json", args.json]):

@@ -97,3 +97,5 @@ def test_eval_nav_bookkeeping():
     assert ev.METHODS["frontier"] == ["global_planner.semantic=false"]
     # the baseline switch exists on the planner and validates
     load_graph(GRAPHS / "sim_indoor.yaml", ev.METHODS["frontier"])
+    assert ev.sets_for("outdoor", ["mission.timeout_s=600", "outdoor:sim.seed=4", "indoor:sim.seed=5"]) == \
+        ["mission.timeout_s=600", "sim.seed=4"]
