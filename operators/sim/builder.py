@@ -46,20 +46,36 @@ class Geom:
         return z - h, z + h
 
     def footprint(self) -> tuple[str, tuple[float, ...]]:
-        """2-D shape under the geom: ("rect", (cx, cy, hx, hy, yaw)) or ("circle", (cx, cy, r))."""
+        """2-D shape under the geom: ("rect", (cx, cy, hx, hy, yaw, round)) or ("circle", (cx, cy, r)).
+
+        A lying capsule is exactly a stadium (hy 0, round r). An ellipsoid's widest section, the
+        ellipse with semi-axes a >= b, becomes the stadium of half-length a - b and radius b:
+        equal at the tips and on the minor axis, at most 0.065·a outside the ellipse in between
+        for b = 0.7·a (the flattest bush), 0.09·a for b = 0.5·a. The bounding rectangle used before
+        stuck out 0.28–0.41·a at its corners, where nothing is drawn: the robot "hit" bushes that
+        its map (and the rendering) showed it clearing."""
         x, y = self.pos[0], self.pos[1]
         if self.type == "box":
-            return "rect", (x, y, self.size[0], self.size[1], self.yaw)
+            return "rect", (x, y, self.size[0], self.size[1], self.yaw, 0.0)
         if self.type in ("cylinder", "capsule"):
             r, h = self.size[0], self.size[1]
             if self.axis == "z":
                 return "circle", (x, y, r)
-            along = h + (r if self.type == "capsule" else 0.0)
-            hx, hy = (along, r) if self.axis == "x" else (r, along)
-            return "rect", (x, y, hx, hy, self.yaw)
+            if self.type == "capsule":
+                hx, hy = (h, 0.0) if self.axis == "x" else (0.0, h)
+                return "rect", (x, y, hx, hy, self.yaw, r)
+            hx, hy = (h, r) if self.axis == "x" else (r, h)
+            return "rect", (x, y, hx, hy, self.yaw, 0.0)
         if self.type == "sphere":
             return "circle", (x, y, self.size[0])
-        return "rect", (x, y, self.size[0], self.size[1], self.yaw)
+        if self.type == "ellipsoid":
+            a, b = self.size[0], self.size[1]
+            if abs(a - b) < 1e-9:
+                return "circle", (x, y, a)
+            if a >= b:
+                return "rect", (x, y, a - b, 0.0, self.yaw, b)
+            return "rect", (x, y, 0.0, b - a, self.yaw, a)
+        return "rect", (x, y, self.size[0], self.size[1], self.yaw, 0.0)
 
     def bound_radius(self) -> float:
         """Radius of a sphere around ``pos`` that holds the whole geom (for view culling)."""

@@ -1,8 +1,10 @@
 """2-D footprints of geoms: rasterising onto a grid, distances, and robot-circle collisions.
 
-Shapes are oriented rectangles ``(cx, cy, hx, hy, yaw)`` and circles ``(cx, cy, r)``. The
-collision test is exact for a circular robot against these shapes (no grid involved), so the
-counted collisions do not depend on the occupancy grid's resolution.
+Shapes are oriented rounded rectangles ``(cx, cy, hx, hy, yaw, round)`` — the points within
+``round`` of the rectangle; ``round`` 0 is a plain rectangle, ``hy`` 0 a capsule (a stadium) —
+and circles ``(cx, cy, r)``. The collision test is exact for a circular robot against these
+shapes (no grid involved), so the counted collisions do not depend on the occupancy grid's
+resolution.
 """
 from __future__ import annotations
 
@@ -35,12 +37,25 @@ class GridSpec:
         return 0 <= row < self.shape[0] and 0 <= col < self.shape[1]
 
 
+def _rounded_rects(rects) -> np.ndarray:
+    """N×6 ``(cx, cy, hx, hy, yaw, round)`` from N×5 (round 0) or N×6 rows."""
+    r = np.asarray(rects, np.float64)
+    if r.size == 0:
+        return np.zeros((0, 6))
+    r = r.reshape(-1, r.shape[-1])
+    if r.shape[1] == 5:
+        r = np.concatenate([r, np.zeros((len(r), 1))], axis=1)
+    if r.shape[1] != 6:
+        raise ValueError(f"rectangles are (cx, cy, hx, hy, yaw[, round]) rows, got {r.shape[1]} columns")
+    return r
+
+
 class Shapes:
-    """A set of rectangles and circles, each tagged with an owner id (a geom id)."""
+    """A set of rounded rectangles and circles, each tagged with an owner id (a geom id)."""
 
     def __init__(self, rects: np.ndarray | None = None, rect_ids: np.ndarray | None = None,
                  circles: np.ndarray | None = None, circle_ids: np.ndarray | None = None) -> None:
-        self.rects = np.zeros((0, 5)) if rects is None else np.asarray(rects, np.float64).reshape(-1, 5)
+        self.rects = np.zeros((0, 6)) if rects is None else _rounded_rects(rects)
         self.rect_ids = np.zeros(0, np.int64) if rect_ids is None else np.asarray(rect_ids, np.int64)
         self.circles = np.zeros((0, 3)) if circles is None else np.asarray(circles, np.float64).reshape(-1, 3)
         self.circle_ids = np.zeros(0, np.int64) if circle_ids is None else np.asarray(circle_ids, np.int64)
@@ -59,8 +74,8 @@ class Shapes:
         """Per shape (rects first, then circles): xmin, ymin, xmax, ymax."""
         r = self.rects
         c, s = np.abs(np.cos(r[:, 4])), np.abs(np.sin(r[:, 4]))
-        ex = r[:, 2] * c + r[:, 3] * s
-        ey = r[:, 2] * s + r[:, 3] * c
+        ex = r[:, 2] * c + r[:, 3] * s + r[:, 5]
+        ey = r[:, 2] * s + r[:, 3] * c + r[:, 5]
         rb = np.stack([r[:, 0] - ex, r[:, 1] - ey, r[:, 0] + ex, r[:, 1] + ey], axis=1)
         cc = self.circles
         cb = np.stack([cc[:, 0] - cc[:, 2], cc[:, 1] - cc[:, 2], cc[:, 0] + cc[:, 2], cc[:, 1] + cc[:, 2]], axis=1)
@@ -77,7 +92,7 @@ class Shapes:
             c, s = np.cos(r[:, 4]), np.sin(r[:, 4])
             lx = np.abs(dx * c + dy * s) - r[:, 2]
             ly = np.abs(-dx * s + dy * c) - r[:, 3]
-            out.append(np.hypot(np.maximum(lx, 0), np.maximum(ly, 0)))
+            out.append(np.maximum(np.hypot(np.maximum(lx, 0), np.maximum(ly, 0)) - r[:, 5], 0))
         if len(self.circles):
             cc = self.circles
             d = np.hypot(pts[:, None, 0] - cc[:, 0], pts[:, None, 1] - cc[:, 1]) - cc[:, 2]
@@ -112,12 +127,12 @@ class Shapes:
                 continue
             px, py = np.meshgrid(xs[c0:c1], ys[r0:r1])
             if k < len(self.rects):
-                cx, cy, hx, hy, yaw = self.rects[k]
+                cx, cy, hx, hy, yaw, rnd = self.rects[k]
                 dx, dy = px - cx, py - cy
                 c, s = np.cos(yaw), np.sin(yaw)
                 lx = np.maximum(np.abs(dx * c + dy * s) - hx, 0)
                 ly = np.maximum(np.abs(-dx * s + dy * c) - hy, 0)
-                inside = lx * lx + ly * ly <= grow * grow + 1e-12
+                inside = lx * lx + ly * ly <= (grow + rnd) ** 2 + 1e-12
             else:
                 cx, cy, r = self.circles[k - len(self.rects)]
                 inside = (px - cx) ** 2 + (py - cy) ** 2 <= (r + grow) ** 2
@@ -156,12 +171,12 @@ class CollisionIndex:
         best, best_d = -1, np.inf
         for k in cand:
             if k < self._nr:
-                cx, cy, hx, hy, yaw = self.shapes.rects[k]
+                cx, cy, hx, hy, yaw, rnd = self.shapes.rects[k]
                 dx, dy = x - cx, y - cy
                 c, s = np.cos(yaw), np.sin(yaw)
                 lx = max(abs(dx * c + dy * s) - hx, 0.0)
                 ly = max(abs(-dx * s + dy * c) - hy, 0.0)
-                d = float(np.hypot(lx, ly))
+                d = max(float(np.hypot(lx, ly)) - rnd, 0.0)
             else:
                 cx, cy, cr = self.shapes.circles[k - self._nr]
                 d = max(float(np.hypot(x - cx, y - cy)) - cr, 0.0)

@@ -142,3 +142,29 @@ def test_bad_arguments():
         generate("moon", 0)
     with pytest.raises(ValueError):
         generate("indoor", 0, scale=0.0)
+
+
+def test_round_footprints_follow_the_drawn_shape(outdoor):
+    """A bush (an ellipsoid) collides where it is drawn: within 0.07·a outside its widest ellipse
+    and nowhere near the corners of its bounding box."""
+    import math
+
+    from operators.sim.footprint import CollisionIndex, Shapes
+
+    bush = next(g for g in outdoor.geoms if outdoor.classes[g.cls] == "bush")
+    a, b = bush.size[0], bush.size[1]
+    shapes = Shapes.of([(0, bush.footprint())])
+    idx = CollisionIndex(shapes)
+    cx, cy, yaw = bush.pos[0], bush.pos[1], bush.yaw
+    c, s = math.cos(yaw), math.sin(yaw)
+    world = lambda u, v: (cx + u * c - v * s, cy + u * s + v * c)        # noqa: E731
+    for t in np.linspace(0, 2 * np.pi, 73):                               # on the ellipse: touching
+        assert idx.contains(*world(a * math.cos(t), b * math.sin(t))) == 0
+        u, v = world(1.07 * a * math.cos(t), 1.07 * b * math.sin(t))        # a little outside: free
+        assert idx.contains(u, v) == -1
+    assert idx.contains(*world(0.9 * a, 0.9 * b)) == -1                   # the old rectangle's corner
+    cap = Shapes.of([(1, ("rect", (0.0, 0.0, 1.0, 0.0, 0.0, 0.2)))])     # a stadium
+    assert np.allclose(cap.distances(np.array([[1.5, 0.0], [0.0, 0.5], [1.0 + 0.3 / math.sqrt(2), 0.3 / math.sqrt(2)]])),
+                       [[0.3], [0.3], [0.1]])
+    with pytest.raises(ValueError):
+        Shapes(np.zeros((2, 4)))
