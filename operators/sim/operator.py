@@ -105,6 +105,7 @@ class Sim(Operator):
         self._paced = threading.Condition()
         self._pace_ns: int | None = None          # newest stamp seen on `pace`
         self._pace_wall = time.monotonic()
+        self._pace_lost = False                   # timed out: run free until `pace` speaks again
         self.pace_waits_s = 0.0                   # wall time spent waiting for `pace`
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -139,12 +140,15 @@ class Sim(Operator):
                 stamp = int(msg.header.stamp)
                 self._pace_ns = stamp if self._pace_ns is None else max(self._pace_ns, stamp)
                 self._pace_wall = time.monotonic()
+                if self._pace_lost:
+                    self.log.info("pace input back: sim time waits for it again")
+                self._pace_lost = False
                 self._paced.notify_all()
 
     def _wait_for_pace(self) -> None:
         """Block the next round while sim time is ``pace_lead_s`` ahead of the paced input."""
         p = self.params
-        if p.pace_lead_s <= 0 or self.core is None:
+        if p.pace_lead_s <= 0 or self.core is None or self._pace_lost:
             return
         lead_ns = int(p.pace_lead_s * 1e9)
         t0 = time.monotonic()
@@ -155,7 +159,7 @@ class Sim(Operator):
                     break
                 if time.monotonic() - self._pace_wall > p.pace_timeout_s:
                     self.log.warning("pace input silent for %.0f s: running on without it", p.pace_timeout_s)
-                    self._pace_wall = time.monotonic()   # warn again after another timeout
+                    self._pace_lost = True
                     break
                 self._paced.wait(0.05)
         self.pace_waits_s += time.monotonic() - t0

@@ -174,5 +174,15 @@ def test_wall_drive_waits_for_the_paced_input():
         assert h.op.pace_waits_s > 0.5
     finally:
         h.close()
+    # a pace source that falls silent is waited for pace_timeout_s, then the sim runs free
+    h = Harness(Sim, {**SMALL, "drive": "wall", "tick_hz": 20, "real_time_factor": 4.0, "camera_hz": 2,
+                      "pace_lead_s": 0.5, "pace_timeout_s": 0.5})
+    try:
+        time.sleep(1.5)
+        assert h.op.core.t_ns / 1e9 > 2.0 and h.op._pace_lost
+        h.feed("pace", MapStats(header=msgspec.structs.replace(MapStats().header, stamp=h.op.core.t_ns)))
+        assert not h.op._pace_lost
+    finally:
+        h.close()
     with pytest.raises(ValueError):
         Harness(Sim, {**SMALL, "pace_lead_s": -1.0})
