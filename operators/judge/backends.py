@@ -40,7 +40,7 @@ class RelevanceJudge:
         done = len(self.history) == self.frames and all(self.history)
         what = f"the {label_name}" if label_name else "the most relevant region"
         desc = (f"{what} at {g.peak_depth:.1f} m (pixel {g.peak_uv[0]},{g.peak_uv[1]}) matches {task!r}: "
-                f"{g.hot_fraction:.0%} of the view in range scores above threshold, peak {g.score:.2f}, "
+                f"{g.hot_fraction:.0%} of the view in range scores above threshold, 98th percentile {g.score:.2f}, "
                 f"{sum(self.history)}/{self.frames} recent frames.")
         return Answer(done, desc, g.score)
 
