@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=0, help="torch threads for the baseline (0: torch default)")
     ap.add_argument("--device", default="cpu", help="torch device of the baseline (cpu, cuda)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--plot", default="", help="PNG path (default: next to --json, or bench_collision.png)")
+    ap.add_argument("--plot", default="", help="PNG path (default: next to --json, or runs/bench_collision.png)")
     ap.add_argument("--json", default="", help="write results to this JSON file")
     args = ap.parse_args(argv)
 
@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
                        "query_radius_m": reach, "corridor_halfwidth_m": halfwidth, "density_per_m2": 500.0, "repeats": args.repeats,
                        "torch_threads": torch.get_num_threads(), "device": args.device,
                        "cpu": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
-    plot = args.plot or (os.path.splitext(args.json)[0] + ".png" if args.json else "bench_collision.png")
+    plot = args.plot or (os.path.splitext(args.json)[0] + ".png" if args.json else os.path.join("runs", "bench_collision.png"))
     for f in (plot, args.json):
         if f:
             os.makedirs(os.path.dirname(os.path.abspath(f)), exist_ok=True)
