@@ -262,11 +262,11 @@ class LocalPlanner(Operator):
                                            # this much cheaper than what is left of it (0: always)
         turn_in_place_rad: float = 1.2     # a goal this far off the heading: first turn on the spot ...
         turn_until_rad: float = 0.6        # ... towards it until it is this close to straight ahead
+                                           # (with the goal behind, A* re-planned every second flips
+                                           # between turning left and right and the robot stays put)
         bump_s: float = 1.5                # driving commanded this long (sim s) with no motion measured:
                                            # an unseen obstacle ahead becomes a virtual one (0: off)
         bump_sigma: float = 0.03           # ... a Gaussian of this sigma at its safe distance ahead
-                                           # (with the goal behind, A* re-planned every second flips
-                                           # between turning left and right and the robot stays put)
 
     inputs = {"local_goal": LocalGoal, "odom": Odometry, "local_map": LocalMap, "coverage": Coverage,
               "tick": Tick}
