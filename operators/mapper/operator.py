@@ -132,6 +132,9 @@ class Mapper(Operator):
         self.last_cam: Camera | None = None
         self.updates = 0
         self._owed = False          # a tick found nothing new: update as soon as a frame pairs up
+        # a loaded map's submaps reach the clusterer at the first tick: without their summaries the
+        # region graph stays empty and the planner explores a map it already has
+        self._unsent = sorted(store.submaps) if p.load_map else []
 
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:
@@ -157,6 +160,9 @@ class Mapper(Operator):
                     f.pose = _pose(delta @ pose_to_matrix(f.pose))
             self.log.info("mapper: pose correction since %d moved %d submap anchors", msg.since_stamp, len(moved))
         elif name == "tick":
+            for sid in self._unsent:
+                self._send_summary(sid)
+            self._unsent = []
             self._tick()
 
     def _match(self, frame: RGBD) -> FeatureMap | None:

@@ -130,6 +130,10 @@ def test_save_on_exit_and_start_from_saved_map(tmp_path):
     st = h2.take("map_stats")[0]
     assert st.submaps_total == 1 and st.num_gaussians >= 0.9 * n      # the saved map was reused
     assert h2.take("coverage")[0].grid.array().any()
+    sent = h2.take("submap_summary")                                    # the clusterer learns the loaded map
+    assert [m.submap_id for m in sent][:1] == [idx["submaps"][0]["id"]] and sent[0].num_gaussians > 0
+    h2.feed("tick", Tick(), at_ns=3 * SEC)
+    assert not h2.take("submap_summary")                                # once
     h2.close()
 
 
