@@ -8,22 +8,19 @@ import pytest
 
 from atlas_flow.harness import Harness
 from atlas_flow.messages import NDArray
-from operators.msgs import Coverage, LocalRelevance, Odometry, Pose, TaskEmbedding
+from operators.msgs import Coverage, LocalRelevance
 from operators.planner.exploration import (FREE, OCCUPIED, UNKNOWN, ExplorationConfig, GridInfo, approach_path,
                                            choose_frontier, visible_gain)
+from planner_msgs import odom, task as _task
 from operators.planner.operator import GlobalPlanner
 
 NS = 1_000_000_000
 
 
-def odom(x, y, th=0.0):
-    return Odometry(pose=Pose(t=[x, y, 0.0]), x=x, y=y, theta=th)
-
-
 def task(text="find the tv"):
-    e = NDArray.of(np.ones(4, np.float32) / 2)
-    return TaskEmbedding(text=text, embedding=e, negatives=NDArray.of(np.zeros((0, 4), np.float32)),
-                         pca_mean=NDArray.of(np.zeros(4, np.float32)), pca_components=NDArray.of(np.eye(4, dtype=np.float32)))
+    return _task(text)
+
+
 
 
 def corridor_and_room():

@@ -6,21 +6,13 @@ import pytest
 
 from atlas_flow.harness import Harness
 from atlas_flow.messages import NDArray, Tick
-from operators.msgs import (Coverage, LocalGoal, LocalMap, LocalRelevance, Odometry, Pose, RegionGraph, RegionNode,
-                            SubmapNode, TaskEmbedding)
+from operators.msgs import Coverage, LocalGoal, LocalMap, LocalRelevance, RegionGraph, RegionNode, SubmapNode
+from planner_msgs import odom, task
 from operators.planner.operator import GlobalPlanner, LocalPlanner
 
 NS = 1_000_000_000
 
 
-def odom(x, y, th=0.0):
-    return Odometry(pose=Pose(t=[x, y, 0.0]), x=x, y=y, theta=th)
-
-
-def task(text):
-    e = NDArray.of(np.ones(4, np.float32) / 2)
-    return TaskEmbedding(text=text, embedding=e, negatives=NDArray.of(np.zeros((0, 4), np.float32)),
-                         pca_mean=NDArray.of(np.zeros(4, np.float32)), pca_components=NDArray.of(np.eye(4, dtype=np.float32)))
 
 
 def open_room(w=40, h=40, known_cols=None):

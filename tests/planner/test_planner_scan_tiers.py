@@ -5,23 +5,20 @@ import math
 import numpy as np
 
 from atlas_flow.harness import Harness
-from operators.msgs import Coverage, LocalGoal, LocalMap, LocalRelevance, Odometry, Pose, TaskEmbedding
+from operators.msgs import Coverage, LocalGoal, LocalMap, LocalRelevance
 from atlas_flow.messages import NDArray, Tick
 from operators.planner.exploration import FREE, OCCUPIED, UNKNOWN, GridInfo
+from planner_msgs import odom, task as _task
 from operators.planner.operator import GlobalPlanner, LocalPlanner
 from operators.planner.scan import Turn, unseen_fraction
 
 NS = 1_000_000_000
 
 
-def odom(x, y, th=0.0):
-    return Odometry(pose=Pose(t=[x, y, 0.0]), x=x, y=y, theta=th)
-
-
 def task(text="find cushions"):
-    e = NDArray.of(np.ones(4, np.float32) / 2)
-    return TaskEmbedding(text=text, embedding=e, negatives=NDArray.of(np.zeros((0, 4), np.float32)),
-                         pca_mean=NDArray.of(np.zeros(4, np.float32)), pca_components=NDArray.of(np.eye(4, dtype=np.float32)))
+    return _task(text)
+
+
 
 
 def wedge_grid(robot=(5.0, 5.0), half_angle=0.65, rng_m=4.0, size=40, res=0.25):
