@@ -120,3 +120,7 @@ nodes:
       trajectory: local_planner/trajectory
       verdict: judge/verdict
       local_relevance: clusterer/local_relevance
+      features: encoder/features
+      task: {source: encoder/task_embedding, latched: true}
+      coverage: mapper/coverage
+      summary: {source: mission/summary, latched: true}

@@ -138,6 +138,9 @@ class SubmapSummary(Message, kw_only=True):
     num_gaussians: int = 0
 
 
+COVERAGE_UNKNOWN, COVERAGE_FREE, COVERAGE_OCCUPIED = 0, 1, 2   # the values of Coverage.grid
+
+
 class Coverage(Message, kw_only=True):
     """2-D explored grid from the mapper: 0 unknown, 1 free, 2 occupied."""
 

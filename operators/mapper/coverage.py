@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-UNKNOWN, FREE, OCCUPIED = 0, 1, 2
+from operators.msgs import COVERAGE_FREE as FREE, COVERAGE_OCCUPIED as OCCUPIED, COVERAGE_UNKNOWN as UNKNOWN
 
 
 class CoverageGrid:

@@ -11,6 +11,7 @@ import torch
 from torch import Tensor
 
 from operators.common.geometry import matrix_to_quat, quat_to_matrix
+from operators.common.images import resize_nearest_centred
 
 from .raster import Camera
 
@@ -98,15 +99,6 @@ def backproject(kf: Keyframe, mask: Tensor) -> tuple[Tensor, Tensor]:
     cam = kf.cam
     pc = torch.stack([(u.to(z.dtype) - cam.cx) / cam.fx * z, (v.to(z.dtype) - cam.cy) / cam.fy * z, z], 1)
     return transform(kf.T_wc, pc), v * cam.width + u
-
-
-def resize_nearest_centred(img: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Nearest-sample resize that takes the source pixel under each target pixel's centre
-    (cv2's INTER_NEAREST takes the top-left one, shifting depth against area-averaged colour)."""
-    h0, w0 = img.shape[:2]
-    rows = np.minimum(np.floor((np.arange(height) + 0.5) * (h0 / height)).astype(np.int64), h0 - 1)
-    cols = np.minimum(np.floor((np.arange(width) + 0.5) * (w0 / width)).astype(np.int64), w0 - 1)
-    return np.ascontiguousarray(img[rows[:, None], cols[None, :]])
 
 
 def resize_depth(depth: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -39,8 +39,10 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
-from operators.common.geometry import matrix_to_quat, quat_to_matrix
 import yaml
+
+from operators.common.geometry import matrix_to_quat, quat_to_matrix
+from operators.common.images import resize_nearest_centred
 
 YAML_KEYS = {"intrinsics", "depth_scale", "color", "depth", "frames", "poses"}
 INTRINSIC_KEYS = {"fx", "fy", "cx", "cy", "width", "height"}
@@ -318,12 +320,3 @@ def backproject(depth: np.ndarray, intr: CameraIntrinsics, T_wc: np.ndarray, str
     u, v = u * stride, v * stride
     pc = np.stack([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z], 1)
     return pc @ T_wc[:3, :3].T + T_wc[:3, 3]
-
-
-def resize_nearest_centred(img: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Nearest-sample resize that takes the source pixel under each target pixel's centre
-    (cv2's INTER_NEAREST takes the top-left one, shifting depth against area-averaged colour)."""
-    h0, w0 = img.shape[:2]
-    rows = np.minimum(np.floor((np.arange(height) + 0.5) * (h0 / height)).astype(np.int64), h0 - 1)
-    cols = np.minimum(np.floor((np.arange(width) + 0.5) * (w0 / width)).astype(np.int64), w0 - 1)
-    return np.ascontiguousarray(img[rows[:, None], cols[None, :]])

@@ -53,6 +53,12 @@ def convert_mcap(mcap_path: str, rrd_path: str, *, topics: Iterable[str] | None 
         node = m.channel.topic.split("/")[2] if m.channel.topic.count("/") >= 3 else None
         if not logger.log(msg, name=node if by_type[m.channel.type_name] > 1 else None):
             skipped += 1
+    drawn = {"rgbd": "camera/depth (rgbd)", "features": "relevance (features)", "task": "task (task_embedding)",
+             "local_map": "map (local_map)", "coverage": "top-down map (coverage)", "verdict": "verdict",
+             "region_graph": "regions (region_graph)", "path": "global plan (reference_path)"}
+    missing = [label for kind, label in drawn.items() if kind not in logger.counts]
+    if missing:
+        logger.note_missing(missing)
     rec.flush(timeout_sec=30.0)
     rec.disconnect()
     out = dict(logger.counts)

@@ -12,9 +12,8 @@ import time
 import msgspec
 
 from atlas_flow.operator import Operator
-from operators.msgs import (RGBD, LocalMap, LocalRelevance, Odometry, Path, RegionGraph,
-                            SubmapSummary, Trajectory, Verdict)
-
+from operators.msgs import (RGBD, Coverage, FeatureMap, LocalMap, LocalRelevance, MissionSummary, Odometry, Path,
+                            RegionGraph, SubmapSummary, TaskEmbedding, Trajectory, Verdict)
 
 
 def default_rrd_path(graph: str) -> str:
@@ -46,7 +45,8 @@ def open_stream(application_id: str, *, save: str = "", spawn: bool = False, ser
         where.append(f"serving {server.uri}")
     if not sinks:
         raise ValueError("viewer: nothing to do — set save (a path or 'auto'), spawn, serve or connect")
-    rec.set_sinks(*sinks)
+    from .blueprint import mission_blueprint
+    rec.set_sinks(*sinks, default_blueprint=mission_blueprint())
     return rec, where
 
 
@@ -71,6 +71,10 @@ class Viewer(Operator):
         "trajectory": Trajectory,
         "verdict": Verdict,
         "local_relevance": LocalRelevance,
+        "features": FeatureMap,
+        "task": TaskEmbedding,
+        "coverage": Coverage,
+        "summary": MissionSummary,
     }
     outputs = {}
 

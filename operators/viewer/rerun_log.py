@@ -1,22 +1,15 @@
 """From ATLAS messages to Rerun entities. No zenoh here: the live operator and the offline
 MCAP converter both drive a :class:`RerunLogger`.
 
-Entity layout (world frame z up, metres)::
-
-    world/camera                  Transform3D (T_wc from the RGB-D pose)
-    world/camera/image            Pinhole + rgb (Image) + depth (DepthImage)
-    world/robot                   Transform3D of the base; world/trajectory/robot the path so far
-    world/map/gaussians           Points3D: subsampled Gaussians, colour, radius = sigma
-    world/map/submaps             Points3D: submap anchors (+ world/map/submap_graph edges)
-    world/regions                 Points3D: region nodes coloured by task relevance (blue low, red high)
-    world/plan/reference_path     LineStrips3D from the global planner
-    world/plan/local_trajectory   LineStrips3D of the chosen motion primitive
-    world/plan/local_relevance    Points3D: relevance grid around the robot
-    verdict                       TextDocument; log/verdict TextLog
+The entity layout is listed in :mod:`operators.viewer.blueprint`, which also arranges it.
+Relevance is the task's calibrated relevance (:mod:`operators.common.relevance`) drawn on one
+fixed colour scale (``RELEVANCE_RANGE``), so a frame with nothing relevant stays blue instead of
+being stretched to red.
 """
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -24,10 +17,14 @@ import numpy as np
 from operators.common.geometry import yaw_quat
 import rerun as rr
 
-from operators.msgs import (RGBD, LocalMap, LocalRelevance, Odometry, Path, RegionGraph,
-                            SubmapSummary, Trajectory, Verdict)
+from operators.common.images import resize_nearest_centred
+from operators.common.relevance import TaskSpace, relevance
+from operators.msgs import (COVERAGE_FREE, COVERAGE_UNKNOWN, RGBD, Coverage, FeatureMap, LocalMap, LocalRelevance, MissionSummary, Odometry, Path,
+                            RegionGraph, SubmapSummary, TaskEmbedding, Trajectory, Verdict)
 
 WALL_CLOCK_NS = 10**17   # stamps above this are wall-clock times (epoch), below: sim time
+RELEVANCE_RANGE = (0.5, 1.0)   # calibrated relevance drawn blue..red; below 0.5 is "unrelated"
+COVERAGE_COLOURS = np.array([[40, 40, 48], [200, 200, 200], [20, 20, 20], [255, 140, 0]], np.uint8)  # unknown, free, occupied, frontier
 
 
 def relevance_colors(score: np.ndarray) -> np.ndarray:
@@ -46,6 +43,26 @@ def relevance_colors(score: np.ndarray) -> np.ndarray:
     f = (x - i)[:, None]
     out[ok] = np.round(stops[i] * (1 - f) + stops[i + 1] * f).astype(np.uint8)
     return out
+
+
+def heat_colors(score: np.ndarray, lo: float = RELEVANCE_RANGE[0], hi: float = RELEVANCE_RANGE[1]) -> np.ndarray:
+    """Like :func:`relevance_colors` but on a fixed scale [lo, hi] (clipped), so colours compare
+    across frames and tasks."""
+    s = np.asarray(score, np.float64)
+    t = np.clip((s - lo) / max(hi - lo, 1e-9), 0.0, 1.0)
+    t = np.where(np.isfinite(s), t, np.nan)
+    flat = t.reshape(-1)
+    # anchor the scale: relevance_colors stretches over the range it sees
+    out = relevance_colors(np.concatenate([flat, [0.0, 1.0]]))[:-2]
+    return out.reshape(s.shape + (3,))
+
+
+def frontier_cells(grid: np.ndarray) -> np.ndarray:
+    """Free cells with an unknown 4-neighbour (the exploration frontier), as a boolean grid."""
+    g = np.asarray(grid)
+    unknown = np.pad(g == COVERAGE_UNKNOWN, 1, constant_values=True)
+    near = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
+    return (g == COVERAGE_FREE) & near
 
 
 def feature_colors(features: np.ndarray) -> np.ndarray:
@@ -80,11 +97,26 @@ class RerunLogger:
         self.image_every = max(1, image_every)
         self.trajectory_max = max(2, trajectory_max)
         self.frames = 0
+        self.feature_frames = 0
         self.track: list[list[float]] = []
         self.anchors: dict[int, list[float]] = {}
         self.counts: dict[str, int] = {}
         self._wall: bool | None = None
+        self.task: TaskSpace | None = None
+        self.task_text = ""
+        self.camera_size: tuple[int, int] | None = None       # (width, height) of the last camera frame
+        self.distance_m = 0.0
+        self.view_relevance: float | None = None              # 98th percentile of the view's relevance
+        self.last_verdict = ""
+        self.summary = ""
+        self.coverage_frame: tuple[float, float, float, int] | None = None   # origin x, y, resolution, rows
+        self.plan_xy: np.ndarray | None = None
+        self._stamp_ns = 0
+        self._clock: tuple[int, int] | None = None            # (stamp, wall) at the start of the RTF window
+        self.real_time_factor: float | None = None
+        self.missing: list[str] = []
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._log_status()
 
     # ---- time
     def set_time(self, stamp_ns: int, log_time_ns: int | None = None) -> None:
@@ -96,6 +128,39 @@ class RerunLogger:
             self.rec.set_time("graph_time", duration=np.timedelta64(int(stamp_ns), "ns"))
         if log_time_ns is not None:
             self.rec.set_time("log_time", timestamp=np.datetime64(int(log_time_ns), "ns"))
+        self._stamp_ns = max(self._stamp_ns, int(stamp_ns))
+        self._track_clock(int(stamp_ns), int(log_time_ns) if log_time_ns is not None else time.time_ns())
+
+    def _track_clock(self, stamp_ns: int, wall_ns: int) -> None:
+        """Real-time factor = graph time / wall time over windows of >= 2 s of wall time (sim
+        clocks only: on a wall clock it is 1 by definition)."""
+        if self._wall:
+            return
+        if self._clock is None or stamp_ns < self._clock[0]:
+            self._clock = (stamp_ns, wall_ns)
+            return
+        d_wall = wall_ns - self._clock[1]
+        if d_wall >= 2_000_000_000:
+            self.real_time_factor = (stamp_ns - self._clock[0]) / d_wall
+            self._clock = (stamp_ns, wall_ns)
+            self.rec.log("plots/real_time_factor", rr.Scalars(self.real_time_factor))
+            self._log_status()
+
+    def _log_status(self) -> None:
+        rtf = f"{self.real_time_factor:.2f}" if self.real_time_factor is not None else "–"
+        rel = f"{self.view_relevance:.2f}" if self.view_relevance is not None else "–"
+        lines = [f"## Task\n\n**{self.task_text or 'no task yet (encoder/task_embedding)'}**\n",
+                 "| | |", "|---|---|",
+                 f"| graph time | {self._stamp_ns / 1e9:.1f} s |",
+                 f"| real-time factor | {rtf} |",
+                 f"| distance travelled | {self.distance_m:.1f} m |",
+                 f"| relevance in view | {rel} |",
+                 f"| last verdict | {self.last_verdict or '–'} |"]
+        if self.summary:
+            lines += ["", "## Mission summary", "", self.summary]
+        if self.missing:
+            lines += ["", "*not in this recording (their views stay empty):* " + ", ".join(self.missing)]
+        self.rec.log("status", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN))
 
     def _count(self, what: str) -> None:
         self.counts[what] = self.counts.get(what, 0) + 1
@@ -112,17 +177,46 @@ class RerunLogger:
         self.rec.log(f"{base}/image", rr.Pinhole(focal_length=[k.fx, k.fy], principal_point=[k.cx, k.cy],
                                                  width=k.width, height=k.height, camera_xyz=rr.ViewCoordinates.RDF))
         self.rec.log(f"{base}/image/rgb", rr.Image(msg.rgb.array()))
-        self.rec.log(f"{base}/image/depth", rr.DepthImage(msg.depth.array(), meter=1.0))
+        self.rec.log(f"{base}/image/depth", rr.DepthImage(msg.depth.array(), meter=1.0, colormap="turbo"))
+        self.camera_size = (k.width, k.height)
         self._count("rgbd")
 
     def odom(self, msg: Odometry, name: str = "robot") -> None:
-        self.rec.log(f"world/{name}", rr.Transform3D(translation=[msg.x, msg.y, 0.0],
-                                                      quaternion=yaw_quat(msg.theta)))
+        self.rec.log(f"world/{name}/base", rr.Transform3D(translation=[msg.x, msg.y, 0.0],
+                                                           quaternion=yaw_quat(msg.theta)))
+        if self.track:
+            self.distance_m += math.hypot(msg.x - self.track[-1][0], msg.y - self.track[-1][1])
         self.track.append([msg.x, msg.y, 0.02])
         if len(self.track) > self.trajectory_max:
             self.track = self.track[::2]   # thin the old part; the shape stays, memory stays bounded
-        self.rec.log(f"world/trajectory/{name}", rr.LineStrips3D([self.track], colors=[[255, 200, 0]], radii=0.03))
+        self.rec.log(f"world/{name}/path", rr.LineStrips3D([self.track], colors=[[255, 200, 0]], radii=0.03))
+        self.rec.log("plots/distance_travelled_m", rr.Scalars(self.distance_m))
+        self._log_map2d_robot()
         self._count("odom")
+
+    # ---- language
+    def task_embedding(self, msg: TaskEmbedding) -> None:
+        self.task = TaskSpace.from_msg(msg)
+        self.task_text = msg.text
+        self._log_status()
+        self._count("task")
+
+    def features(self, msg: FeatureMap) -> None:
+        """The view's relevance to the task as a heat image over the camera image (needs the task)."""
+        self.feature_frames += 1
+        if self.task is None or (self.feature_frames - 1) % self.image_every:
+            return
+        f = msg.features.array()
+        if f.ndim != 3 or f.shape[2] != self.task.dim:
+            return
+        score = relevance(f.astype(np.float32), self.task, mode="calibrated")
+        self.view_relevance = float(np.nanpercentile(score, 98))
+        heat = heat_colors(score)
+        if self.camera_size is not None and heat.shape[:2] != self.camera_size[::-1]:
+            heat = resize_nearest_centred(heat, *self.camera_size)
+        self.rec.log("world/camera/image/relevance", rr.Image(heat, opacity=0.6, draw_order=2.0))
+        self.rec.log("plots/relevance_in_view", rr.Scalars(self.view_relevance))
+        self._count("features")
 
     # ---- map
     def local_map(self, msg: LocalMap) -> None:
@@ -136,7 +230,42 @@ class RerunLogger:
             colors = feature_colors(msg.features.array()[idx])
         radii = np.clip(msg.sigma.array()[idx].astype(np.float32), 0.005, None)
         self.rec.log("world/map/gaussians", rr.Points3D(pos[idx], colors=colors, radii=radii))
+        if self.task is not None:
+            f = msg.features.array()[idx].astype(np.float32)
+            if f.ndim == 2 and f.shape[1] == self.task.dim:
+                rel = heat_colors(relevance(f, self.task, mode="calibrated"))
+                self.rec.log("world/map/gaussians_relevance", rr.Points3D(pos[idx], colors=rel, radii=radii))
         self._count("local_map")
+
+    def coverage(self, msg: Coverage) -> None:
+        """Top-down map: unknown / free / occupied cells, frontiers in orange, north up."""
+        g = msg.grid.array()
+        img = COVERAGE_COLOURS[np.clip(g, 0, 2)]
+        img[frontier_cells(g)] = COVERAGE_COLOURS[3]
+        self.coverage_frame = (float(msg.origin[0]), float(msg.origin[1]), float(msg.resolution), int(g.shape[0]))
+        self.rec.log("map2d/coverage", rr.Image(img[::-1], draw_order=0.0))
+        self._log_map2d_robot()
+        self._log_map2d_plan()
+        self._count("coverage")
+
+    def _to_map2d(self, xy: np.ndarray) -> np.ndarray:
+        ox, oy, res, rows = self.coverage_frame  # type: ignore[misc]
+        xy = np.asarray(xy, np.float64).reshape(-1, 2)
+        return np.column_stack([(xy[:, 0] - ox) / res, rows - (xy[:, 1] - oy) / res])
+
+    def _log_map2d_robot(self) -> None:
+        if self.coverage_frame is None or not self.track:
+            return
+        path = self._to_map2d(np.array(self.track)[:, :2])
+        self.rec.log("map2d/path", rr.LineStrips2D([path], colors=[[255, 200, 0]], radii=0.6, draw_order=3.0))
+        self.rec.log("map2d/robot", rr.Points2D(path[-1:], colors=[[255, 60, 60]], radii=2.5, draw_order=4.0))
+
+    def _log_map2d_plan(self) -> None:
+        if self.coverage_frame is None or self.plan_xy is None:
+            return
+        pts = self._to_map2d(self.plan_xy) if len(self.plan_xy) >= 2 else np.zeros((0, 2))
+        self.rec.log("map2d/plan", rr.LineStrips2D([pts] if len(pts) else [], colors=[[0, 200, 255]], radii=0.8,
+                                                   draw_order=2.0))
 
     def submap(self, msg: SubmapSummary) -> None:
         self.anchors[msg.submap_id] = list(msg.anchor.t)
@@ -169,6 +298,8 @@ class RerunLogger:
     # ---- planning
     def path(self, msg: Path) -> None:
         pts = msg.points.array()
+        self.plan_xy = np.asarray(pts)[:, :2] if len(pts) else np.zeros((0, 2))
+        self._log_map2d_plan()
         self.rec.log("world/plan/reference_path",
                      rr.LineStrips3D([pts] if len(pts) >= 2 else [], colors=[[0, 200, 255]], radii=0.05,
                                      labels=[f"{msg.status} {msg.utility:.2f}"] if len(pts) >= 2 else None))
@@ -200,7 +331,21 @@ class RerunLogger:
                                                level="INFO" if msg.done else "DEBUG"))
         if msg.evidence is not None:
             self.rec.log("verdict/evidence", rr.Image(msg.evidence.array()))
+        self.last_verdict = f"{state} ({msg.score:.2f})"
+        self._log_status()
         self._count("verdict")
+
+    def note_missing(self, what: list[str]) -> None:
+        """Say in the status panel which inputs a recording lacks (its views stay empty)."""
+        self.missing = list(what)
+        self._log_status()
+
+    def mission_summary(self, msg: MissionSummary) -> None:
+        result = "**success**" if msg.success else f"**not found** ({msg.reason})"
+        self.summary = (f"{msg.task}: {result}; path {msg.path_length_m:.1f} m, shortest {msg.shortest_path_m:.1f} m, "
+                        f"SP/PL {msg.sp_pl:.2f}, collisions {msg.collisions}, {msg.sim_s:.0f} s sim / {msg.wall_s:.0f} s wall")
+        self._log_status()
+        self._count("summary")
 
     # ---- dispatch
     def log(self, msg: Any, name: str | None = None) -> bool:
@@ -211,7 +356,8 @@ class RerunLogger:
                 return True
         for typ, fn in ((LocalMap, self.local_map), (SubmapSummary, self.submap), (RegionGraph, self.region_graph),
                         (Path, self.path), (Trajectory, self.trajectory), (LocalRelevance, self.local_relevance),
-                        (Verdict, self.verdict)):
+                        (Verdict, self.verdict), (TaskEmbedding, self.task_embedding), (FeatureMap, self.features),
+                        (Coverage, self.coverage), (MissionSummary, self.mission_summary)):
             if isinstance(msg, typ):
                 fn(msg)
                 return True

@@ -117,3 +117,67 @@ def test_view_command_converts_a_recording(tmp_path):
     _verify_rrd(out)
     counts = convert_mcap(MISSION, str(tmp_path / "only_odom.rrd"), topics=["sim/odom"])
     assert counts == {"odom": 10, "skipped": 0}
+
+
+def _task_space_msg(dim_full: int = 8, dim: int = 4):
+    """A task embedding in a small orthonormal PCA space: the task is the first basis axis."""
+    from operators.msgs import TaskEmbedding
+
+    comps = np.eye(dim_full, dtype=np.float32)[:dim]
+    emb = np.zeros(dim_full, np.float32)
+    emb[0] = 1.0
+    return TaskEmbedding(header=Header(stamp=1), text="find cushions", backend="test", embedding=NDArray.of(emb),
+                         negatives=NDArray.of(np.zeros((0, dim_full), np.float32)),
+                         pca_mean=NDArray.of(np.zeros(dim_full, np.float32)), pca_components=NDArray.of(comps))
+
+
+def test_heat_colours_are_on_a_fixed_scale_and_frontiers_border_unknown():
+    from operators.viewer.rerun_log import frontier_cells, heat_colors
+
+    c = heat_colors(np.array([0.0, 0.5, 1.0, 2.0, np.nan]))
+    assert tuple(c[0]) == tuple(c[1]) == (0, 0, 255)          # at or below the scale's floor: blue
+    assert tuple(c[2]) == tuple(c[3]) == (255, 0, 0)          # at or above its top: red
+    assert tuple(c[4]) == (128, 128, 128)
+    low_only = heat_colors(np.array([0.55, 0.6]))             # a frame of weak relevance is not stretched to red
+    assert low_only[:, 0].max() < 100
+    g = np.array([[0, 1, 1, 1],
+                  [0, 1, 1, 1],
+                  [2, 1, 1, 1]], np.uint8)
+    f = frontier_cells(g)
+    assert f[1, 1] and f[2, 1] and not f[1, 2] and not f[2, 0]   # occupied is never a frontier
+    assert f[0, 3] and f[2, 3]                               # the grid's border is unknown beyond it
+
+
+def test_viewer_draws_relevance_top_down_map_and_status(tmp_path):
+    from operators.msgs import Coverage, FeatureMap, Intrinsics, MissionSummary, RGBD
+
+    out = str(tmp_path / "layout.rrd")
+    h = Harness(Viewer, {"save": out})
+    h.feed("task", _task_space_msg())
+    rgb = np.zeros((24, 32, 3), np.uint8)
+    h.feed("rgbd", RGBD(header=Header(stamp=1_000), rgb=NDArray.of(rgb), depth=NDArray.of(np.ones((24, 32), np.float32)),
+                        intrinsics=Intrinsics(fx=30, fy=30, cx=16, cy=12, width=32, height=24), pose=Pose()))
+    feats = np.zeros((6, 8, 4), np.float16)
+    feats[:, :4, 0] = 1.0                                     # left half: the task's direction
+    feats[:, 4:, 1] = 1.0                                     # right half: orthogonal to it
+    h.feed("features", FeatureMap(header=Header(stamp=2_000), features=NDArray.of(feats), dim=4, full_dim=8))
+    grid = np.ones((10, 12), np.uint8)
+    grid[:, 8:] = 0
+    h.feed("coverage", Coverage(header=Header(stamp=3_000), origin=[-1.0, -1.0], resolution=0.25, grid=NDArray.of(grid)))
+    h.feed("odom", Odometry(header=Header(stamp=4_000), pose=Pose(), x=0.0, y=0.0))
+    h.feed("odom", Odometry(header=Header(stamp=5_000), pose=Pose(), x=3.0, y=4.0))
+    h.feed("summary", MissionSummary(header=Header(stamp=6_000), task="find cushions", success=True, path_length_m=5.0,
+                                     shortest_path_m=4.0, sp_pl=0.8))
+    logger = h.op.logger
+    assert logger.view_relevance == pytest.approx(1.0, abs=1e-3)   # the task's half is fully relevant
+    assert logger.distance_m == pytest.approx(5.0)
+    assert logger._to_map2d(np.array([[-1.0, -1.0]]))[0].tolist() == [0.0, 10.0]   # world origin cell, north up
+    assert "success" in logger.summary and "find cushions" == logger.task_text
+    counts = dict(logger.counts)
+    h.close()
+    assert {"task", "features", "coverage", "summary"} <= set(counts)
+    stats = _verify_rrd(out)
+    if stats:
+        for entity in ("world/camera/image/relevance", "map2d/coverage", "map2d/path", "status", "world/robot/path",
+                       "plots/distance_travelled_m"):
+            assert entity in stats
