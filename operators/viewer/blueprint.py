@@ -18,6 +18,9 @@ Entity paths (all under ``world`` are in the world frame, z up, metres)::
     map2d/{coverage,path,robot,plan}           top-down map (pixels; north up), frontiers orange
     task, status, verdict, verdict/evidence    text panels and the judge's evidence image
     plots/*                                    distance travelled, real-time factor, relevance, ...
+
+A recording opens at its first frame (rerun 0.46's blueprint cannot place the time cursor);
+``atlas-flow view FILE --screenshot OUT.png`` moves it to the newest data first.
 """
 from __future__ import annotations
 
@@ -50,7 +53,7 @@ def mission_blueprint() -> rrb.Blueprint:
         rrb.TextDocumentView(name="judge verdict (judge/verdict)", origin="verdict", contents="$origin"),
         rrb.Spatial2DView(name="verdict evidence", origin="verdict/evidence"),
         rrb.TimeSeriesView(name="progress", origin="plots"),
-        row_shares=[1, 1, 2, 2],
+        row_shares=[3, 2, 3, 3],
     )
     return rrb.Blueprint(
         rrb.Horizontal(sees, knows, decides, column_shares=[1, 2, 1]),

@@ -149,15 +149,12 @@ class RerunLogger:
     def _log_status(self) -> None:
         rtf = f"{self.real_time_factor:.2f}" if self.real_time_factor is not None else "–"
         rel = f"{self.view_relevance:.2f}" if self.view_relevance is not None else "–"
-        lines = [f"## Task\n\n**{self.task_text or 'no task yet (encoder/task_embedding)'}**\n",
-                 "| | |", "|---|---|",
-                 f"| graph time | {self._stamp_ns / 1e9:.1f} s |",
-                 f"| real-time factor | {rtf} |",
-                 f"| distance travelled | {self.distance_m:.1f} m |",
-                 f"| relevance in view | {rel} |",
-                 f"| last verdict | {self.last_verdict or '–'} |"]
+        lines = [f"**task:** {self.task_text or 'none yet (encoder/task_embedding)'}", "",
+                 f"graph time **{self._stamp_ns / 1e9:.1f} s** · real-time factor **{rtf}**  ",
+                 f"travelled **{self.distance_m:.1f} m** · relevance in view **{rel}**  ",
+                 f"last verdict **{self.last_verdict or '–'}**"]
         if self.summary:
-            lines += ["", "## Mission summary", "", self.summary]
+            lines += ["", f"**mission:** {self.summary}"]
         if self.missing:
             lines += ["", "*not in this recording (their views stay empty):* " + ", ".join(self.missing)]
         self.rec.log("status", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN))
@@ -289,8 +286,10 @@ class RerunLogger:
         if msg.regions:
             pos = np.array([r.position for r in msg.regions], np.float32)
             score = region_relevance(msg.regions)
-            radii = np.array([max(0.05, 0.5 * float(np.linalg.norm(r.extent)) / math.sqrt(3)) for r in msg.regions],
-                             np.float32)
+            # sized by score, not extent: a submap's root spans the whole submap and would hide the rest
+            lo, hi = float(np.nanmin(score)), float(np.nanmax(score))
+            t = (np.nan_to_num(score, nan=lo) - lo) / (hi - lo) if hi > lo else np.full(len(score), 0.5)
+            radii = (0.08 + 0.27 * t).astype(np.float32)
             labels = [f"{r.id} (L{r.level}) {v:.2f}" for r, v in zip(msg.regions, score)]
             self.rec.log("world/regions", rr.Points3D(pos, colors=relevance_colors(score), radii=radii, labels=labels))
         self._count("region_graph")

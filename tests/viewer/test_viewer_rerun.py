@@ -181,3 +181,25 @@ def test_viewer_draws_relevance_top_down_map_and_status(tmp_path):
         for entity in ("world/camera/image/relevance", "map2d/coverage", "map2d/path", "status", "world/robot/path",
                        "plots/distance_travelled_m"):
             assert entity in stats
+
+
+def test_view_names_an_rrd_from_another_rerun_version(tmp_path, capsys):
+    from operators.viewer.cli import main
+    from operators.viewer.screenshot import rrd_version
+
+    out = str(tmp_path / "now.rrd")
+    h = Harness(Viewer, {"save": out})
+    h.feed("odom", Odometry(header=Header(stamp=1), pose=Pose(), x=1.0))
+    h.close()
+    import rerun as rr
+    assert rrd_version(out) == rr.__version__.split("+")[0].split("-")[0]
+    old = tmp_path / "old.rrd"
+    data = bytearray(open(out, "rb").read())
+    data[5] = 20                                             # minor version 20: an older Rerun wrote it
+    old.write_bytes(bytes(data))
+    assert main(["view", str(old)]) == 2
+    err = capsys.readouterr().err
+    assert "written by Rerun 0.20." in err and "convert the run's MCAP again" in err
+    (tmp_path / "junk.rrd").write_bytes(b"not a recording")
+    assert main(["view", str(tmp_path / "junk.rrd")]) == 2
+    assert "not a Rerun recording" in capsys.readouterr().err
