@@ -14,8 +14,11 @@ clock: {mode: sim, source: sim/clock}
 stop_grace_s: 5.0
 record:
   path: runs/{run}/mission.mcap
-  topics: [sim/odom, sim/collisions, mission/*, judge/verdict, global_planner/*, local_planner/trajectory,
-           driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
+  profile: full      # full: what `atlas-flow replay --replace sim --deterministic` needs; light: decisions only
+  topics: [sim/*, external/*, "*/_trace", encoder/task_embedding, mission/*, judge/verdict, global_planner/*,
+           local_planner/trajectory, local_planner/cmd_vel, driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
+  light: [sim/odom, sim/collisions, mission/*, judge/verdict, global_planner/*, local_planner/trajectory,
+          driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
 
 nodes:
   - id: mission
@@ -30,6 +33,7 @@ nodes:
       verdict: {source: judge/verdict, queue: {policy: fifo, size: 8}, feedback: true}
       map_stats: mapper/map_stats
       set_task: {source: external/task, latched: true}
+      region_graph: {source: clusterer/region_graph, latched: true}   # for map_sp_m (scoring)
       tick: timer/hz/1
     ends_graph: true
     required: true
@@ -45,6 +49,8 @@ nodes:
       real_time_factor: 0.5
       pace_lead_s: 2.0              # wait for the mapper: sim time slows down on a loaded machine
       robot_radius: 0.3
+      drift: true                   # VIO-like odometry, loop closures on revisits (operators/sim/odometry.py)
+      stereo_depth: true            # noise ~ range^2, holes on low texture and edges (operators/sim/depth_noise.py)
     inputs:
       cmd_vel: {source: driver/cmd_vel, feedback: true}
       pace: {source: mapper/map_stats, feedback: true}

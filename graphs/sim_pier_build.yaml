@@ -12,7 +12,9 @@ clock: {mode: sim, source: sim/clock}
 stop_grace_s: 120.0                  # the mapper writes the map in its teardown
 record:
   path: runs/{run}/build.mcap
-  topics: [sim/odom, sim/collisions, teleop/cmd_vel, mapper/map_stats]
+  profile: full      # full: replayable with --replace sim; light: poses and map stats only
+  topics: [sim/*, external/*, "*/_trace", teleop/cmd_vel, mapper/map_stats]
+  light: [sim/odom, sim/collisions, teleop/cmd_vel, mapper/map_stats]
 
 nodes:
   - id: teleop
@@ -40,6 +42,8 @@ nodes:
       real_time_factor: 0.5
       pace_lead_s: 2.0              # wait for the mapper: sim time slows down on a loaded machine
       robot_radius: 0.3
+      drift: true                   # VIO-like odometry, loop closures on revisits (operators/sim/odometry.py)
+      stereo_depth: true            # noise ~ range^2, holes on low texture and edges (operators/sim/depth_noise.py)
     inputs:
       cmd_vel: {source: driver/cmd_vel, feedback: true}
       pace: {source: mapper/map_stats, feedback: true}

@@ -86,9 +86,9 @@ def shortest(world: str, seed: int, scale: float, task: str) -> float:
     from operators.sim.world import generate
 
     w = generate(world, seed, scale)
-    try:
-        return float(gt.shortest_path_length(w, w.start[:2], gt.targets_for(task)))
-    except KeyError:
+    try:   # into the task's one target region, as the mission node scores it
+        return float(gt.region_shortest_path(w, w.start[:2], gt.target_region(w, task)).length)
+    except (KeyError, ValueError):
         return math.inf
 
 

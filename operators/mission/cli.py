@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 
 
@@ -13,12 +14,28 @@ def cmd_mission(args: argparse.Namespace) -> int:
     from .run import run_mission
     from .summary import Summary, format_table
 
-    spec = _load_or_report(args.graph, args.set)
+    from .graphs import preset_overrides
+
+    try:
+        sets = preset_overrides(getattr(args, "preset", None)) + list(args.set or [])
+    except ValueError as e:
+        print(f"[atlas-flow] --preset: {e}", file=sys.stderr)
+        return 2
+    spec = _load_or_report(args.graph, sets)
     if spec is None:
         return 2
 
+    status_stop = threading.Event()
+    status: list[threading.Thread] = []
+
     def announce(launcher) -> None:
         print(f"[atlas-flow] mission {spec.name}: logs and results in {launcher.run_dir}", flush=True)
+        if not args.no_status and not args.verbose:
+            from .live import watch
+            t = threading.Thread(target=watch, args=(spec, status_stop), kwargs={"machine": args.machine,
+                                 "out": sys.stdout}, daemon=True, name="status")
+            t.start()
+            status.append(t)
 
     exclude = {n for n in (getattr(args, "exclude", None) or "").split(",") if n}
     unknown = exclude - {n.id for n in spec.nodes}
@@ -28,6 +45,9 @@ def cmd_mission(args: argparse.Namespace) -> int:
     res = run_mission(spec, task=args.task, machine=args.machine, run_dir=args.run_dir, timeout_s=args.timeout,
                       console=sys.stdout if args.verbose else None, handle_signals=True, during=announce,
                       exclude=exclude, record=not getattr(args, "no_record", False))
+    status_stop.set()
+    for t in status:
+        t.join(timeout=5.0)
     if res.timed_out:
         print(f"[atlas-flow] mission did not finish within {args.timeout:.0f} s wall time: stopped", flush=True)
     data = res.summary
@@ -64,12 +84,15 @@ def register(sub) -> None:
     p.add_argument("graph")
     p.add_argument("--task", help="task prompt (replaces the graph's task list)")
     p.add_argument("--set", "-s", action="append", metavar="NODE.PARAM=VALUE")
+    p.add_argument("--preset", help="sensing preset: oracle (ground-truth poses, clean depth, sim labels) "
+                                    "or honest (the graph as it is)")
     p.add_argument("--machine", "-m")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit in seconds")
     p.add_argument("--run-dir", help="logs, recording and summary.json go here (default runs/<run-id>)")
     p.add_argument("--exclude", help="comma-separated node ids not to launch (e.g. viewer: headless)")
     p.add_argument("--no-record", action="store_true", help="ignore the graph's record section")
     p.add_argument("--verbose", "-v", action="store_true", help="show the operators' logs")
+    p.add_argument("--no-status", action="store_true", help="no live status line while the mission runs")
     p.set_defaults(func=cmd_mission)
 
     p = sub.add_parser("task", help="set or change the task of a running graph")

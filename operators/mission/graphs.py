@@ -72,3 +72,22 @@ def world_overrides(world: str, seed: int, scale: float | None = None,
         if scale is not None:
             out.append(f"{n}.scale={scale}")
     return out
+
+
+# Sensing presets for a mission graph (``atlas-flow mission --preset``, ``tools/eval_paper.py``).
+# The graphs' own settings are the honest ones (drifting odometry with loop closures, stereo-like
+# depth, the default encoder); ``oracle`` is the upper bound: ground-truth poses, clean depth and
+# the simulator's labels as the semantic sensor. Each is also a plain ``--set`` away.
+PRESETS: dict[str, list[str]] = {
+    "honest": [],
+    "oracle": ["sim.drift=false", "sim.stereo_depth=false", "encoder.backend=sim-labels"],
+}
+
+
+def preset_overrides(name: str | None) -> list[str]:
+    """The ``--set`` overrides of a sensing preset (none for ``None``)."""
+    if not name:
+        return []
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r} (presets: {', '.join(PRESETS)})")
+    return list(PRESETS[name])

@@ -2,7 +2,12 @@
 
 It is the task source of a mission graph (output ``task``, latched; changed from outside with
 ``atlas-flow task PROMPT``, which publishes on ``external/task``). Scoring uses the simulator's
-ground truth (shortest path, where the target instances are) and never feeds the robot.
+ground truth and never feeds the robot: each task has ONE target region (its target instances,
+the task's radius, line of sight; :func:`operators.sim.groundtruth.target_region`); SP is the
+ground-truth shortest path from where the task began into that region, and a task succeeds when
+the judge says yes while the robot (its true position) is inside it. ``map_sp_m`` is the paper's
+SP: the shortest path on the robot's own final planning graph (the clusterer's region graph,
+in the robot's estimated frame) from where the task began to where it ended.
 """
 from __future__ import annotations
 
@@ -15,9 +20,9 @@ import msgspec
 
 from atlas_flow.messages import Tick
 from atlas_flow.operator import Operator
-from operators.msgs import Collisions, MapStats, MissionSummary, Odometry, TaskPrompt, Verdict
+from operators.msgs import Collisions, MapStats, MissionSummary, Odometry, RegionGraph, TaskPrompt, Verdict
 
-from .summary import MissionRecord, Summary, format_table, sp_over_pl
+from .summary import MissionRecord, Summary, format_table, graph_path_length, sp_over_pl
 
 
 class MissionMonitor(Operator):
@@ -27,13 +32,13 @@ class MissionMonitor(Operator):
         seed: int = 1
         scale: float = 1.0
         robot_radius: float = 0.3
-        success_radius: float = 2.5    # a "yes" counts when a target instance is this close
+        success_radius: float = -1.0   # < 0: the task's own radius (catalogue); else metres from a target
         timeout_s: float = 600.0       # sim seconds per task
         summary_path: str = ""         # default: <run dir>/summary.json
         stop_when_done: bool = True
 
     inputs = {"odom": Odometry, "collisions": Collisions, "verdict": Verdict, "map_stats": MapStats,
-              "set_task": TaskPrompt, "tick": Tick}
+              "set_task": TaskPrompt, "tick": Tick, "region_graph": RegionGraph}
     outputs = {"task": TaskPrompt, "summary": MissionSummary}
     latched = {"task", "summary"}
 
@@ -45,7 +50,10 @@ class MissionMonitor(Operator):
         self.stats = MapStats()
         self.segments: list[dict] = []
         self.current: MissionRecord | None = None
-        self.xy: tuple[float, float] | None = None
+        self.xy: tuple[float, float] | None = None        # true position (scoring only)
+        self.est_xy: tuple[float, float] | None = None    # the robot's estimate
+        self.region = None                                # the current task's TargetRegion
+        self.graph: RegionGraph | None = None
         self.t0_wall = time.monotonic()
         self.t0_sim: int | None = None
         self.done = False
@@ -62,15 +70,18 @@ class MissionMonitor(Operator):
         return list(targets_for(prompt))
 
     def _start_task(self, prompt: str) -> None:
-        from operators.sim.groundtruth import shortest_path_length
+        from operators.sim.groundtruth import region_shortest_path, target_region
         assert self.xy is not None
         rec = MissionRecord(task=prompt, start_xy=self.xy, started_sim_ns=self.ctx.now(),
                             started_wall_s=time.monotonic())
         rec.add_position(*self.xy)   # the path is measured from here
+        rec.start_est_xy = self.est_xy
+        self.region = None
         try:
-            rec.shortest_path_m = float(shortest_path_length(self._ground_truth(), self.xy, self._targets(prompt),
-                                                             self.params.robot_radius))
-        except Exception as e:  # an unknown prompt has no ground truth: the run still goes on
+            self.region = target_region(self._ground_truth(), prompt, self.params.robot_radius,
+                                        self.params.success_radius)
+            rec.shortest_path_m = float(region_shortest_path(self._ground_truth(), self.xy, self.region).length)
+        except (KeyError, ValueError) as e:  # an unknown prompt has no ground truth: the run still goes on
             self.log.warning("no ground truth for %r: %s", prompt, e)
         self.current = rec
         self.log.info("task %r: shortest path from (%.1f, %.1f) is %.1f m", prompt, *self.xy, rec.shortest_path_m)
@@ -92,17 +103,30 @@ class MissionMonitor(Operator):
         else:
             self._finish()
 
+    def _in_region(self) -> bool:
+        return self.region is not None and self.xy is not None and self.region.contains(self._ground_truth(), self.xy)
+
+    def _map_sp(self, rec: MissionRecord) -> float:
+        """The paper's SP: the robot's final region graph, from the task's start to here (estimates)."""
+        g = self.graph
+        if g is None or rec.start_est_xy is None or self.est_xy is None:
+            return math.nan
+        anchors = {n.id: (float(n.anchor[0]), float(n.anchor[1])) for n in g.submaps}
+        return graph_path_length(anchors, [tuple(e) for e in g.adjacency], rec.start_est_xy, self.est_xy)
+
     def _close_segment(self, success_claimed: bool, reason: str, verdict: str = "") -> None:
         rec = self.current
         assert rec is not None
         dist = self._distance_to_target(rec.task)
-        radius = self.params.success_radius
-        success = success_claimed and dist <= radius
+        radius = self.region.radius if self.region is not None else self.params.success_radius
+        success = success_claimed and self._in_region()
         if success_claimed and not success:
-            reason = f"judge said yes {dist:.1f} m from the nearest target (needs {radius:.1f} m)"
+            reason = (f"judge said yes {dist:.1f} m from the nearest target, outside the task's target region "
+                      f"({radius:.1f} m with line of sight)")
         seg = dict(task=rec.task, success=success, reason=reason, path_length_m=rec.path_length_m,
                    shortest_path_m=rec.shortest_path_m, sp_pl=sp_over_pl(success, rec.shortest_path_m, rec.path_length_m),
-                   distance_to_target_m=dist, success_radius_m=radius, sim_s=(self.ctx.now() - rec.started_sim_ns) / 1e9,
+                   map_sp_m=self._map_sp(rec), distance_to_target_m=dist, success_radius_m=radius,
+                   sim_s=(self.ctx.now() - rec.started_sim_ns) / 1e9,
                    wall_s=time.monotonic() - rec.started_wall_s, verdict=verdict)
         self.segments.append(seg)
         self.log.info("task %r ended: %s", rec.task, json.dumps(seg, default=float))
@@ -115,6 +139,7 @@ class MissionMonitor(Operator):
         ok = bool(scored) and all(s["success"] for s in scored)
         pl = sum(s["path_length_m"] for s in scored)
         sp = sum(s["shortest_path_m"] for s in scored if math.isfinite(s["shortest_path_m"]))
+        map_sp = sum(s["map_sp_m"] for s in scored) if scored else math.nan
         summary = Summary(
             task=" -> ".join(s["task"] for s in segs), success=ok,
             reason="; ".join(s["reason"] for s in segs if s["reason"]) or "done",
@@ -122,6 +147,7 @@ class MissionMonitor(Operator):
             wall_s=time.monotonic() - self.t0_wall, sim_s=(self.ctx.now() - (self.t0_sim or 0)) / 1e9,
             gaussians=self.stats.num_gaussians, submaps=self.stats.submaps_total,
             verdict=segs[-1]["verdict"] if segs else "", distance_to_target_m=segs[-1]["distance_to_target_m"] if segs else math.nan,
+            map_sp_m=map_sp,
             segments=segs)
         path = self.params.summary_path or os.path.join(os.environ.get("ATLAS_FLOW_RUN_DIR", "."), "summary.json")
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
@@ -155,6 +181,7 @@ class MissionMonitor(Operator):
             x = msg.true_x if msg.true_x is not None else msg.x
             y = msg.true_y if msg.true_y is not None else msg.y
             self.xy = (x, y)
+            self.est_xy = (msg.x, msg.y)
             if self.t0_sim is None:
                 self.t0_sim = self.ctx.now()
             if self.current is not None:
@@ -165,6 +192,8 @@ class MissionMonitor(Operator):
             self.collisions = msg.count
         elif name == "map_stats":
             self.stats = msg
+        elif name == "region_graph":
+            self.graph = msg
         elif name == "set_task":  # re-tasking from outside replaces the current task and the plan
             if not msg.text:
                 return

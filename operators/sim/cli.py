@@ -38,7 +38,10 @@ def cmd_tasks(args: argparse.Namespace) -> int:
             if args.kind and kind != args.kind:
                 continue
             w = worlds.get(kind) or worlds.setdefault(kind, generate(kind, args.seed, args.scale))
-            sp = gt.shortest_path_length(w, w.start[:2], task.targets, args.robot_radius)
+            try:   # SP into the task's target region (its radius, line of sight), as missions score it
+                sp = gt.region_shortest_path(w, w.start[:2], gt.target_region(w, task.prompt, args.robot_radius)).length
+            except ValueError:
+                sp = float("inf")
             rows.append((kind, task.prompt, ", ".join(task.targets), sp))
     for kind, prompt, targets, sp in rows:
         print(f"{kind:8} {prompt:40} -> {targets:28} shortest path {sp:7.1f} m")

@@ -8,10 +8,11 @@ command received between steps applies from the next step on.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .depth_noise import StereoDepthParams, stereo_depth
 from .geometry import camera_pose
 from .kinematics import Base
 from .odometry import Correction, DriftingOdometry, DriftParams
@@ -36,6 +37,8 @@ class SimConfig:
     render: bool = True
     drift: bool = False
     drift_params: DriftParams = field(default_factory=DriftParams)
+    stereo: bool = False                # stereo-like depth (noise ∝ range², holes) instead of clean
+    stereo_params: StereoDepthParams = field(default_factory=StereoDepthParams)
 
     def check(self) -> None:
         for name in ("camera_hz", "physics_hz", "odom_hz", "max_depth", "robot_radius"):
@@ -43,6 +46,8 @@ class SimConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.camera_hz > self.physics_hz or self.odom_hz > self.physics_hz:
             raise ValueError("camera_hz and odom_hz cannot exceed physics_hz (sensors sample on physics steps)")
+        self.drift_params.check()
+        self.stereo_params.check()
 
 
 @dataclass
@@ -101,6 +106,7 @@ class SimCore:
                              f"{world.collision_class(world.collision(sx, sy, self.cfg.robot_radius))!r}")
         self.base = Base(world, sx, sy, sth, self.cfg.robot_radius)
         self.odo = (DriftingOdometry(sx, sy, sth, self.cfg.drift_params, world.seed) if self.cfg.drift else None)
+        self._depth_rng = np.random.default_rng([int(world.seed), 4099])
         self.dt_ns = int(round(1e9 / self.cfg.physics_hz))
         self.cam_period = int(round(1e9 / self.cfg.camera_hz))
         self.odom_period = int(round(1e9 / self.cfg.odom_hz))
@@ -148,6 +154,10 @@ class SimCore:
             if self.renderer is not None:
                 R, tt = self.camera(estimated=False)
                 frame = self.renderer.render(R, tt)
+                if self.cfg.stereo:
+                    frame = replace(frame, depth=stereo_depth(frame.depth, frame.rgb, self.intrinsics.fx,
+                                                              self.cfg.max_depth, self.cfg.stereo_params,
+                                                              self._depth_rng))
                 Re, te = self.camera(estimated=True)
                 out.frames.append(FrameSample(t, frame, Re, te))
             self._next_cam += self.cam_period

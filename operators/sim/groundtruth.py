@@ -321,9 +321,13 @@ def shortest_path(world: World, start_xy, targets, robot_radius: float = 0.3,
                   reach: float = DEFAULT_REACH) -> PathResult:
     """Collision-free shortest path for a disc robot from ``start_xy`` to the nearest target."""
     free = _free_inflated(world, robot_radius)
+    return _path_to_mask(world, start_xy, _goal_mask(world, targets, free, reach), robot_radius)
+
+
+def _path_to_mask(world: World, start_xy, goal: np.ndarray, robot_radius: float) -> PathResult:
+    free = _free_inflated(world, robot_radius)
     spec = world.grid
     none = PathResult(math.inf, np.zeros((0, 2)), math.inf)
-    goal = _goal_mask(world, targets, free, reach)
     if not goal.any():
         return none
     start = np.asarray(start_xy, np.float64)[:2]
@@ -411,3 +415,83 @@ def view_pose(world: World, targets, distance: float = 3.0, robot_radius: float 
 
 # the name the mission operator uses
 distance_to_nearest = distance_to_target
+
+
+# ---------------------------------------------------------------- one target region per task
+
+@dataclass
+class TargetRegion:
+    """Where a task counts as done: inside a target region, or within the task's ``radius`` of a
+    target instance with no wall between (line of sight). The same cells give the shortest path
+    (``sp_mask``: the free cells of the region, inflated by the robot radius) and success
+    (``success_mask``: the region shrunk by one cell, so a robot scored as inside has crossed a
+    cell the shortest path could end in — a successful run is never shorter than its SP)."""
+
+    task: str
+    targets: tuple[str, ...]
+    radius: float
+    robot_radius: float
+    sp_mask: np.ndarray
+    success_mask: np.ndarray
+
+    def contains(self, world: World, xy) -> bool:
+        spec = world.grid
+        r, c = spec.cell_of(float(xy[0]), float(xy[1]))
+        return bool(spec.inside(r, c) and self.success_mask[r, c])
+
+
+def task_radius(prompt: str) -> float:
+    """The catalogue's success radius of a task (metres from the target's footprint)."""
+    task = task_for(prompt)
+    return task.success_radius if task is not None else Task("", (), ()).success_radius
+
+
+def target_region(world: World, prompt: str, robot_radius: float = 0.3,
+                  radius: float | None = None) -> TargetRegion:
+    """The task's target region in ``world``. Raises ``KeyError`` when the prompt names no known
+    target and ``ValueError`` when none of its targets exist in this world (or none is reachable
+    by a robot of ``robot_radius``)."""
+    targets = targets_for(prompt)
+    radius = task_radius(prompt) if radius is None or radius < 0 else float(radius)
+    free = _free_inflated(world, robot_radius)
+    anywhere = np.ones_like(free)
+    region = _goal_mask(world, targets, anywhere, max(radius, 1e-6))
+    if not region.any():
+        raise ValueError(f"task {prompt!r}: none of its targets {list(targets)} exist in the "
+                         f"{world.kind} world (seed {world.seed})")
+    sp_mask = region & free
+    if not sp_mask.any():
+        raise ValueError(f"task {prompt!r}: its targets {list(targets)} cannot be reached by a robot "
+                         f"of radius {robot_radius} m")
+    success = ndimage.binary_erosion(region, structure=np.ones((3, 3), bool), border_value=0)
+    return TargetRegion(prompt, tuple(targets), radius, float(robot_radius), sp_mask, success)
+
+
+def region_shortest_path(world: World, start_xy, region: TargetRegion) -> PathResult:
+    """Ground-truth shortest path from ``start_xy`` into ``region`` (taut, for a disc robot)."""
+    return _path_to_mask(world, start_xy, region.sp_mask, region.robot_radius)
+
+
+def distance_field(world: World, region: TargetRegion) -> np.ndarray:
+    """Grid path length (m, 8-connected, not pulled taut: up to 8 % long) from every cell into the
+    region; inf where the region cannot be reached. For choosing start poses by their SP."""
+    free = _free_inflated(world, region.robot_radius)
+    g, index, _ = _graph(world, free, round(float(region.robot_radius), 4))
+    goal_idx = index[region.sp_mask]
+    dist = dijkstra(g, directed=False, indices=goal_idx, min_only=True)
+    out = np.full(free.shape, np.inf)
+    out[free] = dist
+    return out
+
+
+def nearest_inside(world: World, region: TargetRegion, xy) -> tuple[float, float]:
+    """Centre of the success cell of ``region`` nearest to ``xy`` (straight-line; for tests and
+    scripted drivers that must end a path inside the region)."""
+    spec = world.grid
+    rr, cc = np.nonzero(region.success_mask & _free_inflated(world, region.robot_radius))
+    if not len(rr):
+        rr, cc = np.nonzero(region.success_mask)
+    px = spec.origin[0] + (cc + 0.5) * spec.resolution
+    py = spec.origin[1] + (rr + 0.5) * spec.resolution
+    k = int(np.argmin((px - xy[0]) ** 2 + (py - xy[1]) ** 2))
+    return float(px[k]), float(py[k])

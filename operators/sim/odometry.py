@@ -1,11 +1,30 @@
-"""Odometry as a VIO would report it: a drifting estimate with occasional loop closures.
+"""Odometry as a visual-inertial estimator reports it: a drifting estimate, corrected by loop
+closures when the robot comes back to a place it has seen.
 
-The estimate integrates the true velocities through a wrong scale, a yaw-rate bias and white
-noise, all applied only while the base moves (a VIO standing still barely drifts). Every
-``loop_closure_s`` of sim time a loop closure is found with probability ``loop_closure_prob``:
-the estimate snaps to the truth and the correction ``delta`` (world frame, left-multiplied,
-``delta · T_est = T_true``) is reported with the time of the previous closure, which is what
-:class:`operators.msgs.PoseCorrection` carries. Seeded, so runs repeat exactly.
+Drift. The estimate integrates the true velocities through a wrong speed scale (drawn once), a
+yaw-rate bias (drawn once) and white noise, applied only while the base moves (a VIO standing
+still barely drifts). Defaults, and where they come from:
+
+- ``v_scale_std = 0.01``: translation drift about 1 % of the distance travelled — the figure VIO
+  benchmarks (EuRoC, TUM-VI; e.g. Delmerico & Scaramuzza, ICRA 2018) put typical estimators at
+  (0.5–2 %), and the one the issue asks for;
+- ``w_bias_std = 1e-4`` rad/s (≈ 0.35°/min, 20°/h while moving): yaw is unobservable in VIO
+  and drifts with the residual gyro bias; a few degrees over a few minutes is what those
+  benchmarks show for good estimators;
+- ``v_noise = 0.01`` m/s/√Hz and ``w_noise = 0.001`` rad/s/√Hz: the random-walk part (over
+  100 m at 0.5 m/s, about 0.1 m and 0.8° 1-σ).
+
+Loop closures. Every ``place_spacing_m`` of travel the estimator keeps a place (time, true pose,
+estimated pose). When the robot is back within ``loop_radius_m`` of a place, facing within
+``loop_max_angle_deg`` of how it faced then, having travelled ``loop_min_travel_m`` since, a
+place recognition succeeds with probability ``loop_closure_prob`` (checked once per place
+spacing of travel, so it is not retried every step). The closure aligns the current estimate
+with the old one: it brings the estimate's error back to what it was at that place (a VIO
+cannot know the truth; it can only agree with its own earlier map). The correction ``delta``
+(world frame, left-multiplied, ``delta · T_est = T_corrected``) is reported with the time of
+that place, which is what :class:`operators.msgs.PoseCorrection` carries: everything
+estimated since then moves. No closures at all with ``loop_closure_prob = 0``. Seeded, so runs
+repeat exactly.
 """
 from __future__ import annotations
 
@@ -21,11 +40,22 @@ from .kinematics import unicycle_step
 @dataclass(frozen=True)
 class DriftParams:
     v_scale_std: float = 0.01        # fractional speed-scale error (drawn once)
-    w_bias_std: float = 0.0015       # rad/s yaw-rate bias (drawn once)
+    w_bias_std: float = 1e-4         # rad/s yaw-rate bias (drawn once)
     v_noise: float = 0.01            # m/s white-noise density (per sqrt(Hz))
-    w_noise: float = 0.003           # rad/s white-noise density
-    loop_closure_s: float = 30.0     # how often a closure may happen (0: never)
-    loop_closure_prob: float = 0.7
+    w_noise: float = 0.001           # rad/s white-noise density
+    loop_closure_prob: float = 0.7   # a revisit is recognised with this probability (0: never)
+    loop_radius_m: float = 1.5       # a revisit: this close to a kept place ...
+    loop_max_angle_deg: float = 60.0  # ... facing about the same way (the camera sees the same)
+    loop_min_travel_m: float = 10.0  # ... after travelling at least this far since
+    place_spacing_m: float = 2.0     # a place is kept every this many metres of travel
+
+    def check(self) -> None:
+        if min(self.v_scale_std, self.w_bias_std, self.v_noise, self.w_noise) < 0:
+            raise ValueError("drift: the standard deviations must be >= 0")
+        if not 0.0 <= self.loop_closure_prob <= 1.0:
+            raise ValueError(f"drift: loop_closure_prob must be in [0, 1], got {self.loop_closure_prob}")
+        if self.loop_radius_m <= 0 or self.place_spacing_m <= 0 or self.loop_min_travel_m < 0:
+            raise ValueError("drift: loop_radius_m and place_spacing_m must be > 0, loop_min_travel_m >= 0")
 
 
 @dataclass(frozen=True)
@@ -37,15 +67,38 @@ class Correction:
     dtheta: float                    # delta = rotation by dtheta, then translation (dx, dy)
 
 
+@dataclass(frozen=True)
+class Place:
+    stamp_ns: int
+    travelled_m: float
+    true: tuple[float, float, float]
+    est: tuple[float, float, float]
+
+
+def _compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    """a · b for planar poses (x, y, theta)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], wrap_angle(a[2] + b[2])
+
+
+def _inverse(a: tuple[float, float, float]) -> tuple[float, float, float]:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return -(c * a[0] + s * a[1]), s * a[0] - c * a[1], wrap_angle(-a[2])
+
+
 class DriftingOdometry:
     def __init__(self, x: float, y: float, theta: float, params: DriftParams, seed: int) -> None:
+        params.check()
         self.p = params
         self.rng = np.random.default_rng([int(seed), 7919])
         self.scale = 1.0 + float(self.rng.normal(0.0, params.v_scale_std))
         self.bias = float(self.rng.normal(0.0, params.w_bias_std))
         self.x, self.y, self.theta = float(x), float(y), float(theta)
-        self.last_closure_ns = 0
-        self.next_check_ns = int(params.loop_closure_s * 1e9) if params.loop_closure_s > 0 else None
+        self.travelled_m = 0.0
+        self.places: list[Place] = [Place(0, 0.0, (self.x, self.y, self.theta), (self.x, self.y, self.theta))]
+        self._next_place_m = params.place_spacing_m
+        self._next_check_m = 0.0
+        self.closures = 0
 
     def step(self, v: float, w: float, dt: float) -> None:
         if abs(v) < 1e-6 and abs(w) < 1e-6:
@@ -54,19 +107,40 @@ class DriftingOdometry:
         vm = v * self.scale + float(self.rng.normal(0.0, self.p.v_noise)) * sq * min(1.0, abs(v))
         wm = w + self.bias + float(self.rng.normal(0.0, self.p.w_noise)) * sq
         self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, vm, wm, dt)
+        self.travelled_m += abs(v) * dt
+
+    def error(self, x: float, y: float, theta: float) -> tuple[float, float, float]:
+        """The estimate's error as a world-frame transform E with T_est = E · T_true."""
+        return _compose((self.x, self.y, self.theta), _inverse((x, y, theta)))
 
     def maybe_close(self, now_ns: int, x: float, y: float, theta: float) -> Correction | None:
-        """At each closure time, maybe snap to the truth; returns the correction applied."""
-        if self.next_check_ns is None or now_ns < self.next_check_ns:
+        """Keep places as the robot travels; on a recognised revisit, return the correction applied.
+
+        ``x, y, theta`` is the true pose: the simulator stands in for place recognition (does the
+        camera see a place it saw before?); only the correction leaves this class."""
+        p = self.p
+        if self.travelled_m >= self._next_place_m:
+            self.places.append(Place(now_ns, self.travelled_m, (x, y, theta), (self.x, self.y, self.theta)))
+            self._next_place_m = self.travelled_m + p.place_spacing_m
+        if p.loop_closure_prob <= 0 or self.travelled_m < self._next_check_m:
             return None
-        self.next_check_ns += int(self.p.loop_closure_s * 1e9)
-        if self.rng.random() >= self.p.loop_closure_prob:
+        best = None
+        for pl in self.places:
+            if self.travelled_m - pl.travelled_m < p.loop_min_travel_m:
+                break                              # places are in travel order
+            d = math.hypot(x - pl.true[0], y - pl.true[1])
+            if d <= p.loop_radius_m and abs(wrap_angle(theta - pl.true[2])) <= math.radians(p.loop_max_angle_deg):
+                if best is None or d < best[0]:
+                    best = (d, pl)
+        if best is None:
             return None
-        dth = wrap_angle(theta - self.theta)
-        c, s = math.cos(dth), math.sin(dth)
-        dx = x - (c * self.x - s * self.y)
-        dy = y - (s * self.x + c * self.y)
-        corr = Correction(self.last_closure_ns, now_ns, dx, dy, dth)
-        self.x, self.y, self.theta = float(x), float(y), float(theta)
-        self.last_closure_ns = now_ns
-        return corr
+        self._next_check_m = self.travelled_m + p.place_spacing_m   # one try per place spacing
+        if self.rng.random() >= p.loop_closure_prob:
+            return None
+        pl = best[1]
+        e_old = _compose(pl.est, _inverse(pl.true))                 # the error it had at that place
+        target = _compose(e_old, (x, y, theta))                    # where the estimate should be now
+        delta = _compose(target, _inverse((self.x, self.y, self.theta)))
+        self.x, self.y, self.theta = target
+        self.closures += 1
+        return Correction(pl.stamp_ns, now_ns, delta[0], delta[1], delta[2])

@@ -32,6 +32,7 @@ from operators.msgs import (RGBD, Collisions, Intrinsics, Odometry, Pose, PoseCo
 
 from .classes import CLASSES
 from .core import SimConfig, SimCore
+from .depth_noise import StereoDepthParams
 from .odometry import DriftParams
 from .world import generate
 
@@ -58,13 +59,23 @@ class Sim(Operator):
         camera_forward: float = 0.15
         view_range: float = 0.0               # 0: the world's default culling range
         start: str | list[float] = "auto"     # "auto" (the world's free start) or [x, y, theta]
-        drift: bool = False
-        drift_v_scale_std: float = 0.01
-        drift_w_bias_std: float = 0.0015
+        # honest sensing (the mission graphs turn it on; the defaults are documented in
+        # operators/sim/odometry.py and operators/sim/depth_noise.py)
+        drift: bool = False                   # VIO-like drifting odometry (else ground-truth poses)
+        drift_v_scale_std: float = 0.01       # ~1 % of the distance travelled
+        drift_w_bias_std: float = 1e-4        # rad/s yaw-rate bias (~0.35 deg/min while moving)
         drift_v_noise: float = 0.01
-        drift_w_noise: float = 0.003
-        loop_closure_s: float = 30.0
-        loop_closure_prob: float = 0.7
+        drift_w_noise: float = 0.001
+        loop_closures: bool = True            # with drift: corrections when a place is revisited
+        loop_closure_prob: float = 0.7        # a revisit is recognised with this probability
+        loop_radius_m: float = 1.5
+        loop_min_travel_m: float = 10.0
+        stereo_depth: bool = False            # stereo-like depth (noise ~ range^2, holes) else clean
+        stereo_baseline_m: float = 0.12
+        stereo_disparity_std_px: float = 0.15
+        stereo_min_depth: float = 0.3
+        stereo_texture_min: float = 1.0       # grey-level std below which a window has no texture
+        stereo_edge_rel: float = 0.05
         max_sim_s: float = 0.0                # stop the graph after this much sim time (0: never)
         drive: str = "wall"                   # wall (self-paced) | tick (one round per tick input)
         pace_lead_s: float = 0.0              # never more than this many sim s ahead of `pace` (0: off)
@@ -96,8 +107,16 @@ class Sim(Operator):
                               odom_hz=p.odom_hz, robot_radius=p.robot_radius, camera_height=p.camera_height,
                               camera_pitch_deg=p.camera_pitch_deg, camera_forward=p.camera_forward,
                               view_range=p.view_range or None, drift=p.drift,
-                              drift_params=DriftParams(p.drift_v_scale_std, p.drift_w_bias_std, p.drift_v_noise,
-                                                       p.drift_w_noise, p.loop_closure_s, p.loop_closure_prob))
+                              drift_params=DriftParams(
+                                  v_scale_std=p.drift_v_scale_std, w_bias_std=p.drift_w_bias_std,
+                                  v_noise=p.drift_v_noise, w_noise=p.drift_w_noise,
+                                  loop_closure_prob=p.loop_closure_prob if p.loop_closures else 0.0,
+                                  loop_radius_m=p.loop_radius_m, loop_min_travel_m=p.loop_min_travel_m),
+                              stereo=p.stereo_depth,
+                              stereo_params=StereoDepthParams(
+                                  baseline_m=p.stereo_baseline_m, disparity_std_px=p.stereo_disparity_std_px,
+                                  min_depth=p.stereo_min_depth, texture_min=p.stereo_texture_min,
+                                  edge_rel=p.stereo_edge_rel))
         self._steps_per_round = p.real_time_factor * p.physics_hz / p.tick_hz
         self._acc = 0.0
         self._classes = list(CLASSES)

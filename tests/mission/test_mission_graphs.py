@@ -99,3 +99,18 @@ def test_eval_nav_bookkeeping():
     load_graph(GRAPHS / "sim_indoor.yaml", ev.METHODS["frontier"])
     assert ev.sets_for("outdoor", ["mission.timeout_s=600", "outdoor:sim.seed=4", "indoor:sim.seed=5"]) == \
         ["mission.timeout_s=600", "sim.seed=4"]
+
+
+@pytest.mark.parametrize("name", MISSIONS + ["sim_pier_build.yaml"])
+def test_mission_graphs_sense_honestly_and_the_oracle_preset_is_the_upper_bound(name):
+    from operators.mission.graphs import preset_overrides
+
+    spec = load_graph(GRAPHS / name)
+    sim = spec.node("sim").params
+    assert sim["drift"] is True and sim["stereo_depth"] is True and sim.get("loop_closures", True)
+    assert (sim["width"], sim["height"]) == (320, 240)
+    oracle = load_graph(GRAPHS / name, preset_overrides("oracle"))
+    assert oracle.node("sim").params["drift"] is False and oracle.node("sim").params["stereo_depth"] is False
+    assert oracle.node("encoder").params["backend"] == "sim-labels"
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset_overrides("perfect")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from atlas_flow.harness import Harness
@@ -32,6 +33,13 @@ def monitor(tmp_path, **params) -> Harness:
     return Harness(MissionMonitor, {**WORLD, "summary_path": str(tmp_path / "summary.json"), **params})
 
 
+def sp_path(world, start, task: str):
+    """The ground-truth shortest path into the task's region, and one step on into its success cells."""
+    region = gt.target_region(world, task)
+    res = gt.region_shortest_path(world, start, region)
+    return res, list(res.points) + [gt.nearest_inside(world, region, res.points[-1])]
+
+
 def drive(h: Harness, pts, t0: float, dt: float = 0.5) -> float:
     t = t0
     for x, y in pts:
@@ -43,7 +51,8 @@ def drive(h: Harness, pts, t0: float, dt: float = 0.5) -> float:
 def test_success_scores_path_length_and_shortest_path(tmp_path, world):
     h = monitor(tmp_path, tasks=["find cushions"])
     start = world.start[:2]
-    path = gt.shortest_path(world, start, ["cushion"]).points
+    sp, path = sp_path(world, start, "find cushions")
+    path = [p for p in path]
     h.feed("odom", odom(*start), at_ns=SEC)
     task = h.take("task")
     assert [t.text for t in task] == ["find cushions"]
@@ -53,10 +62,11 @@ def test_success_scores_path_length_and_shortest_path(tmp_path, world):
     h.feed("verdict", Verdict(done=True, task="find cushions", description="a cushion"), at_ns=int(t * SEC))
     assert h.ctx.stop_code == 0
     s = json.loads((tmp_path / "summary.json").read_text())
-    travelled = float(sum(math.hypot(*(b - a)) for a, b in zip(path[:-1], path[1:])))
+    travelled = float(sum(math.dist(a, b) for a, b in zip(path[:-1], path[1:])))
     assert s["success"] and s["reason"] == "done"
     assert math.isclose(s["path_length_m"], travelled, rel_tol=1e-3)
-    assert math.isclose(s["shortest_path_m"], gt.shortest_path_length(world, start, ["cushion"]), rel_tol=1e-6)
+    assert math.isclose(s["shortest_path_m"], sp.length, rel_tol=1e-6)
+    assert s["path_length_m"] >= s["shortest_path_m"]          # one region for SP and success
     assert math.isclose(s["sp_pl"], min(1.0, s["shortest_path_m"] / s["path_length_m"]))
     assert s["gaussians"] == 12345 and s["submaps"] == 3 and s["collisions"] == 0
     msg = h.take("summary")[0]
@@ -89,17 +99,18 @@ def test_verdicts_for_another_task_are_ignored_and_the_task_times_out(tmp_path, 
 def test_task_list_runs_in_turn_and_each_task_is_scored_from_where_it_began(tmp_path, world):
     h = monitor(tmp_path, tasks=["find cushions", "exit the building"])
     h.feed("odom", odom(*world.start[:2]), at_ns=SEC)
-    near = gt.shortest_path(world, world.start[:2], ["cushion"]).points[-1]
-    t = drive(h, [near], 2.0)
+    _, to_cushion = sp_path(world, world.start[:2], "find cushions")
+    near = to_cushion[-1]
+    t = drive(h, to_cushion[1:], 2.0)
     h.feed("verdict", Verdict(done=True, task="find cushions"), at_ns=int(t * SEC))
     assert [m.text for m in h.take("task")] == ["find cushions", "exit the building"]
-    exit_path = gt.shortest_path(world, near, ["outside"]).points
+    exit_sp, exit_path = sp_path(world, near, "exit the building")
     t = drive(h, exit_path, t + 1)
     h.feed("verdict", Verdict(done=True, task="exit the building"), at_ns=int(t * SEC))
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["success"] and s["task"] == "find cushions -> exit the building"
     a, b = s["segments"]
-    assert math.isclose(b["shortest_path_m"], gt.shortest_path_length(world, near, ["outside"]), rel_tol=1e-6)
+    assert math.isclose(b["shortest_path_m"], exit_sp.length, rel_tol=1e-6)
     assert math.isclose(s["shortest_path_m"], a["shortest_path_m"] + b["shortest_path_m"])
     assert math.isclose(s["path_length_m"], a["path_length_m"] + b["path_length_m"])
 
@@ -112,13 +123,14 @@ def test_retasking_replaces_the_task_and_only_the_new_one_counts(tmp_path, world
     assert [m.text for m in h.take("task")] == ["exit the building", "find cushions"]
     h.feed("verdict", Verdict(done=True, task="exit the building"), at_ns=int((t + 1) * SEC))   # stale: ignored
     assert h.ctx.stop_code is None
+    t = drive(h, sp_path(world, (3.5, 7.7), "find cushions")[1][1:], t + 1.5)
     h.feed("verdict", Verdict(done=True, task="find cushions"), at_ns=int((t + 2) * SEC))
     s = json.loads((tmp_path / "summary.json").read_text())
     first, second = s["segments"]
     assert first["reason"] == "re-tasked to 'find cushions'" and not first["success"]
     assert second["success"] and s["success"]
     assert s["shortest_path_m"] == second["shortest_path_m"]
-    assert math.isclose(second["shortest_path_m"], gt.shortest_path_length(world, (3.5, 7.7), ["cushion"]), rel_tol=1e-6)
+    assert math.isclose(second["shortest_path_m"], sp_path(world, (3.5, 7.7), "find cushions")[0].length, rel_tol=1e-6)
 
 
 def test_task_from_the_environment_replaces_the_list(tmp_path, monkeypatch, world):
@@ -143,3 +155,42 @@ def test_end_on_summary_stops_its_machine():
     assert h.ctx.stop_code is None
     h.feed("summary", MissionSummary(success=True))
     assert h.ctx.stop_code == 0
+
+
+def test_yes_near_a_target_but_outside_its_region_is_a_failure(tmp_path, world):
+    """Within 2.5 m of a cushion (the old success test) but through a wall: not reached."""
+    region = gt.target_region(world, "find cushions")
+    spec = world.grid
+    spot = None
+    for r, c in zip(*np.nonzero(gt._free_inflated(world, 0.3))):
+        xy = (spec.origin[0] + (c + 0.5) * spec.resolution, spec.origin[1] + (r + 0.5) * spec.resolution)
+        if gt.distance_to_target(world, xy, ["cushion"]) < 1.2 and not region.sp_mask[r, c]:
+            spot = xy
+            break
+    assert spot is not None, "the small world has a cushion behind a wall"
+    h = monitor(tmp_path, tasks=["find cushions"])
+    h.feed("odom", odom(*world.start[:2]), at_ns=SEC)
+    drive(h, [spot], 2.0)
+    h.feed("verdict", Verdict(done=True, task="find cushions"), at_ns=10 * SEC)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert not s["success"] and "outside the task's target region" in s["reason"]
+
+
+def test_map_sp_is_measured_on_the_robots_region_graph(tmp_path, world):
+    from operators.msgs import RegionGraph, SubmapNode
+
+    h = monitor(tmp_path, tasks=["find cushions"])
+    start = world.start[:2]
+    h.feed("odom", odom(*start), at_ns=SEC)
+    # a robot-side graph: three submaps in an L from the start; the robot ends at the last one
+    a = (start[0] + 1.0, start[1])
+    b = (a[0] + 3.0, a[1])
+    c = (b[0], b[1] + 4.0)
+    g = RegionGraph(submaps=[SubmapNode(id=i, anchor=[p[0], p[1], 0.0]) for i, p in enumerate((a, b, c))],
+                    adjacency=[(0, 1), (1, 2)])
+    h.feed("region_graph", g, at_ns=2 * SEC)
+    drive(h, [a, b, c], 3.0)
+    h.feed("verdict", Verdict(done=True, task="find cushions"), at_ns=10 * SEC)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert math.isclose(s["segments"][0]["map_sp_m"], 1.0 + 3.0 + 4.0, rel_tol=1e-9)
+    assert math.isclose(s["map_sp_m"], 8.0, rel_tol=1e-9)

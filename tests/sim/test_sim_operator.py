@@ -77,27 +77,44 @@ def test_cmd_vel_drives_the_exact_unicycle_and_rgbd_pose_is_the_camera():
 
 
 def test_drift_and_loop_closures():
-    h = run({"drift": True, "loop_closure_s": 1.0, "loop_closure_prob": 1.0, "drift_w_bias_std": 0.05,
-             "drift_v_scale_std": 0.05, "camera_hz": 2}, ticks=50, cmd=(0.3, 0.2))
+    # circles of radius 0.5 m (3.1 m a lap): a revisit of the start after 2 m of travel closes the loop
+    h = run({"drift": True, "loop_closure_prob": 1.0, "loop_radius_m": 0.4, "loop_min_travel_m": 2.0,
+             "drift_w_bias_std": 0.05, "drift_v_scale_std": 0.05, "camera_hz": 2}, ticks=240, cmd=(0.3, 0.6))
     try:
         corr = h.outputs["pose_correction"]
-        assert [c.header.stamp for c in corr] == [1_000_000_000 * (i + 1) for i in range(len(corr))]
-        assert len(corr) == 2
-        assert [c.since_stamp for c in corr] == [0, 1_000_000_000]
+        assert len(corr) >= 1
+        c0 = corr[0]
+        assert c0.since_stamp == 0                       # the place revisited: the start
+        assert 8 * 10**9 < c0.header.stamp < 11 * 10**9  # about one lap in
         odom = h.outputs["odom"]
-        drifted = [o for o in odom if 0 < o.header.stamp < 1_000_000_000]
-        assert max(math.hypot(o.x - o.true_x, o.y - o.true_y) for o in drifted) > 1e-3
-        # right after a closure the estimate is the truth
-        at = [o for o in odom if o.header.stamp == 1_000_000_000][0]
-        assert (at.x, at.y, at.theta) == pytest.approx((at.true_x, at.true_y, at.true_theta), abs=1e-9)
-        # and the correction maps the drifted estimate onto the truth
-        before = [o for o in odom if o.header.stamp == 980_000_000][0]
-        c = corr[0].delta
-        R = matrix_from_quat(c.q)
-        moved = R[:2, :2] @ np.array([before.x, before.y]) + np.array(c.t[:2])
-        assert np.allclose(moved, [before.true_x, before.true_y], atol=0.02)
+        drifted = [o for o in odom if 0 < o.header.stamp < c0.header.stamp]
+        assert max(math.hypot(o.x - o.true_x, o.y - o.true_y) for o in drifted) > 1e-2
+        # right after the closure the estimate is back on the truth (the start had no error)
+        at = [o for o in odom if o.header.stamp >= c0.header.stamp][0]
+        assert math.hypot(at.x - at.true_x, at.y - at.true_y) < 0.01
+        # and the correction maps the drifted estimate onto the corrected one
+        before = [o for o in odom if o.header.stamp < c0.header.stamp][-1]
+        R = matrix_from_quat(c0.delta.q)
+        moved = R[:2, :2] @ np.array([before.x, before.y]) + np.array(c0.delta.t[:2])
+        assert np.allclose(moved, [before.true_x, before.true_y], atol=0.03)
     finally:
         h.close()
+
+
+def test_stereo_depth_switch():
+    clean = run({"camera_hz": 10}, ticks=2)
+    noisy = run({"camera_hz": 10, "stereo_depth": True}, ticks=2)
+    try:
+        a = clean.outputs["rgbd"][0].depth.array()
+        b = noisy.outputs["rgbd"][0].depth.array()
+        assert a.shape == b.shape
+        assert (b > 0).sum() < (a > 0).sum()              # holes
+        both = (a > 0) & (b > 0)
+        assert both.any() and not np.array_equal(a[both], b[both])   # noise
+        assert np.abs(a[both] - b[both]).max() < 1.0
+    finally:
+        clean.close()
+        noisy.close()
 
 
 def test_max_sim_s_stops_and_explicit_start():
