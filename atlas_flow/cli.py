@@ -48,6 +48,9 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"{', '.join(spec.file.machines) or 'none'})", file=sys.stderr)
         return 2
     exclude = set(filter(None, (args.exclude or "").split(",")))
+    if getattr(args, "record_profile", None):   # read by the launcher (graph.RecordFile.profile_topics)
+        import os
+        os.environ["ATLAS_FLOW_RECORD_PROFILE"] = args.record_profile
     env = {}
     if getattr(args, "task", None):
         env["ATLAS_FLOW_TASK"] = args.task
@@ -298,6 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", help="initial task prompt (sets ATLAS_FLOW_TASK for the operators)")
     p.add_argument("--run-dir", help="where logs go (default runs/<run-id>)")
     p.add_argument("--no-record", action="store_true", help="ignore the graph's record section")
+    p.add_argument("--record-profile", choices=["full", "light"],
+                   help="record.profile of the graph: full (what replay needs) or light (decisions; long runs)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("check", help="validate a graph file")

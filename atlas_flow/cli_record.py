@@ -22,11 +22,11 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"   # where `atlas-flow run` listens unless
 
 # ---------------------------------------------------------------- shared helpers
 
-def _load_graph(path: str):
+def _load_graph(path: str, overrides: list[str] | None = None):
     from .graph import GraphError, load_graph
 
     try:
-        return load_graph(path)
+        return load_graph(path, overrides)
     except GraphError as e:
         for p in e.problems:
             print(p, file=sys.stderr)
@@ -79,7 +79,12 @@ def cmd_record(args: argparse.Namespace) -> int:
     from .record import Recorder, run_metadata
 
     session, prefix, spec = _session_and_prefix(args)
-    patterns = args.topics or (list(spec.file.record.topics) if spec is not None and spec.file.record else ["*"])
+    try:
+        patterns = args.topics or (spec.file.record.profile_topics(args.profile)
+                                   if spec is not None and spec.file.record else ["*"])
+    except ValueError as e:
+        print(f"record: {e}", file=sys.stderr)
+        return 2
     compression = args.compression or (spec.file.record.compression if spec is not None and spec.file.record else "zstd")
     out = args.output
     if not out:
@@ -156,14 +161,40 @@ def cmd_info(args: argparse.Namespace) -> int:
     except (OSError, McapFormatError) as e:
         print(f"info: {e}", file=sys.stderr)
         return 2
+    cands = _candidates(info, args.graph)
     if args.json:
-        print(json.dumps(info.to_dict(), indent=1))
+        d = info.to_dict()
+        if cands is not None:
+            d["replace_candidates"] = {c.node: {"ok": c.ok, "missing": c.missing} for c in cands}
+        print(json.dumps(d, indent=1))
     else:
         print(format_info(info))
+        if not info.complete:
+            print(f"warning:   the recorder did not close this file ({info.stop_reason}): replay reads it up to "
+                  "its last complete chunk")
+        if cands is not None:
+            ok = [c.node for c in cands if c.ok]
+            print(f"--replace: {', '.join(ok) if ok else 'none'} (nodes whose every consumed output is recorded)")
+            for c in cands:
+                if not c.ok:
+                    print(f"  not {c.node}: lacks {', '.join(c.missing)}")
         if args.graph_text and info.run and info.run.get("graph_text"):
             print("--- graph file")
             print(info.run["graph_text"])
     return 0
+
+
+def _candidates(info: Any, graph_path: str | None) -> Any:
+    """Which nodes of the recorded graph (or of ``graph_path``) the recording can stand in for."""
+    from .replay_check import GraphShape, recorded_patterns, replace_candidates
+
+    if graph_path:
+        shape = GraphShape.of_spec(_load_graph(graph_path))
+    elif info.run and info.run.get("graph_text"):
+        shape = GraphShape.of_text(info.run["graph_text"])
+    else:
+        return None
+    return None if shape is None else replace_candidates(shape, info.topics, recorded_patterns(info.run))
 
 
 # ---------------------------------------------------------------- replay
@@ -187,15 +218,17 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return 2
     try:
         if args.graph:
-            spec = _load_graph(args.graph)
+            spec = _load_graph(args.graph, args.set)
             plan = plan_graph_replay(args.file, spec, replace, topics=topics, remap=args.remap or [],
-                                     clock=not args.no_clock)
+                                     clock=not args.no_clock, deterministic=args.deterministic)
             for w in plan.warnings:
                 print(f"replay: warning: {w}", file=sys.stderr)
             stats, rec = replay_into_graph(args.file, spec, opts, plan, deterministic=args.deterministic,
                                            record_path=args.record, step_timeout_s=args.step_timeout,
                                            linger_s=args.linger, run_dir=args.run_dir)
-            print(stats.line(), flush=True)
+            _warn_truncated(args.file, stats)
+            print(stats.line() + (f"; {plan.schedule.steps} traced inputs handled in recorded order"
+                                  if plan.schedule is not None else ""), flush=True)
             if rec is not None:
                 print(rec.line(), flush=True)
             return 0
@@ -224,11 +257,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
         stats = player.run()
         player.close()
         session.close()
+        _warn_truncated(args.file, stats)
         print(stats.line(), flush=True)
         return 0
     except ReplayError as e:
         print(f"replay: {e}", file=sys.stderr)
         return 1
+
+
+def _warn_truncated(path: str, stats: Any) -> None:
+    if getattr(stats, "truncated", ""):
+        print(f"replay: warning: {path} is cut off ({stats.truncated}): replayed up to its last complete chunk",
+              file=sys.stderr)
 
 
 # ---------------------------------------------------------------- diff
@@ -239,8 +279,11 @@ def cmd_diff(args: argparse.Namespace) -> int:
 
     topics = [t for item in (args.topics or []) for t in item.split(",") if t] or None
     try:
-        res = diff_recordings(args.a, args.b, topics=topics, ignore=args.ignore or [])
+        res = diff_recordings(args.a, args.b, topics=topics, ignore=args.ignore or [], tolerance=args.tolerance)
     except (OSError, McapFormatError) as e:
+        print(f"diff: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:
         print(f"diff: {e}", file=sys.stderr)
         return 2
     n = sum(res.compared.values())
@@ -250,7 +293,12 @@ def cmd_diff(args: argparse.Namespace) -> int:
     if n == 0:
         print("diff: no messages to compare (check --topics)", file=sys.stderr)
         return 2
-    print(f"identical: {n} messages on {len(res.compared)} topics")
+    per = ", ".join(f"{t} {c}" for t, c in sorted(res.compared.items()))
+    if res.within_tolerance:
+        print(f"equal within tolerance {args.tolerance:g}: {n} messages on {len(res.compared)} topics "
+              f"({res.within_tolerance} differ by at most {res.max_abs:.3g}; {per})")
+    else:
+        print(f"identical: {n} messages on {len(res.compared)} topics ({per})")
     return 0
 
 
@@ -271,6 +319,8 @@ def register(sub: Any) -> None:
     p.add_argument("--flush-s", type=float, default=1.0, help="close a chunk at least this often (s)")
     p.add_argument("--queue-mb", type=float, default=128.0, help="memory for samples waiting to be written")
     p.add_argument("--private", action="store_true", help="also record _diag/_ack topics")
+    p.add_argument("--profile", choices=["full", "light"],
+                   help="with --graph and no topics: the graph's record profile (default its record.profile)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=cmd_record)
@@ -279,12 +329,15 @@ def register(sub: Any) -> None:
     p.add_argument("file")
     p.add_argument("--json", action="store_true")
     p.add_argument("--graph-text", action="store_true", help="print the recorded graph file too")
+    p.add_argument("--graph", "-g", help="list --replace candidates of this graph (default: the recorded graph)")
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("replay", help="publish a recording (optionally into a graph in place of nodes)")
     p.add_argument("file")
     p.add_argument("--graph", "-g", help="launch this graph (without the --replace nodes) on the recording")
     p.add_argument("--replace", action="append", metavar="NODE[,NODE]", help="nodes whose recorded outputs stand in for them")
+    p.add_argument("--set", "-s", action="append", metavar="NODE.PARAM=VALUE",
+                   help="with --graph: parameter overrides (as the recorded run had them)")
     p.add_argument("--rate", type=float, help="speed factor (default 1; 0 = as fast as possible; "
                    "with --deterministic default 0)")
     p.add_argument("--loop", action="store_true")
@@ -313,6 +366,8 @@ def register(sub: Any) -> None:
     p.add_argument("b")
     p.add_argument("--topics", nargs="+", metavar="PATTERN", help="node/output globs to compare (default all)")
     p.add_argument("--ignore", action="append", metavar="FIELD", help="field path glob to ignore (e.g. header.stamp)")
+    p.add_argument("--tolerance", type=float, default=0.0, metavar="ABS",
+                   help="floats (and float arrays) equal when they differ by at most ABS (default 0: exact)")
     p.set_defaults(func=cmd_diff)
 
 

@@ -37,6 +37,8 @@ class Difference:
 class DiffResult:
     compared: dict[str, int] = field(default_factory=dict)
     difference: Difference | None = None
+    within_tolerance: int = 0      # messages that differ, but only by floats within the tolerance
+    max_abs: float = 0.0           # the largest such difference
 
     @property
     def same(self) -> bool:
@@ -73,8 +75,27 @@ def _strip_index(path: str) -> str:
     return "".join(out)
 
 
-def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = None) -> tuple[str, str, str] | None:
-    """(field path, value in a, value in b) of the first difference, or None."""
+class _Tol:
+    """Float tolerance of one comparison, and the largest difference it let through."""
+
+    def __init__(self, abs_tol: float = 0.0) -> None:
+        if not abs_tol >= 0:
+            raise ValueError(f"tolerance must be >= 0, got {abs_tol!r}")
+        self.abs = abs_tol
+        self.seen = 0.0
+
+    def close(self, x: float, y: float) -> bool:
+        d = abs(x - y)
+        if d <= self.abs:
+            self.seen = max(self.seen, d)
+            return True
+        return False
+
+
+def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = None,
+                     tol: _Tol | None = None) -> tuple[str, str, str] | None:
+    """(field path, value in a, value in b) of the first difference, or None. With ``tol``,
+    floats (and float arrays) within ``tol.abs`` of each other are equal."""
     ignore = ignore or []
     if path and _ignored(path, ignore):
         return None
@@ -87,6 +108,14 @@ def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = 
             return None
         x, y = a.array(), b.array()
         neq = ~((x == y) | (_isnan(x) & _isnan(y)))
+        if tol is not None and tol.abs > 0 and x.dtype.kind == "f" and neq.any():
+            d = np.abs(x.astype(np.float64) - y.astype(np.float64))
+            neq &= ~(d <= tol.abs)
+            within = d[np.isfinite(d) & (d <= tol.abs)]
+            if within.size:
+                tol.seen = max(tol.seen, float(within.max()))
+            if not neq.any():
+                return None
         if not neq.any():   # equal values, different bytes (e.g. -0.0 / 0.0, NaN payloads)
             i = next(i for i, (p, q) in enumerate(zip(bytes(a.data), bytes(b.data))) if p != q)
             return _join(path, f"data (byte {i})"), "", ""
@@ -96,7 +125,7 @@ def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = 
         if type(a) is not type(b):
             return path or "(message)", type(a).__name__, type(b).__name__
         for f in a.__struct_fields__:
-            d = first_difference(getattr(a, f), getattr(b, f), _join(path, f), ignore)
+            d = first_difference(getattr(a, f), getattr(b, f), _join(path, f), ignore, tol)
             if d:
                 return d
         return None
@@ -104,13 +133,13 @@ def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = 
         for k in sorted(set(a) | set(b), key=str):
             if k not in a or k not in b:
                 return _join(path, str(k)), "missing" if k not in a else _short(a[k]), "missing" if k not in b else _short(b[k])
-            d = first_difference(a[k], b[k], _join(path, str(k)), ignore)
+            d = first_difference(a[k], b[k], _join(path, str(k)), ignore, tol)
             if d:
                 return d
         return None
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
         for i, (x, y) in enumerate(zip(a, b)):
-            d = first_difference(x, y, f"{path}[{i}]", ignore)
+            d = first_difference(x, y, f"{path}[{i}]", ignore, tol)
             if d:
                 return d
         if len(a) != len(b):
@@ -123,6 +152,8 @@ def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = 
         i = next((i for i, (p, q) in enumerate(zip(x, y)) if p != q), min(len(x), len(y)))
         return f"{path} (byte {i})", f"{len(x)} bytes", f"{len(y)} bytes"
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return None
+    if tol is not None and isinstance(a, float) and isinstance(b, float) and tol.close(a, b):
         return None
     if type(a) is not type(b) or a != b:
         return path or "(value)", _short(a), _short(b)
@@ -144,7 +175,8 @@ def _decoder(ch: ChannelInfo):
     return msgspec.msgpack.decode
 
 
-def compare_messages(ma: RecordedMessage, mb: RecordedMessage, ignore: list[str]) -> tuple[str, str, str] | None:
+def compare_messages(ma: RecordedMessage, mb: RecordedMessage, ignore: list[str],
+                     tol: _Tol | None = None) -> tuple[str, str, str] | None:
     if ma.data == mb.data and ma.channel.type_name == mb.channel.type_name:
         return None
     if ma.channel.type_name != mb.channel.type_name:
@@ -153,15 +185,17 @@ def compare_messages(ma: RecordedMessage, mb: RecordedMessage, ignore: list[str]
         a, b = _decoder(ma.channel)(ma.data), _decoder(mb.channel)(mb.data)
     except (msgspec.DecodeError, msgspec.ValidationError):
         a, b = msgspec.msgpack.decode(ma.data), msgspec.msgpack.decode(mb.data)
-    d = first_difference(a, b, "", ignore)
-    if d is None and not ignore:
+    d = first_difference(a, b, "", ignore, tol)
+    if d is None and not ignore and not (tol is not None and tol.abs > 0):
         return "(encoding)", f"{len(ma.data)} bytes", f"{len(mb.data)} bytes"
     return d
 
 
 def diff_recordings(path_a: str, path_b: str, topics: Iterable[str] | None = None,
-                    ignore: Iterable[str] = ()) -> DiffResult:
-    """Stop at the first difference (or a topic with more messages in one file)."""
+                    ignore: Iterable[str] = (), tolerance: float = 0.0) -> DiffResult:
+    """Stop at the first difference (or a topic with more messages in one file). Floats that
+    differ by at most ``tolerance`` count as equal (counted in ``within_tolerance``)."""
+    tol = _Tol(tolerance)
     flt = TopicFilter("atlas/*", list(topics) if topics else ["*"])
     ign = list(ignore)
     pend: dict[str, tuple[deque, deque]] = {}
@@ -185,7 +219,13 @@ def diff_recordings(path_a: str, path_b: str, topics: Iterable[str] | None = Non
             o = other.popleft()
             ma, mb = (m, o) if side == 0 else (o, m)
             i = res.compared.get(t, 0)
-            d = compare_messages(ma, mb, ign)
+            seen = tol.seen
+            tol.seen = 0.0
+            d = compare_messages(ma, mb, ign, tol)
+            if d is None and ma.data != mb.data and tol.abs > 0:
+                res.within_tolerance += 1
+            res.max_abs = max(seen, tol.seen, res.max_abs)
+            tol.seen = 0.0
             if d is not None:
                 res.difference = Difference(t, i, *d)
                 return res

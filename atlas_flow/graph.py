@@ -97,10 +97,23 @@ class ClockFile(msgspec.Struct, forbid_unknown_fields=True):
     source: str | None = None            # "node/output" publishing atlas_flow.messages:Clock
 
 
+RECORD_PROFILES = ("full", "light")
+RECORD_PROFILE_ENV = "ATLAS_FLOW_RECORD_PROFILE"   # overrides record.profile (atlas-flow run --record-profile)
+
+
 class RecordFile(msgspec.Struct, forbid_unknown_fields=True):
     path: str = "runs/{name}-{stamp}.mcap"
-    topics: list[str] = msgspec.field(default_factory=lambda: ["*"])
+    topics: list[str] = msgspec.field(default_factory=lambda: ["*"])    # the full profile
     compression: Literal["zstd", "lz4", "none"] = "zstd"
+    profile: Literal["full", "light"] = "full"
+    light: list[str] | None = None       # topics of the light profile (default: the full ones)
+
+    def profile_topics(self, profile: str | None = None) -> list[str]:
+        """The topics of ``profile`` (default: $ATLAS_FLOW_RECORD_PROFILE, else ``profile``)."""
+        p = profile or os.environ.get(RECORD_PROFILE_ENV) or self.profile
+        if p not in RECORD_PROFILES:
+            raise ValueError(f"record profile must be one of {', '.join(RECORD_PROFILES)}, got {p!r}")
+        return list(self.light if p == "light" and self.light is not None else self.topics)
 
 
 class GraphFile(msgspec.Struct, forbid_unknown_fields=True):

@@ -230,7 +230,7 @@ class Launcher:
                                   machine=self.machine or "all")
             os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
             argv = [sys.executable, "-m", "atlas_flow.cli", "record", "--graph", self.spec.path, "-o", out,
-                    "--compression", rec.compression, *rec.topics]
+                    "--compression", rec.compression, *rec.profile_topics()]
             if self.machine:
                 argv += ["--machine", self.machine]
             rnode = NodeSpec(id="_recorder", operator=None, command=argv, machine=self.machine, params={},

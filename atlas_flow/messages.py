@@ -190,3 +190,4 @@ class Step(Message, kw_only=True):
     node: str = ""
     input: str = ""
     count: int = 0
+    k: int = 0        # the receive index of the sample to handle (replay by trace); 0: the next one

@@ -22,7 +22,9 @@ from typing import Any, Callable, Iterable
 
 import zenoh
 
-from .mcapio import META_RUN, McapReader
+from .lockstep import (SEEDS_ENV, TRACE_OUTPUT, InputTrace, NodeTrace, TraceError, TraceSchedule, collect_traces,
+                       map_to_recorded)
+from .mcapio import META_RUN, McapReader, header_of, package_version
 from .messages import Ack, Clock, Diagnostics, Message, Step, attachment_for, decode, encode, type_name
 from .runner import CLOCK_INPUT, READY
 from .record import TopicFilter
@@ -91,6 +93,7 @@ class _NodeState:
     seen: bool = False
     gated: bool = False
     steps: int = 0
+    diag_sent: int = 0                # samples sent, from its last _diag (also outside lockstep)
 
 
 class Lockstep:
@@ -114,8 +117,10 @@ class Lockstep:
 
     def __init__(self, session: Any, graph: str, consumers: dict[str, list[tuple[str, str]]], *,
                  watchers: list[tuple[Callable[[str], bool], Callable[[], dict[str, int]]]] | None = None,
-                 timeout_s: float = 30.0, optional: Iterable[str] = ()) -> None:
+                 timeout_s: float = 30.0, optional: Iterable[str] = (),
+                 schedule: TraceSchedule | None = None) -> None:
         self.session = session
+        self.schedule = schedule          # replay each node's recorded input order (see lockstep.py)
         self.graph = graph
         self.nodes = {n: _NodeState(list(ins)) for n, ins in consumers.items()}
         self.optional = set(optional)
@@ -158,9 +163,11 @@ class Lockstep:
             return
         with self._cv:
             st = self.nodes.get(d.node)
-            if st is not None and not st.seen:
-                st.seen = True
-                self._cv.notify_all()
+            if st is not None:
+                st.diag_sent = max(st.diag_sent, sum(d.sent.values()))
+                if not st.seen:
+                    st.seen = True
+                    self._cv.notify_all()
 
     def wait_ready(self, timeout_s: float = 30.0, lockstep: bool = True) -> None:
         """Until every runner has shown up (a ready ack, or its first _diag — sent once its inputs
@@ -192,6 +199,9 @@ class Lockstep:
             while not all(st.gated for st in self.nodes.values()) and time.monotonic() < end:
                 self._cv.wait(0.05)
             self.gated = bool(self.nodes) and all(st.gated for st in self.nodes.values())
+            if self.schedule is not None and not self.gated:
+                raise ReplayError("lockstep: " + ", ".join(sorted(n for n, st in self.nodes.items() if not st.gated))
+                                  + " did not announce gated steps (runners of another atlas-flow version?)")
             for n in sorted(self.nodes):
                 for name, key in self.nodes[n].inputs:
                     self._by_key.setdefault(key, []).append((n, name))
@@ -232,7 +242,8 @@ class Lockstep:
     def note_published(self, key: str) -> None:
         with self._cv:
             self.published[key] = self.published.get(key, 0) + 1
-            self._events.append(key)
+            if self.schedule is None:
+                self._events.append(key)
 
     # ---- cascade protocol
     def _count(self, key: str) -> int:
@@ -273,7 +284,7 @@ class Lockstep:
                 self._cv.wait(min(left, poll))
 
     # ---- gated protocol
-    def _step(self, node: str, name: str) -> None:
+    def _step(self, node: str, name: str, k: int = 0) -> None:
         st = self.nodes[node]
         pub = self._step_pubs.get(node)
         if pub is None:
@@ -283,10 +294,12 @@ class Lockstep:
             before = dict(st.sent)
             want = st.received + 1
             st.steps += 1
-            msg = Step(node=node, input=name, count=st.steps)
+            msg = Step(node=node, input=name, count=st.steps, k=k)
         pub.put(encode(msg), attachment=_STEP_ATT)
         self._wait(lambda: [] if st.received >= want else [f"{node} to handle {name} (step {st.steps})"],
                    "gated step", poll=0.5)
+        if self.schedule is not None:
+            return
         with self._cv:
             for key in sorted(st.sent):
                 for _ in range(st.sent[key] - before.get(key, 0)):
@@ -295,6 +308,15 @@ class Lockstep:
     def settle(self) -> None:
         """Block until everything published so far, and all it caused, has been handled."""
         self.steps += 1
+        if self.schedule is not None:
+            while True:
+                with self._cv:
+                    ready = self.schedule.next_ready(self._count)
+                if ready is None:
+                    return
+                node, name, k = ready
+                self._step(node, name, k)
+                self.schedule.advance(node)
         if not self.gated:
             self._wait(self._pending_nodes, "cascade")
             return
@@ -305,6 +327,22 @@ class Lockstep:
                 key = self._events.popleft()
             for node, name in self._by_key.get(key, ()):
                 self._step(node, name)
+
+    def drain(self) -> None:
+        """After the last recorded sample: run what is left; by trace, every node must have
+        come to the end of its recorded inputs, else the replay stalled (names who waits for what)."""
+        self.settle()
+        if self.schedule is not None and not self.schedule.done:
+            with self._cv:
+                stalled = self.schedule.stalled(self._count)
+            raise ReplayError(f"lockstep stalled after {self.schedule.steps} steps, {self.schedule.left()} recorded "
+                              f"inputs not handled: {stalled[0]}" + (f" (and {len(stalled) - 1} more nodes)"
+                                                                     if len(stalled) > 1 else ""))
+
+    def sent_total(self) -> int:
+        """Samples the replayed nodes have published (from their acks)."""
+        with self._cv:
+            return sum(max(sum(st.sent.values()), st.diag_sent) for st in self.nodes.values())
 
     def finish(self) -> None:
         """Wait for the watchers (the recorder) to have received everything."""
@@ -342,6 +380,7 @@ class ReplayStats:
     wall_s: float = 0.0
     recorded_s: float = 0.0
     max_lag_s: float = 0.0
+    truncated: str = ""             # why reading stopped before the end (a recorder that was killed)
 
     @property
     def total(self) -> int:
@@ -500,6 +539,7 @@ class Player:
             self.stats.recorded_s = max(self.stats.recorded_s, span_s)
             if reader.state.stop_reason and not reader.state.complete:
                 log.info("%s: replayed up to %s", self.path, reader.state.stop_reason)
+                self.stats.truncated = reader.state.stop_reason
             if not o.loop or n == 0 or (o.max_loops is not None and passes >= o.max_loops):
                 break
         progress.update(span_s, self.stats.total, force=True)
@@ -534,10 +574,42 @@ class GraphReplayPlan:
     optional: set[str]                  # command nodes: in lockstep only if they speak it
     latched: set[str]
     warnings: list[str] = field(default_factory=list)
+    schedule: TraceSchedule | None = None   # deterministic: each node's recorded input order
+    seeds: dict[str, int] = field(default_factory=dict)
+    not_launched: list[str] = field(default_factory=list)   # nodes that did not run in the recorded run
+
+
+def load_traces(path: str, graph: str | None = None) -> dict[str, NodeTrace]:
+    """The recorded input traces (``*/_trace``) of a recording, per node."""
+    reader = McapReader(path)
+    keys = {c.topic for c in reader.channels() if c.topic.endswith("/" + TRACE_OUTPUT)
+            and (graph is None or c.topic.split("/")[1] == graph)}
+    if not keys:
+        return {}
+    batches = []
+    for m in reader.messages(topics=keys):
+        try:
+            b = decode(InputTrace, m.data)
+        except Exception:   # another type on a _trace key, or a damaged one
+            continue
+        batches.append((m.topic.split("/")[2], b))
+    return collect_traces(batches)
+
+
+def _recorded_headers(path: str, keys: set[str]) -> dict[str, list[tuple[int, int]]]:
+    """(stamp, seq) of every recorded sample of ``keys``, in file order."""
+    out: dict[str, list[tuple[int, int]]] = {k: [] for k in keys}
+    if not keys:
+        return out
+    for m in McapReader(path).messages(topics=keys):
+        h = header_of(m.data)
+        out[m.topic].append((h.stamp, h.seq) if h is not None else (0, 0))
+    return out
 
 
 def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topics: list[str] | None = None,
-                      remap: Iterable[str] = (), clock: bool = True) -> GraphReplayPlan:
+                      remap: Iterable[str] = (), clock: bool = True, deterministic: bool = False) -> GraphReplayPlan:
+    from .replay_check import GraphShape, missing_outputs, recorded_patterns
     from .transport import topic_key
 
     replaced = [r for r in replace if r]
@@ -547,9 +619,13 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
         raise ReplayError(f"--replace: no node {', '.join(map(repr, unknown))} in {spec.path} "
                           f"(nodes: {', '.join(sorted(ids))})")
     reader = McapReader(path)
-    channels = reader.channels()
+    try:
+        reader.time_range()            # loads the metadata records
+        channels = reader.channels()
+    except Exception as e:
+        raise ReplayError(f"{path}: cannot read: {e}") from None
     rec_graph = recorded_graph_name(reader, [c.topic for c in channels]) or spec.name
-    pats = list(topics) if topics else ([f"{r}/*" for r in replaced] if replaced else ["*"])
+    pats = list(topics) if topics else ([f"{r}/*" for r in replaced] + ["external/*"] if replaced else ["*"])
     maps = parse_remaps(remap, rec_graph, spec.name)
     if rec_graph != spec.name:
         maps.append((f"atlas/{rec_graph}", f"atlas/{spec.name}"))
@@ -561,6 +637,19 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
                         f"(recorded: {', '.join(sorted({c.topic for c in channels})) or 'none'})")
     out_keys = {remap_key(c.topic, maps): c for c in selected}
 
+    # a replaced node stands in only with what the others read of it (the clock can be derived)
+    shape = GraphShape.of_spec(spec)
+    covered = recorded_patterns(reader.metadata(META_RUN))
+    for r in replaced:
+        miss = missing_outputs(shape, r, [remap_key(c.topic, maps) for c in channels], covered)
+        if clock and spec.clock_source in miss:
+            miss.pop(spec.clock_source)
+        if miss:
+            raise ReplayError(f"the recording lacks {', '.join(sorted(miss))} (outputs of {r} read by "
+                              f"{', '.join(sorted({x for v in miss.values() for x in v}))}): it cannot stand in "
+                              f"for {r} (record them: the graph's full record profile; `atlas-flow info` lists what a "
+                              "recording can replace)")
+
     clock_key = override = None
     if spec.clock_mode == "sim" and spec.clock_source:
         src_node = spec.clock_source.partition("/")[0]
@@ -568,6 +657,7 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
         if src_node in replaced or src_node not in ids:
             if not (ck in out_keys and out_keys[ck].type_name == CLOCK_TYPE) and clock:
                 clock_key = ck   # its recording is missing: derive the clock from the stamps
+                warnings.append(f"{spec.clock_source} is not in the recording: the clock follows the recorded stamps")
         else:
             warnings.append(f"the graph clock comes from {spec.clock_source}, which is not replaced: "
                             "operators follow that live clock, not the recording")
@@ -588,44 +678,136 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
         if clock_in:
             ins.append((CLOCK_INPUT, clock_in))
         consumers[n.id] = ins
-    return GraphReplayPlan(graph=spec.name, recorded_graph=rec_graph, replaced=replaced, topics=pats,
+    plan = GraphReplayPlan(graph=spec.name, recorded_graph=rec_graph, replaced=replaced, topics=pats,
                            remap=maps, clock_key=clock_key, clock_override=override,
                            consumers=consumers, optional={n.id for n in spec.nodes if n.operator is None},
                            latched=latched, warnings=warnings)
+    if deterministic:
+        _plan_traces(path, spec, plan, channels, reader)
+    return plan
+
+
+def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, reader: McapReader) -> None:
+    """Deterministic replay of a recording with input traces: replay each node's recorded order."""
+    from .replay_check import GraphShape, graph_mismatches
+
+    try:
+        traces = load_traces(path, plan.recorded_graph)
+    except TraceError as e:
+        raise ReplayError(f"{path}: {e}") from None
+    if not traces:
+        plan.warnings.append("the recording has no input traces (*/_trace): the replay is repeatable but feeds "
+                             "inputs in recorded arrival order, not in the order each node handled them live")
+        return
+    runners = [n for n in plan.consumers if n not in plan.optional]
+    plan.not_launched = sorted(n for n in runners if n not in traces)
+    if plan.not_launched:
+        plan.warnings.append(f"not launching {', '.join(plan.not_launched)}: no input trace of "
+                             f"{'it' if len(plan.not_launched) == 1 else 'them'} in the recording "
+                             "(did not run in the recorded run)")
+    gaps = [f"{n} ({t.gap})" for n, t in sorted(traces.items()) if t.gap and n in plan.consumers]
+    if gaps:
+        raise ReplayError(f"{path}: input traces with lost batches: {', '.join(gaps)}")
+    # another graph or version?
+    ops = {n: t.operator for n, t in traces.items()}
+    expected: dict[str, tuple[str, str]] = {}
+    from .messages import schema_hash
+    for n in spec.nodes:
+        for out, tn in n.output_types.items():
+            try:
+                from .messages import resolve_type
+                expected[f"{n.id}/{out}"] = (tn, schema_hash(resolve_type(tn)))
+            except LookupError:
+                expected[f"{n.id}/{out}"] = (tn, "")
+    rec = {"/".join(c.topic.split("/")[2:]): (c.type_name, c.metadata.get("atlas.schema_hash", ""))
+           for c in channels if not c.topic.endswith("/" + TRACE_OUTPUT)}
+    run = reader.metadata(META_RUN) or {}
+    errors, warns = graph_mismatches(GraphShape.of_spec(spec), recorded_operators=ops,
+                                     recorded_params={n: t.params for n, t in traces.items()
+                                                      if n in plan.consumers and t.operator},
+                                     channel_types=rec, expected_types=expected,
+                                     recorded_version=run.get("version", ""), version=package_version())
+    if errors:
+        raise ReplayError(f"{path} does not fit {spec.path}: {errors[0]}"
+                          + (f" (and {len(errors) - 1} more: {'; '.join(errors[1:3])})" if len(errors) > 1 else ""))
+    plan.warnings.extend(warns)
+    for n in plan.not_launched:
+        plan.consumers.pop(n, None)
+    sources = {n: dict(ins) for n, ins in plan.consumers.items()}
+    flt = TopicFilter("atlas/*", plan.topics)
+    replayed = {remap_key(c.topic, plan.remap): c.topic for c in channels if flt(c.topic)}
+    if plan.clock_key:
+        replayed.pop(plan.clock_key, None)   # a synthesised clock: counted, not looked up
+    heads = _recorded_headers(path, {replayed[k] for ins in sources.values() for k in ins.values() if k in replayed})
+    traced: dict[str, list[tuple[str, int]]] = {}
+    skipped: list[str] = []
+    for n in plan.consumers:
+        if n not in traces:
+            continue
+        rec_in = {name: heads[replayed[key]] for name, key in sources[n].items() if key in replayed}
+        traced[n], left_out = map_to_recorded(traces[n], rec_in)
+        if left_out:
+            skipped.append(f"{n} {left_out}")
+    if skipped:
+        plan.warnings.append("inputs handled live that the recording does not hold (the recorder joined after "
+                             f"them) are skipped: {', '.join(skipped)}")
+    try:
+        plan.schedule = TraceSchedule(traced, sources)
+    except TraceError as e:
+        raise ReplayError(f"{path} does not fit {spec.path}: {e}") from None
+    plan.seeds = {n: traces[n].seed for n in traced}
 
 
 def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphReplayPlan, *,
                       deterministic: bool = False, record_path: str | None = None,
                       ready_timeout_s: float = 30.0, step_timeout_s: float = 30.0, linger_s: float = 1.0,
-                      run_dir: str | None = None, console: Any = None) -> tuple[ReplayStats, Any]:
+                      run_dir: str | None = None, console: Any = None,
+                      record_topics: list[str] | None = None) -> tuple[ReplayStats, Any]:
     """Launch ``spec`` without the replaced nodes, replay the recording into it, stop it.
-    Returns (replay stats, recorder summary or None)."""
+    Returns (replay stats, recorder summary or None). Raises :class:`ReplayError` when the
+    lockstep stalls or the graph produced nothing."""
+    import copy
+    import json
+
     from .graph import endpoints_for
     from .launcher import Launcher
     from .record import Recorder, eager, run_metadata
     from .transport import open_session
 
+    spec = copy.copy(spec)
     if plan.clock_override:
         spec.clock_mode, spec.clock_source = "sim", plan.clock_override
+    if deterministic:
+        # the replay decides when the graph ends (at the end of the recording, or of the traces)
+        spec.nodes = [copy.copy(n) for n in spec.nodes]
+        for n in spec.nodes:
+            n.ends_graph = False
     opts.topics, opts.remap, opts.clock_key = plan.topics, plan.remap, plan.clock_key
     opts.latched = set(opts.latched) | plan.latched
     env = {"ATLAS_FLOW_LOCKSTEP": "1"} if deterministic else {}
     env["ATLAS_FLOW_REPLAY"] = path
-    launcher = Launcher(spec, exclude=frozenset(plan.replaced), extra_env=env, run_dir=run_dir, console=console)
+    if plan.seeds:
+        env[SEEDS_ENV] = json.dumps(plan.seeds)
+    launcher = Launcher(spec, exclude=frozenset(plan.replaced) | set(plan.not_launched), extra_env=env,
+                        run_dir=run_dir, console=console, record=False)
     session = open_session(eager(endpoints_for(spec, role="tool")))
     recorder = None
     lockstep = None
     supervisor = None
+    if record_topics is None:
+        rec = spec.file.record
+        record_topics = rec.profile_topics("full") if rec is not None else ["*", "*/" + TRACE_OUTPUT]
     try:
         if record_path:
-            recorder = Recorder(session, record_path, prefix=f"atlas/{spec.name}", patterns=["*"],
+            recorder = Recorder(session, record_path, prefix=f"atlas/{spec.name}", patterns=record_topics,
                                 metadata=run_metadata(graph_name=spec.name, graph_path=spec.path,
                                                       graph_text=spec.source_text, prefix=f"atlas/{spec.name}",
-                                                      patterns=["*"], compression="zstd"))
+                                                      patterns=record_topics, compression="zstd"))
             recorder.start()
         lockstep = Lockstep(session, spec.name, plan.consumers,
                             watchers=[(recorder.filter, recorder.counts)] if (recorder and deterministic) else None,
-                            timeout_s=step_timeout_s, optional=plan.optional)
+                            timeout_s=step_timeout_s, optional=plan.optional,
+                            schedule=plan.schedule if deterministic else None)
         player = Player(session, path, opts, lockstep=lockstep if deterministic else None)
         launcher.start()
         supervisor = threading.Thread(target=launcher.wait, daemon=True, name="launcher")
@@ -645,10 +827,22 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
         threading.Thread(target=watch, daemon=True, name="graph-watch").start()
         stats = player.run()
         if deterministic:
+            lockstep.drain()
             lockstep.finish()
         else:
             time.sleep(linger_s)   # let the graph work through what it has received
-        return stats, (recorder.stop() if recorder else None)
+        summary = recorder.stop() if recorder else None
+        produced = lockstep.sent_total()
+        if summary is not None:
+            replayed = set(stats.published)
+            produced = max(produced, sum(c for k, c in summary.written.items() if k not in replayed))
+        if stats.total == 0:
+            raise ReplayError(f"nothing was replayed from {path} (topics {' '.join(plan.topics)})")
+        if produced == 0 and plan.consumers:
+            raise ReplayError(f"the replay produced nothing: {stats.total} recorded messages went in, no node of "
+                              f"{spec.name} sent a message ({', '.join(sorted(plan.consumers))}; see their logs "
+                              f"in {launcher.run_dir}/logs)")
+        return stats, summary
     finally:
         if supervisor is not None and supervisor.is_alive():
             launcher.stop()

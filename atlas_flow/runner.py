@@ -22,6 +22,7 @@ import traceback
 from collections import deque
 from typing import Any
 
+from .lockstep import Tracer
 from .messages import Ack, Clock, Diagnostics, Message, Step, Tick, type_name
 from .operator import Context, Operator
 from .transport import DropCounter, Endpoints, TypedPublisher, open_session, subscribe_typed, topic_key
@@ -220,6 +221,9 @@ class Runner:
                                             latched=out in self.latched_outputs, block=self.lockstep)
             self.sent[out] = 0
         self._diag_pub = TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_diag"), Diagnostics)
+        self.trace = Tracer(self.session, self.graph, self.node_id, operator=self.cfg["node"]["operator"],
+                            params=self.cfg["node"].get("params"))   # input order + RNG seed, for replay
+        self.trace.seed_rngs()
         self._ack_pub = (TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_ack"), Ack, block=True)
                          if self.lockstep else None)
         for name, inp in self.inputs.items():
@@ -236,7 +240,7 @@ class Runner:
             drops = self.drops[name] = DropCounter(f"{self.node_id}.{name}", self.log)
             self._subs.append(subscribe_typed(
                 self.session, topic_key(self.graph, node, out), None if typ is Message else typ,
-                lambda msg, _s, n=name: self.inbox.put(n, msg), drops, latched=inp.get("latched", False)))
+                lambda msg, _s, n=name: self.inbox.put(n, self.trace.arrived(n, msg)), drops, latched=inp.get("latched", False)))
         if self.lockstep:
             self.steps: queue.Queue = queue.Queue()
             self._stepped = threading.Event()
@@ -247,7 +251,7 @@ class Runner:
             self.inbox.add_input(CLOCK_INPUT, "block" if self.lockstep else "latest", 1 << 20 if self.lockstep else 1)
             self.drops[CLOCK_INPUT] = DropCounter(f"{self.node_id}.clock", self.log)
             self._subs.append(subscribe_typed(self.session, topic_key(self.graph, node, out), Clock,
-                                              lambda msg, _s: self.inbox.put(CLOCK_INPUT, msg),
+                                              lambda msg, _s: self.inbox.put(CLOCK_INPUT, self.trace.arrived(CLOCK_INPUT, msg)),
                                               self.drops[CLOCK_INPUT]))
 
     def diagnostics(self) -> Diagnostics:
@@ -285,6 +289,7 @@ class Runner:
         self.inbox.close()
 
     def _handle(self, name: str, msg: Any) -> None:
+        msg = self.trace.handled(name, msg)
         if name == CLOCK_INPUT:
             self._sim_now = max(self._sim_now, msg.header.stamp)
             for tname, stamp in self.timers.due(self._sim_now):
@@ -310,7 +315,7 @@ class Runner:
             except queue.Empty:
                 continue
             self._stepped.set()
-            msg = self.inbox.take(step.input)
+            msg = self.trace.take(self.inbox, step.input, step.k)
             if msg is None:
                 return
             self._handle(step.input, msg)
@@ -343,6 +348,7 @@ class Runner:
                 self.exit_code = self.exit_code or 1
             try:
                 self._diag_pub.put(self.diagnostics())
+                self.trace.close()
                 self.session.close()
             except Exception:
                 pass

@@ -44,7 +44,7 @@ def _by_topic(path: str, suffix: str, typ):
 def test_replace_drives_downstream_on_the_recorded_clock(tmp_path):
     out = str(tmp_path / "out.mcap")
     plan, stats, rec = _run(tmp_path, CHAIN, _graph(tmp_path), out, deterministic=False, rate=1.0)
-    assert plan.topics == ["src/*"] and plan.clock_key == "atlas/recplay/_replay/clock"
+    assert plan.topics == ["src/*", "external/*"] and plan.clock_key == "atlas/recplay/_replay/clock"
     assert stats.published == {"atlas/recplay/src/odom": 40} and rec.lost == 0
     odom = _by_topic(CHAIN, "src/odom", Odometry)
     twist = _by_topic(out, "double/twist", Twist)
