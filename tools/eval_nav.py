@@ -17,10 +17,12 @@ task) runs twice, back to back:
   The judge, the mapper, the local planner and the scoring are the same, so the difference is
   what semantics buys.
 
-Scoring is the mission node's (ground truth of the simulator): success = the judge said yes within
-``success_radius`` of a target instance before the task's sim-time limit; SP = the ground-truth
-shortest path from the start to the nearest target instance; SP/PL per mission on success (capped
-at 1), 0 on failure, averaged over all missions (SPL-style); collisions summed. Tasks whose target
+Scoring is the mission node's (ground truth of the simulator), with one target region per task
+(its target instances, the task's radius, line of sight): success = the judge said yes while the
+robot was inside that region, before the task's sim-time limit; SP = the ground-truth shortest
+path from the start into the same region; SP/PL per mission on success (capped at 1), 0 on
+failure, averaged over all missions (SPL-style); collisions summed. The machinery (methods, one
+run, aggregate) is shared with ``tools/eval_paper.py`` in ``operators/mission/bench.py``. Tasks whose target
 cannot be reached from the start of a world are skipped (and listed). Results are written after
 every mission, so an interrupted run keeps what it measured.
 """
@@ -41,10 +43,8 @@ sys.path.insert(0, str(ROOT))
 
 GRAPHS = {"indoor": "graphs/sim_indoor.yaml", "outdoor": "graphs/sim_outdoor.yaml"}
 DEFAULT_TASKS = {"indoor": ["find cushions"], "outdoor": ["find the parking lot"]}
-METHODS = {
-    "atlas": [],
-    "frontier": ["global_planner.semantic=false"],
-}
+from operators.mission.bench import METHODS, aggregate, run_graph, slug, summary_row  # noqa: E402
+
 GOALS = {"success_rate": 0.90, "sp_pl": 0.75, "ratio": 1.5}
 
 
@@ -105,50 +105,18 @@ def sets_for(world: str, sets: list[str]) -> list[str]:
     return out
 
 
-def slug(text: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in text.lower()).strip("_")
-
-
 def run_one(method: str, world: str, seed: int, scale: float, task: str, graph: str, out_dir: Path,
             extra_sets: list[str], wall_timeout: float, keep_viewer: bool, verbose: bool) -> dict:
-    from operators.mission.graphs import load_mission_graph, world_overrides
-    from operators.mission.run import run_mission
+    from operators.mission.graphs import world_overrides
 
     run_dir = out_dir / f"{method}-{world}-s{seed}-{slug(task)}"
-    run_dir.mkdir(parents=True, exist_ok=True)
     sets = world_overrides(world, seed, scale) + [f"mission.tasks={json.dumps([task])}"] + METHODS[method] + \
         sets_for(world, extra_sets)
-    spec = load_mission_graph(ROOT / graph, sets, own_ports=True, write_to=run_dir / "graph.yaml")
-    exclude = set() if keep_viewer else {n.id for n in spec.nodes if n.operator and n.operator.startswith("operators.viewer")}
-    t0 = time.monotonic()
-    res = run_mission(spec, run_dir=str(run_dir), timeout_s=wall_timeout, exclude=exclude,
-                      console=sys.stdout if verbose else None)
-    row = {"method": method, "world": world, "seed": seed, "scale": scale, "task": task, "run_dir": str(run_dir),
-           "exit_code": res.code, "wall_s": round(time.monotonic() - t0, 1)}
-    s = res.summary
-    if s is None:
-        row.update(success=False, sp=math.nan, pl=math.nan, sp_pl=0.0, collisions=0, sim_s=math.nan,
-                   reason=f"no summary (exit {res.code}{', wall timeout' if res.timed_out else ''})")
-        return row
-    row.update(success=bool(s["success"]), sp=s["shortest_path_m"], pl=s["path_length_m"], sp_pl=s["sp_pl"],
-               collisions=int(s["collisions"]), sim_s=s["sim_s"], reason=s["reason"], gaussians=s.get("gaussians", 0),
-               submaps=s.get("submaps", 0), peak_rss_mb=s.get("peak_rss_mb", 0.0),
-               distance_to_target_m=s.get("distance_to_target_m"))
+    res, wall = run_graph(ROOT / graph, sets, run_dir, wall_timeout, keep_viewer=keep_viewer, verbose=verbose)
+    row = {"method": method, "world": world, "seed": seed, "scale": scale, "task": task}
+    row.update(summary_row(res, wall))
+    row.pop("segments", None)
     return row
-
-
-def aggregate(rows: list[dict]) -> dict:
-    n = len(rows)
-    ok = [r for r in rows if r["success"]]
-    return {
-        "missions_total": n,
-        "success_rate": len(ok) / n if n else 0.0,
-        "sp_pl": sum(r["sp_pl"] for r in rows) / n if n else 0.0,
-        "sp_pl_successes": sum(r["sp_pl"] for r in ok) / len(ok) if ok else 0.0,
-        "collisions": sum(r["collisions"] for r in rows),
-        "missions_with_collisions": sum(1 for r in rows if r["collisions"] > 0),
-        "missions": rows,
-    }
 
 
 def report(result: dict) -> str:

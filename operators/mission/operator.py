@@ -127,9 +127,11 @@ class MissionMonitor(Operator):
                    shortest_path_m=rec.shortest_path_m, sp_pl=sp_over_pl(success, rec.shortest_path_m, rec.path_length_m),
                    map_sp_m=self._map_sp(rec), distance_to_target_m=dist, success_radius_m=radius,
                    sim_s=(self.ctx.now() - rec.started_sim_ns) / 1e9,
-                   wall_s=time.monotonic() - rec.started_wall_s, verdict=verdict)
+                   wall_s=time.monotonic() - rec.started_wall_s, verdict=verdict,
+                   trajectory=rec.trajectory + ([tuple(self.xy)] if self.xy is not None else []))
         self.segments.append(seg)
-        self.log.info("task %r ended: %s", rec.task, json.dumps(seg, default=float))
+        self.log.info("task %r ended: %s", rec.task,
+                      json.dumps({k: v for k, v in seg.items() if k != "trajectory"}, default=float))
         self.current = None
 
     def _finish(self, stop: bool = True) -> None:

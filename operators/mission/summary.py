@@ -16,16 +16,21 @@ class MissionRecord:
     last_xy: tuple[float, float] | None = None
     shortest_path_m: float = float("nan")
     start_est_xy: tuple[float, float] | None = None     # where the robot thought it started
+    trajectory: list[tuple[float, float]] = field(default_factory=list)   # true xy, every ~0.25 m
 
-    def add_position(self, x: float, y: float, min_step: float = 0.02) -> None:
+    def add_position(self, x: float, y: float, min_step: float = 0.02, keep_every: float = 0.25) -> None:
         """Integrate the travelled path; tiny steps (pose jitter) are merged."""
         if self.last_xy is None:
             self.last_xy = (x, y)
+            self.trajectory.append((round(x, 3), round(y, 3)))
             return
         d = math.hypot(x - self.last_xy[0], y - self.last_xy[1])
         if d >= min_step:
             self.path_length_m += d
             self.last_xy = (x, y)
+            tx, ty = self.trajectory[-1]
+            if math.hypot(x - tx, y - ty) >= keep_every:
+                self.trajectory.append((round(x, 3), round(y, 3)))
 
 
 @dataclass
