@@ -85,6 +85,7 @@ nodes:
   - id: local_planner
     operator: operators.planner.operator:LocalPlanner
     inputs:
+      rgbd: {source: sim/rgbd, queue: {policy: latest, size: 1}}   # depth guard: what the map misses
       local_goal: global_planner/local_goal
       odom: sim/odom
       local_map: mapper/local_map

@@ -100,6 +100,7 @@ nodes:
     # robot's centre (0.34 m beyond its footprint), so a gap in a hedge is not taken for a way
     params: {r0: 0.15}
     inputs:
+      rgbd: {source: sim/rgbd, queue: {policy: latest, size: 1}}   # depth guard: what the map misses
       local_goal: global_planner/local_goal
       odom: sim/odom
       local_map: mapper/local_map

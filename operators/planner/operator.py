@@ -11,11 +11,12 @@ import numpy as np
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
-from operators.msgs import (Coverage, LocalGoal, LocalMap, LocalRelevance, Odometry, Path,
+from operators.msgs import (RGBD, Coverage, LocalGoal, LocalMap, LocalRelevance, Odometry, Path,
                             RegionGraph, TaskEmbedding, Trajectory, Twist)
 
 from .bumps import BumpConfig, BumpDetector
 from .collision import CollisionModel, GaussianIndex, check_radius, safe_distance, select_obstacles
+from .depth_guard import DepthGuardConfig, DepthObstacles
 from .exploration import ExplorationConfig, GridInfo
 from .global_operator import GlobalConfig, GlobalPlannerCore
 from .local_planner import Checker, CostGrid, LocalPlanner as LocalPlannerCore, LocalPlannerConfig, PlanResult
@@ -267,9 +268,15 @@ class LocalPlanner(Operator):
         bump_s: float = 1.5                # driving commanded this long (sim s) with no motion measured:
                                            # an unseen obstacle ahead becomes a virtual one (0: off)
         bump_sigma: float = 0.03           # ... a Gaussian of this sigma at its safe distance ahead
+        depth_guard: bool = True           # also avoid what the newest depth frames show (rgbd input)
+        depth_range_m: float = 3.0         # ... within this range (see depth_guard.py)
+        depth_keep_s: float = 3.0          # ... for this long after it left the view
+        depth_min_hits: int = 2            # ... pixels of one frame per 5 cm cell for an obstacle
+        depth_stride: int = 4
+        depth_sigma: float = 0.03
 
     inputs = {"local_goal": LocalGoal, "odom": Odometry, "local_map": LocalMap, "coverage": Coverage,
-              "tick": Tick}
+              "rgbd": RGBD, "tick": Tick}
     outputs = {"trajectory": Trajectory, "cmd_vel": Twist}
 
     def setup(self) -> None:
@@ -303,6 +310,11 @@ class LocalPlanner(Operator):
                                   float(safe_distance(p.bump_sigma, p.r0, p.c, p.delta)) + 0.02)
         self.last_cmd_v = 0.0
         self._last_map: LocalMap | None = None
+        self.depth = DepthObstacles(DepthGuardConfig(
+            stride=p.depth_stride, max_range_m=p.depth_range_m, z_min=p.z_min, z_max=p.z_max,
+            min_hits=p.depth_min_hits, keep_s=p.depth_keep_s, sigma_m=p.depth_sigma)) if p.depth_guard else None
+        self._depth_replan_ns: int | None = None
+        self.depth_stops = 0
 
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:
@@ -325,6 +337,8 @@ class LocalPlanner(Operator):
             self._build_index(msg)
             if self.status == "ok" and self.traj is not None and not self._trajectory_still_safe():
                 self._plan()
+        elif name == "rgbd":
+            self._on_depth(msg)
         elif name == "coverage":
             g = np.asarray(msg.grid.array())
             self.costs = CostGrid(g, (float(msg.origin[0]), float(msg.origin[1])), float(msg.resolution))
@@ -347,6 +361,10 @@ class LocalPlanner(Operator):
         if len(felt):
             xy = np.concatenate([xy, felt])
             s = np.concatenate([s, np.full(len(felt), p.bump_sigma)])
+        seen = self.depth.points(self.ctx.now() / NS) if self.depth is not None else np.zeros((0, 2))
+        if len(seen):
+            xy = np.concatenate([xy, seen])
+            s = np.concatenate([s, np.full(len(seen), p.depth_sigma)])
         r_star = p.r_star_m
         if r_star <= 0:
             r_star = max(check_radius(s, p.rho, p.r0, p.c, p.delta), 1e-3)
@@ -358,6 +376,38 @@ class LocalPlanner(Operator):
         grid = SafetyGrid(index, (float(center[0]), float(center[1])), self.cfg.window_m + 1.0,
                           p.grid_resolution)
         self.checker = Checker(index, grid)
+
+    def _on_depth(self, msg: RGBD) -> None:
+        """A new depth frame: when what it shows blocks the trajectory being driven (and the map
+        did not know it), re-plan at once with the seen points, at most twice a second."""
+        if self.depth is None:
+            return
+        now = self.ctx.now()
+        cells = self.depth.add(now / NS, msg.depth.array(), msg.intrinsics, msg.pose)
+        if not len(cells) or self.status != "ok" or self.traj is None or self.robot is None or \
+                self._last_map is None or \
+                (self._depth_replan_ns is not None and now - self._depth_replan_ns < 0.5 * NS):
+            return
+        p = self.params
+        seen = GaussianIndex(cells, np.full(len(cells), p.depth_sigma),
+                             CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=max(p.r_star_m, 1.0),
+                                            mode=p.collision_mode, z_min=p.z_min, z_max=p.z_max))
+        t = (now - self.traj_t0) / NS
+        tr = self.traj
+        ahead = tr.states[(tr.times >= t) & (tr.times <= t + 3.0)]
+        if not len(ahead):
+            return
+        # a state counts only when it is riskier than where the robot is: passing close to a door
+        # frame must not stop the robot on every frame, driving into a leaf must
+        here = float(seen.risk(self.robot[None, :2])[0])
+        risk = seen.risk(ahead[:, :2])
+        if bool(np.any((risk > p.delta) & (risk > here + 1e-12))):
+            self._depth_replan_ns = now
+            self.depth_stops += 1
+            self.log.info("depth guard: the trajectory runs into something the newest depth frame shows "
+                          "(%d seen cells); re-planning", len(cells))
+            self._build_index(self._last_map)
+            self._plan()
 
     def _bumped(self) -> None:
         x, y = self.bumps.points[-1]
