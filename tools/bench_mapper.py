@@ -34,8 +34,9 @@ from operators.mapper.geometry import invert, make_keyframe
 from operators.mapper.mapping import GaussianMapper, MapperConfig, _render_cam
 from operators.mapper.raster import Camera, rasterize
 from operators.mapper.store import SubmapStore
+from operators.common.data import shared_data
 
-ICL = "/work/shared/data/icl-livingroom-5"
+ICL = str(shared_data("icl-livingroom-5"))
 
 
 def rss_mb() -> float:

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Fit a Gaussian map on some frames of an RGB-D dataset and score a held-out view.
 
-    python tools/eval_map.py --dataset /work/shared/data/icl-livingroom-5 --train 1,2,3,4 --test 5 \
+    python tools/eval_map.py --dataset ../shared/data/icl-livingroom-5 --train 1,2,3,4 --test 5 \
         [--iters 10] [--width 160 --height 120] [--json out.json] [--render out.png]
 
 Frames are named by their ids in the dataset. The test view is rendered at the working

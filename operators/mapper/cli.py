@@ -148,7 +148,7 @@ def register(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (``python -m operators.mapper.cli ...``) until the lead wires ``atlas-flow``."""
+    """Stand-alone entry (``python -m operators.mapper.cli ...``); ``atlas-flow map`` is the same."""
     ap = argparse.ArgumentParser(prog="atlas-flow")
     register(ap.add_subparsers(dest="command", required=True))
     args = ap.parse_args(argv)

@@ -5,10 +5,9 @@ from pathlib import Path
 import pytest
 import torch
 
-# the shared data sits beside the checkout (../shared), as on our machines and in CI
-ICL = next((p for p in (Path(__file__).resolve().parents[2].parent / "shared/data/icl-livingroom-5",
-                        Path("/work/shared/data/icl-livingroom-5")) if p.is_dir()),
-           Path("/work/shared/data/icl-livingroom-5"))
+from operators.common.data import shared_data
+
+ICL = shared_data("icl-livingroom-5")   # $ATLAS_FLOW_DATA or ../shared/data beside the checkout
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 torch.set_num_threads(1)
 

@@ -1,6 +1,7 @@
 """Operators of the two-machine test graph (robot: sensor + the base driver; gpu: planner).
 
-They stand in for the ATLAS graph's split until the mission graphs exist: the robot streams
+They are the split of the ATLAS graph reduced to its link (graphs/split_robot_gpu.yaml is the whole
+mission): the robot streams
 its odometry to the gpu machine, the gpu machine turns it into velocity commands, and the
 robot's driver (the real ``operators.driver.operator:Driver``) forwards fresh commands to the
 base and stops it when they go stale. ``Tap`` operators write what each side saw as JSON

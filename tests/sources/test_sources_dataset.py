@@ -9,13 +9,11 @@ from scipy.spatial import cKDTree
 
 from atlas_flow.harness import Harness
 from atlas_flow.messages import Tick
+from operators.common.data import shared_data
 from operators.sources.dataset import DatasetError, RGBDDataset, backproject, matrix_to_quat, quat_to_matrix
 from operators.sources.dataset_operator import DatasetSource
 
-# the shared data sits beside the checkout (../shared), as on our machines and in CI
-ICL = next((p for p in (Path(__file__).resolve().parents[2].parent / "shared/data/icl-livingroom-5",
-                        Path("/work/shared/data/icl-livingroom-5")) if p.is_dir()),
-           Path("/work/shared/data/icl-livingroom-5"))
+ICL = shared_data("icl-livingroom-5")   # $ATLAS_FLOW_DATA or ../shared/data beside the checkout
 pytestmark = pytest.mark.skipif(not ICL.is_dir(), reason="shared ICL data not present")
 
 
