@@ -203,6 +203,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from .mcapio import McapReader
     from .replay import (CLOCK_TYPE, REPLAY_CLOCK, Player, ReplayError, ReplayOptions, parse_remaps,
                          plan_graph_replay, recorded_graph_name, replay_into_graph)
+    from .launcher import LaunchError
     from .record import TopicFilter
 
     if not os.path.exists(args.file):
@@ -225,7 +226,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 print(f"replay: warning: {w}", file=sys.stderr)
             stats, rec = replay_into_graph(args.file, spec, opts, plan, deterministic=args.deterministic,
                                            record_path=args.record, step_timeout_s=args.step_timeout,
-                                           linger_s=args.linger, run_dir=args.run_dir)
+                                           linger_s=args.linger, run_dir=args.run_dir,
+                                           ready_timeout_s=args.ready_timeout)
             _warn_truncated(args.file, stats)
             print(stats.line() + (f"; {plan.schedule.steps} traced inputs handled in recorded order"
                                   if plan.schedule is not None else ""), flush=True)
@@ -263,6 +265,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     except ReplayError as e:
         print(f"replay: {e}", file=sys.stderr)
         return 1
+    except LaunchError as e:
+        print(f"replay: {e}", file=sys.stderr)
+        return 2
 
 
 def _warn_truncated(path: str, stats: Any) -> None:
@@ -355,6 +360,7 @@ def register(sub: Any) -> None:
     p.add_argument("--wait", type=float, default=1.0, help="without --graph: seconds to let subscribers match first")
     p.add_argument("--linger", type=float, default=1.0, help="with --graph: seconds the graph keeps running after the end")
     p.add_argument("--step-timeout", type=float, default=30.0, help="--deterministic: max seconds for one cascade")
+    p.add_argument("--ready-timeout", type=float, default=90.0, help="with --graph: max seconds for the nodes' set-up")
     p.add_argument("--run-dir", help="with --graph: where the graph's logs go (default runs/<run-id>)")
     prog = p.add_mutually_exclusive_group()
     prog.add_argument("--progress", dest="progress", action="store_true", default=None, help="progress bar (default: on a terminal)")

@@ -36,6 +36,7 @@ from .messages import Message
 TRACE_OUTPUT = "_trace"
 SEEDS_ENV = "ATLAS_FLOW_SEEDS"      # JSON {node id: seed}: replay gives each node its recorded seed
 SEED_ENV = "ATLAS_FLOW_SEED"        # one integer: every node's seed derives from it (reproducible live runs)
+RECORDING_ENV = "ATLAS_FLOW_RECORDING"   # "1" (set by the launcher): a recorder runs; wait until it hears us
 
 
 class InputTrace(Message, kw_only=True):
@@ -87,6 +88,38 @@ def node_seed(node: str) -> int:
     return int.from_bytes(os.urandom(4), "little")
 
 
+def recording_lossless() -> bool:
+    """Publish with blocking congestion control: a recorder runs beside the graph (the launcher
+    sets ``ATLAS_FLOW_RECORDING``). Dropping a sample on a congested link to the recorder (a
+    loaded machine) would leave a hole in the recording that no replay can fill: a node that
+    handled that frame live could not be replayed. Blocking slows the publisher instead."""
+    return os.environ.get(RECORDING_ENV) == "1"
+
+
+def wait_for_recorder(session: Any, key: str, timeout_s: float = 10.0) -> bool:
+    """Until a subscriber (the graph's recorder, started first by the launcher) hears ``key``.
+    A node's first samples otherwise go out before its link to the recorder is up, and a
+    recording that misses a node's first inputs or trace batch cannot be replayed in order.
+    Every output of the node is then heard too: the recorder subscribes to the whole graph."""
+    import logging
+
+    probe = session.declare_publisher(key)
+    end = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < end:
+            try:
+                if probe.matching_status.matching:
+                    return True
+            except AttributeError:   # a zenoh without matching status: cannot tell
+                return True
+            time.sleep(0.01)
+    finally:
+        probe.undeclare()
+    logging.getLogger("atlas.lockstep").warning("no recorder heard %s after %.0f s: the recording may miss "
+                                                "this node's first samples", key, timeout_s)
+    return False
+
+
 def seed_rngs(seed: int) -> None:
     """Seed Python's, numpy's and (if loaded) torch's global generators."""
     random.seed(seed)
@@ -123,8 +156,11 @@ class Tracer:
         self._last = time.monotonic()
         if publish is None:
             from .transport import TypedPublisher, topic_key
-            pub = TypedPublisher(session, topic_key(graph, node, TRACE_OUTPUT), InputTrace, block=True)
+            key = topic_key(graph, node, TRACE_OUTPUT)
+            pub = TypedPublisher(session, key, InputTrace, block=True)
             publish = pub.put
+            if os.environ.get(RECORDING_ENV) == "1":
+                wait_for_recorder(session, key)
         self._publish = publish
 
     def seed_rngs(self) -> None:

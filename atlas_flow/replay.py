@@ -196,6 +196,8 @@ class Lockstep:
                 return
             # a gated runner announces itself every 0.2 s until its first step: give late ones a moment
             end = time.monotonic() + (3.0 if any(st.gated for st in self.nodes.values()) else 1.0)
+            if self.schedule is not None:   # by trace every runner must step: wait for slow set-ups too
+                end = max(end, time.monotonic() + timeout_s)
             while not all(st.gated for st in self.nodes.values()) and time.monotonic() < end:
                 self._cv.wait(0.05)
             self.gated = bool(self.nodes) and all(st.gated for st in self.nodes.values())

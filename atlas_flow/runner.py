@@ -22,7 +22,7 @@ import traceback
 from collections import deque
 from typing import Any
 
-from .lockstep import Tracer
+from .lockstep import Tracer, recording_lossless
 from .messages import Ack, Clock, Diagnostics, Message, Step, Tick, type_name
 from .operator import Context, Operator
 from .transport import DropCounter, Endpoints, TypedPublisher, open_session, subscribe_typed, topic_key
@@ -218,7 +218,8 @@ class Runner:
         self.session = open_session(ep)
         for out, typ in self.op_cls.outputs.items():
             self.pubs[out] = TypedPublisher(self.session, topic_key(self.graph, self.node_id, out), typ,
-                                            latched=out in self.latched_outputs, block=self.lockstep)
+                                            latched=out in self.latched_outputs,
+                                            block=self.lockstep or recording_lossless())
             self.sent[out] = 0
         self._diag_pub = TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_diag"), Diagnostics)
         self.trace = Tracer(self.session, self.graph, self.node_id, operator=self.cfg["node"]["operator"],
