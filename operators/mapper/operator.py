@@ -11,6 +11,8 @@ changed (so a clusterer sees submaps of a small world that is never offloaded).
 """
 from __future__ import annotations
 
+import os
+import time
 from collections import OrderedDict, deque
 from pathlib import Path
 
@@ -27,7 +29,7 @@ from .coverage import CoverageGrid
 from .geometry import make_keyframe, matrix_to_tq, pose_to_matrix
 from .mapping import GaussianMapper, MapperConfig
 from .raster import Camera
-from .store import SubmapStore, read_extras
+from .store import MapFormatError, SubmapStore, read_extras
 
 FEATURE_MODES = ("auto", "required", "none")
 
@@ -73,6 +75,19 @@ class MapperParams(msgspec.Struct, forbid_unknown_fields=True):
     coverage_stride: int = 2
     threads: int = 1                     # torch CPU threads (0: torch's default); operators share the cores
     seed: int = 0
+    checkpoint_dir: str = "auto"         # auto: <run dir>/mapper-checkpoint when the launcher gives one; "": off
+    checkpoint_every_s: float = 5.0      # graph seconds between checkpoints (only changed submaps are written)
+
+
+def checkpoint_path(setting: str) -> Path | None:
+    """Where this node checkpoints its map: ``auto`` is the run directory the launcher gives
+    (``$ATLAS_FLOW_RUN_DIR``, shared by a node's restarts within one run, new for every run)."""
+    if not setting:
+        return None
+    if setting == "auto":
+        run_dir = os.environ.get("ATLAS_FLOW_RUN_DIR")
+        return Path(run_dir) / "mapper-checkpoint" if run_dir else None
+    return Path(setting)
 
 
 def _pose(T: np.ndarray) -> Pose:
@@ -117,13 +132,17 @@ class Mapper(Operator):
                   host_budget_bytes=int(p.host_budget_mb * (1 << 20)), disk_dir=p.disk_dir or None)
         self.coverage = CoverageGrid(p.coverage_resolution, p.coverage_z_min, p.coverage_z_max)
         self.task: TaskEmbedding | None = None
-        if p.load_map:
+        self.checkpoint = checkpoint_path(p.checkpoint_dir)
+        store = self._restore(kw)        # a restart: the checkpoint holds a loaded map too
+        restored = store is not None
+        if store is None and p.load_map:
             store = SubmapStore.open(p.load_map, feature_dim=p.feature_dim, **kw)
             self.coverage.restore(read_extras(p.load_map))
             self.log.info("mapper: loaded map %s (%d submaps, %d Gaussians)", p.load_map, len(store.submaps),
                           store.stats()["num_gaussians"])
-        else:
+        elif store is None:
             store = SubmapStore(p.feature_dim, **kw)
+        self._last_checkpoint_ns: int | None = None
         self.mapper = GaussianMapper(self.cfg, store)
         self.frames: deque[RGBD] = deque(maxlen=max(1, p.buffer))
         self.feats: OrderedDict[int, FeatureMap] = OrderedDict()
@@ -134,7 +153,7 @@ class Mapper(Operator):
         self._owed = False          # a tick found nothing new: update as soon as a frame pairs up
         # a loaded map's submaps reach the clusterer at the first tick: without their summaries the
         # region graph stays empty and the planner explores a map it already has
-        self._unsent = sorted(store.submaps) if p.load_map else []
+        self._unsent = sorted(store.submaps) if p.load_map or restored else []
 
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:
@@ -224,12 +243,44 @@ class Mapper(Operator):
                     self._send_summary(sid)
         self._send_local_map(kf)
         self._send_coverage(kf.stamp)
+        self._maybe_checkpoint(kf.stamp)
         st = store.stats()
         self.send("map_stats", MapStats(header=self.ctx.header("world", kf.stamp), num_gaussians=st["num_gaussians"],
                                         submaps_total=st["submaps_total"], submaps_local=st["submaps_local"],
                                         submaps_host=st["submaps_host"], submaps_disk=st["submaps_disk"],
                                         device_bytes=st["device_bytes"], host_bytes=st["host_bytes"],
                                         update_s=float(res.seconds)))
+
+    # ------------------------------------------------------------------ checkpoints (restart keeps the map)
+    def _restore(self, kw: dict) -> SubmapStore | None:
+        """The map of the last checkpoint of this run, if a previous process of this node left one
+        (a restart after a crash). A checkpoint that cannot be read is put aside, never overwritten."""
+        ck = self.checkpoint
+        if ck is None or not (ck / "index.json").exists():
+            return None
+        try:
+            store = SubmapStore.open(ck, feature_dim=self.params.feature_dim, **kw)
+            store.verify_files()         # a file cut short would fail later, mid-mission, on every restart
+            extras = read_extras(ck)
+        except (MapFormatError, OSError, ValueError) as e:
+            aside = ck.with_name(f"{ck.name}.bad-{int(time.time())}")
+            ck.rename(aside)
+            self.log.warning("mapper: checkpoint %s unreadable (%s); kept aside as %s, starting empty", ck, e, aside)
+            return None
+        self.coverage.restore(extras)
+        st = store.stats()
+        self.log.info("mapper: restored from checkpoint %s: %d submaps, %d Gaussians, coverage %s (stamp %s)",
+                      ck, st["submaps_total"], st["num_gaussians"], "yes" if extras else "no",
+                      store.meta.get("checkpoint_stamp", "?"))
+        return store
+
+    def _maybe_checkpoint(self, stamp: int) -> None:
+        p = self.params
+        if self.checkpoint is None or (self._last_checkpoint_ns is not None and
+                                       stamp - self._last_checkpoint_ns < p.checkpoint_every_s * 1e9):
+            return
+        self._last_checkpoint_ns = stamp
+        self.save(self.checkpoint, {"checkpoint_stamp": int(stamp)})
 
     def _integrate_coverage(self, kf) -> None:
         s = max(1, self.params.coverage_stride)
@@ -273,9 +324,10 @@ class Mapper(Operator):
                                        resolution=c.res, grid=NDArray.of(c.grid())))
 
     # ------------------------------------------------------------------ persistence
-    def save(self, directory: str | Path) -> Path:
-        """Save the whole map (with the coverage grid and, if known, the task's PCA basis)."""
-        meta = {"mapper": self.mapper.config_dict()}
+    def save(self, directory: str | Path, more: dict | None = None) -> Path:
+        """Save the whole map (with the coverage grid and, if known, the task's PCA basis); into a
+        directory it saved before, only the submaps changed since are written again."""
+        meta = {"mapper": self.mapper.config_dict(), **(more or {})}
         extras = self.coverage.state()
         c = self.last_cam
         if c is not None:

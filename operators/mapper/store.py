@@ -28,6 +28,7 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -74,7 +75,7 @@ def _read_npz(path: Path, device: str | torch.device) -> GaussianSet:
     try:
         with np.load(path) as z:
             return GaussianSet.from_numpy({k: z[k] for k in FIELDS}, device)
-    except (OSError, KeyError, ValueError) as e:
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
         raise MapFormatError(f"cannot read submap file {path}: {e}") from None
 
 
@@ -358,6 +359,20 @@ class SubmapStore:
         store.next_id = max([idx["next_id"]] + [i + 1 for i in store.submaps])
         store.meta = idx.get("meta", {})
         return store
+
+    def verify_files(self) -> None:
+        """Check that every on-disk submap file opens and holds all fields (reads zip directories
+        only, not the arrays); raises MapFormatError naming the first bad one."""
+        for s in self.submaps.values():
+            if s.gaussians is not None or s.file is None:
+                continue
+            try:
+                with np.load(s.file) as z:
+                    missing = set(FIELDS) - set(z.files)
+            except (OSError, ValueError, zipfile.BadZipFile) as e:
+                raise MapFormatError(f"cannot read submap file {s.file}: {e}") from None
+            if missing:
+                raise MapFormatError(f"submap file {s.file} lacks {', '.join(sorted(missing))}")
 
     def close(self) -> None:
         if self._tmp_dir:
