@@ -140,13 +140,14 @@ def _topic_key(graph: str, topic: str) -> str:
 
 
 def _decode_sample(sample) -> tuple[str, Any]:
-    from .messages import decode, parse_attachment, resolve_type
+    from .messages import WireError, decode, parse_attachment, resolve_type
+    from .transport import sample_document
 
-    name, _h = parse_attachment(sample.attachment.to_bytes() if sample.attachment else None)
-    data = sample.payload.to_bytes()
+    data, att = sample_document(sample)  # one msgpack document, whichever wire version
+    name, _h = parse_attachment(att)
     try:
         return name, decode(resolve_type(name), data)
-    except (LookupError, msgspec.DecodeError, msgspec.ValidationError):
+    except (LookupError, msgspec.DecodeError, msgspec.ValidationError, WireError):
         return name or "?", msgspec.msgpack.decode(data)
 
 
@@ -287,7 +288,7 @@ def cmd_pub(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- parser
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="atlas-flow", description="Dataflow runtime over zenoh, and the ATLAS navigator.")
     ap.add_argument("--log", default="WARNING", help="log level of the CLI itself")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
@@ -353,8 +354,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .cli_record import register as register_record
     register_record(sub)
+    from .top import register as register_top
+    register_top(sub)
 
-    for ep in sorted(entry_points(group="atlas_flow.commands"), key=lambda e: e.name):
+    for ep in sorted(entry_points(group="atlas_flow.commands") if plugins else [], key=lambda e: e.name):
         try:
             ep.load()(sub)
         except Exception as e:  # a broken plugin must not break the runtime's own commands
@@ -362,8 +365,24 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _command_of(argv: list[str]) -> str | None:
+    it = iter(argv)
+    for a in it:
+        if a == "--log":
+            next(it, None)
+        elif not a.startswith("-"):
+            return a
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    # the runtime's own commands do not load the ATLAS plugins (their imports, scipy among them,
+    # would be most of `atlas-flow run`'s start-up)
+    ap = build_parser(plugins=False)
+    sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+    if _command_of(argv) not in sub.choices:
+        ap = build_parser()
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log.upper(), format="%(levelname)s %(name)s: %(message)s")
     try:

@@ -29,6 +29,7 @@ from typing import IO, Any
 
 from .graph import GraphSpec, NodeSpec, endpoints_for
 from .runner import set_parent_death_signal
+from .stats import startup_mark
 from .transport import open_session
 
 log = logging.getLogger("atlas.launcher")
@@ -301,6 +302,7 @@ class Launcher:
                 pass
 
     def start(self) -> "Launcher":
+        startup_mark("launcher: start")
         os.makedirs(os.path.join(self.run_dir, "logs"), exist_ok=True)
         self.started_at = time.monotonic()
         self._build()
@@ -313,6 +315,7 @@ class Launcher:
                 self._zygote = None
             why = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(e))
             raise LaunchError(f"graph {self.spec.name}: cannot open the launcher's zenoh session: {why}") from None
+        startup_mark("launcher: session open")
         recorders = [c for c in self.children if c.node.id == "_recorder"]
         for c in recorders:  # first, so that it records the operators' first samples
             self._spawn(c)
@@ -321,6 +324,7 @@ class Launcher:
         for c in self.children:
             if c.node.id != "_recorder":
                 self._spawn(c)
+        startup_mark("launcher: all nodes spawned")
         where = f" on machine {self.machine}" if self.machine else ""
         self.say(f"graph {self.spec.name}{where}: started {len(self.children)} processes; logs in {self.run_dir}/logs")
         return self

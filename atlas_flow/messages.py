@@ -14,8 +14,9 @@ import hashlib
 import importlib
 import json
 import math
+import os
 from functools import lru_cache
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Union
 
 import msgspec
 import numpy as np
@@ -96,6 +97,35 @@ class Diagnostics(Message, kw_only=True):
     errors: int = 0
 
 
+class InputStats(msgspec.Struct, kw_only=True):
+    """One input of a node over the last stats period (see :class:`NodeStats`)."""
+
+    received: int = 0          # samples so far (cumulative)
+    dropped: int = 0           # queue overflow + bad samples so far (cumulative)
+    rate_hz: float = 0.0       # samples received per wall second, this period
+    handled: int = 0           # hook calls this period
+    inline: int = 0            # of those, run straight from the transport's thread (no hand-off)
+    hook_ms_mean: float = 0.0
+    hook_ms_max: float = 0.0
+    busy: float = 0.0          # fraction of the period spent in this input's hook
+    age_ms_p50: float = -1.0   # graph-clock age of the message at use (now - header.stamp); -1: none
+    age_ms_max: float = -1.0
+
+
+class NodeStats(Message, kw_only=True):
+    """Published by every runner once a second on ``atlas/<graph>/<node>/_stats``: what
+    ``atlas-flow top`` shows."""
+
+    node: str = ""
+    pid: int = 0
+    period_s: float = 0.0      # wall seconds this report covers
+    cpu_percent: float = 0.0   # process CPU time over the period, all threads (100 = one core)
+    rss_bytes: int = 0
+    threads: int = 0
+    inputs: dict[str, InputStats] = {}
+    sent: dict[str, int] = {}  # per output, cumulative
+
+
 # ---------------------------------------------------------------- names, schemas, registry
 
 def type_name(cls: type) -> str:
@@ -147,9 +177,11 @@ def attachment_for(cls: type) -> bytes:
 
 
 def parse_attachment(att: bytes | None) -> tuple[str, str]:
+    """``(type name, schema hash)`` of an attachment, of either wire version."""
     if not att:
         return "", ""
-    name, _, h = bytes(att).decode("utf-8", "replace").partition("#")
+    head = bytes(att).split(FRAME_SEP, 1)[0]
+    name, _, h = head.decode("utf-8", "replace").partition("#")
     return name, h
 
 
@@ -191,3 +223,193 @@ class Step(Message, kw_only=True):
     input: str = ""
     count: int = 0
     k: int = 0        # the receive index of the sample to handle (replay by trace); 0: the next one
+
+
+# ---------------------------------------------------------------- wire format (docs/transport.md)
+#
+# v1: payload = the whole message as one msgpack document; attachment = b"type#hash".
+# v2 (split): payload = the raw bytes of the message's largest array; attachment =
+#     b"type#hash" + FRAME_SEP + msgpack(Frame), the frame holding where that array sits, its
+#     dtype and shape, and the rest of the message (msgpack, the array replaced by an empty one).
+# Senders use v2 for messages with an array of at least SPLIT_MIN_BYTES; receivers take both.
+
+WIRE_VERSION = 2
+FRAME_SEP = b"\x00"
+SPLIT_MIN_BYTES = int(os.environ.get("ATLAS_FLOW_SPLIT_MIN", 16 * 1024))
+
+
+class WireError(ValueError):
+    """A split (v2) sample that does not describe a message of its type."""
+
+
+class Frame(msgspec.Struct, array_like=True):
+    version: int
+    path: list[Union[str, int]]
+    dtype: str
+    shape: list[int]
+    rest: memoryview
+
+
+_frame_decoder = msgspec.msgpack.Decoder(Frame)
+
+
+def split_attachment(att: bytes | None) -> tuple[str, str, bytes | None]:
+    """``(type name, schema hash, frame bytes or None for a v1 sample)``."""
+    if not att:
+        return "", "", None
+    att = bytes(att)
+    head, sep, frame = att.partition(FRAME_SEP)
+    name, _, h = head.decode("utf-8", "replace").partition("#")
+    return name, h, (frame if sep else None)
+
+
+def largest_array(msg: Any, min_bytes: int = 0) -> tuple[list, NDArray] | None:
+    """Path (field names / list indices) to the message's largest :class:`NDArray` of at least
+    ``min_bytes``, and that array; None if there is none."""
+    best: list[Any] = [None, None, min_bytes - 1]
+
+    def walk(obj: Any, path: list, depth: int) -> None:
+        if isinstance(obj, NDArray):
+            n = len(obj.data)
+            if n > best[2]:
+                best[:] = [list(path), obj, n]
+        elif isinstance(obj, msgspec.Struct) and depth < 6:
+            for f in obj.__struct_fields__:
+                v = getattr(obj, f)
+                if isinstance(v, (msgspec.Struct, list)):
+                    walk(v, path + [f], depth + 1)
+        elif isinstance(obj, list) and depth < 6 and obj and isinstance(obj[0], (msgspec.Struct, list)):
+            for i, v in enumerate(obj):
+                walk(v, path + [i], depth + 1)
+
+    walk(msg, [], 0)
+    return (best[0], best[1]) if best[1] is not None else None
+
+
+def _get_at(obj: Any, path: list) -> Any:
+    for p in path:
+        obj = obj[p] if isinstance(p, int) else getattr(obj, p)
+    return obj
+
+
+def _replace_at(obj: Any, path: list, value: Any) -> Any:
+    """A copy of ``obj`` with the thing at ``path`` replaced (shallow copies along the path only;
+    ``obj`` itself is not changed)."""
+    if not path:
+        return value
+    p, rest = path[0], path[1:]
+    if isinstance(p, int):
+        if not isinstance(obj, list) or not -len(obj) <= p < len(obj):
+            raise WireError(f"bad path element {p!r}")
+        out = list(obj)
+        out[p] = _replace_at(obj[p], rest, value)
+        return out
+    if not isinstance(obj, msgspec.Struct) or p not in obj.__struct_fields__:
+        raise WireError(f"bad path element {p!r}")
+    return msgspec.structs.replace(obj, **{p: _replace_at(getattr(obj, p), rest, value)})
+
+
+def _bytes_of(data: memoryview) -> bytes:
+    """``data`` as a ``bytes`` object: the buffer itself when it already is one (a received
+    sample passed on, an array built over bytes), else one copy."""
+    obj = data.obj
+    if isinstance(obj, bytes) and data.nbytes == len(obj):
+        return obj
+    if isinstance(obj, np.ndarray) and data.nbytes:
+        base = obj
+        while isinstance(base, np.ndarray) and base.base is not None:
+            base = base.base
+        if isinstance(base, bytes) and len(base) == data.nbytes and obj.flags.c_contiguous:
+            a = np.frombuffer(base, np.uint8)
+            if a.ctypes.data == obj.ctypes.data:
+                return base
+    return data.tobytes()
+
+
+def pack(msg: msgspec.Struct, min_bytes: int | None = None, att: bytes | None = None) -> tuple[bytes, bytes]:
+    """``(payload, attachment)`` of ``msg`` on the wire: v2 (split) when it holds an array of at
+    least ``min_bytes`` (default ``SPLIT_MIN_BYTES``), else v1. ``att``: the ``type#hash`` to
+    send (default: that of ``type(msg)``)."""
+    att = attachment_for(type(msg)) if att is None else att
+    found = largest_array(msg, SPLIT_MIN_BYTES if min_bytes is None else min_bytes)
+    if found is None:
+        return _encoder.encode(msg), att
+    path, arr = found
+    rest = _encoder.encode(_replace_at(msg, path, NDArray(arr.dtype, [0], memoryview(b""))))
+    frame = _encoder.encode(Frame(WIRE_VERSION, path, arr.dtype, list(arr.shape), memoryview(rest)))
+    return _bytes_of(arr.data), att + FRAME_SEP + frame
+
+
+def _frame(frame: bytes) -> Frame:
+    try:
+        f = _frame_decoder.decode(frame)
+    except (msgspec.DecodeError, msgspec.ValidationError) as e:
+        raise WireError(f"bad frame: {e}") from None
+    if f.version != WIRE_VERSION:
+        raise WireError(f"wire version {f.version} (this build reads 1 and {WIRE_VERSION})")
+    return f
+
+
+def unpack(cls: type, payload: bytes | memoryview, frame: bytes | None) -> Any:
+    """The message of type ``cls`` in a sample; its arrays view ``payload`` (no copy).
+    Raises ``msgspec.DecodeError``/``ValidationError`` or :class:`WireError` on bad input."""
+    if frame is None:
+        return decoder_for(cls).decode(payload)
+    f = _frame(frame)
+    msg = decoder_for(cls).decode(f.rest)
+    try:
+        slot = _get_at(msg, f.path)
+    except (AttributeError, IndexError, TypeError):
+        raise WireError(f"frame path {f.path} not in {cls.__name__}") from None
+    if not isinstance(slot, NDArray) or len(slot.data) or not f.path:
+        raise WireError(f"frame path {f.path} of {cls.__name__} is not an empty array")
+    try:
+        arr = NDArray(f.dtype, list(f.shape), payload if isinstance(payload, memoryview) else memoryview(payload))
+    except (ValueError, TypeError, OverflowError) as e:
+        raise WireError(str(e)) from None
+    return _replace_at(msg, f.path, arr)
+
+
+def to_document(payload: bytes, attachment: bytes | None) -> tuple[bytes, bytes]:
+    """A received sample as ONE msgpack document and its v1 attachment (``type#hash``): what
+    recordings store, readable without atlas_flow. A v1 sample is returned as it is; a v2
+    sample is put back together (byte for byte what v1 would have sent)."""
+    att = bytes(attachment) if attachment else b""
+    head, sep, frame = att.partition(FRAME_SEP)
+    if not sep:
+        return payload, att
+    f = _frame(frame)
+    obj = msgspec.msgpack.decode(f.rest)
+    arr = [f.dtype, list(f.shape), payload]
+    try:
+        parent = _get_at_plain(obj, f.path[:-1])
+        last = f.path[-1]
+        slot = parent[last]
+        if not (isinstance(slot, list) and len(slot) == 3 and slot[2] == b""):
+            raise WireError(f"frame path {f.path} is not an empty array")
+        parent[last] = arr
+    except (KeyError, IndexError, TypeError):
+        raise WireError(f"frame path {f.path} not in the message") from None
+    return _encoder.encode(obj), head
+
+
+def _get_at_plain(obj: Any, path: list) -> Any:
+    for p in path:
+        if isinstance(p, int) != isinstance(obj, list):
+            raise TypeError(p)
+        obj = obj[p]
+    return obj
+
+
+def from_document(doc: bytes, attachment: bytes) -> tuple[bytes, bytes]:
+    """``(payload, attachment)`` to publish a recorded document: split (v2) when its type is
+    importable and holds a large array, else the document as it is (v1)."""
+    name, h, frame = split_attachment(attachment)
+    if frame is None and name:
+        try:
+            cls = resolve_type(name)
+            if schema_hash(cls) == h:
+                return pack(decoder_for(cls).decode(doc))
+        except (LookupError, msgspec.DecodeError, msgspec.ValidationError):
+            pass
+    return doc, attachment

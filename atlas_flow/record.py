@@ -21,6 +21,7 @@ from typing import Any, Iterable
 
 from .mcapio import META_RUN, McapSink, package_version
 from .messages import Diagnostics, decode
+from .transport import sample_document
 
 log = logging.getLogger("atlas.record")
 
@@ -228,8 +229,7 @@ class Recorder:
         if not self.filter(key):
             return
         t = time.time_ns()
-        payload = sample.payload.to_bytes()
-        att = sample.attachment.to_bytes() if sample.attachment is not None else b""
+        payload, att = sample_document(sample)  # one msgpack document, whichever wire version
         ok = self.queue.put((key, payload, att, t), len(payload) + 200)
         if not self.first_rx_ns:
             self.first_rx_ns = t

@@ -4,6 +4,14 @@ the ``ATLAS_FLOW_NODE`` environment variable (JSON, written by the launcher).
 Threads: zenoh callbacks decode samples and put them in the :class:`Inbox`; the main thread
 takes them out in arrival order and calls the operator's hooks one at a time. An exception in
 a hook ends the process with exit code 1, so the launcher's restart policy applies.
+
+No hand-off on the hot path: when a sample of a ``latest``/``fifo`` input arrives while
+nothing is queued and no hook is running, the zenoh callback runs the hook itself (one hook
+at a time still: both paths hold the hook lock, and the main thread takes queued samples out
+under it, so arrival order is kept). Only inputs whose hooks have proven short take this path
+(a moving average under ``ATLAS_FLOW_INLINE_MAX_MS``, default 2 ms, measured over its first
+calls on the main thread and kept up since; one call 20 times that long sends an input back to
+the queue for good): a long hook must not hold zenoh's receive thread. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs never use it.
 """
 from __future__ import annotations
 
@@ -22,12 +30,14 @@ import traceback
 from collections import deque
 from typing import Any
 
-from .lockstep import Tracer, recording_lossless
-from .messages import Ack, Clock, Diagnostics, Message, Step, Tick, type_name
+from .lockstep import Received, Tracer, recording_lossless
+from .messages import Ack, Clock, Diagnostics, Message, NodeStats, Step, Tick, type_name
 from .operator import Context, Operator
+from .stats import HookMeter, startup_mark
 from .transport import DropCounter, Endpoints, TypedPublisher, open_session, subscribe_typed, topic_key
 
 CLOCK_INPUT = "__clock__"
+INLINE_WARMUP = 5      # calls of an input on the main thread before its hook may run inline
 READY = "__ready__"   # Ack.last_input of a lockstep runner that is subscribed and waiting for steps
 
 
@@ -72,6 +82,21 @@ class Inbox:
             self._arrival += 1
             q.append((self._arrival, msg))
             self._cv.notify_all()
+
+    def empty(self) -> bool:
+        return not any(self._queues.values())
+
+    def count(self, name: str) -> None:
+        """A sample of ``name`` handled without passing through the queue (inline)."""
+        with self._cv:
+            self.received[name] += 1
+
+    def wait_ready(self, timeout: float) -> bool:
+        """Until a sample is queued (True) or ``timeout``/close (False)."""
+        with self._cv:
+            if not self.closed and not any(self._queues.values()):
+                self._cv.wait(timeout)
+            return not self.closed and any(self._queues.values())
 
     def get(self, timeout: float) -> tuple[str, Any] | None:
         with self._cv:
@@ -183,6 +208,14 @@ class Runner:
         self.drops: dict[str, DropCounter] = {}
         self._subs: list[Any] = []
         self.log = logging.getLogger(self.node_id)
+        self.meter = HookMeter()
+        self._hook_lock = threading.Lock()
+        self._inline: dict[str, bool] = {}       # input -> its hook may run in the zenoh callback
+        self._calls: dict[str, int] = {}         # input -> calls so far (-1: too slow ever to run inline)
+        self._avg_s: dict[str, float] = {}       # input -> moving average of its hook's wall time
+        self._inline_ok = os.environ.get("ATLAS_FLOW_INLINE", "1") != "0" and not self.lockstep
+        self._inline_max_s = float(os.environ.get("ATLAS_FLOW_INLINE_MAX_MS", "2")) / 1e3
+        self._inline_failure: str | None = None
 
         from .graph import _import_operator
         self.op_cls: type[Operator] = _import_operator(node["operator"])
@@ -222,6 +255,7 @@ class Runner:
                                             block=self.lockstep or recording_lossless())
             self.sent[out] = 0
         self._diag_pub = TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_diag"), Diagnostics)
+        self._stats_pub = TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_stats"), NodeStats)
         self.trace = Tracer(self.session, self.graph, self.node_id, operator=self.cfg["node"]["operator"],
                             params=self.cfg["node"].get("params"))   # input order + RNG seed, for replay
         self.trace.seed_rngs()
@@ -232,6 +266,9 @@ class Runner:
             if self.lockstep:  # deterministic replay: nothing may be dropped or reordered
                 policy, size = "block", 1 << 20
             self.inbox.add_input(name, policy, size)
+            self._inline[name] = False
+            if self._inline_ok and policy in ("latest", "fifo"):
+                self._calls[name] = 0   # eligible, once its hook has shown to be short
             if name in self.timers.periods:
                 continue
             typ = self.op_cls.inputs.get(name)
@@ -241,7 +278,7 @@ class Runner:
             drops = self.drops[name] = DropCounter(f"{self.node_id}.{name}", self.log)
             self._subs.append(subscribe_typed(
                 self.session, topic_key(self.graph, node, out), None if typ is Message else typ,
-                lambda msg, _s, n=name: self.inbox.put(n, self.trace.arrived(n, msg)), drops, latched=inp.get("latched", False)))
+                lambda msg, _s, n=name: self._arrive(n, self.trace.arrived(n, msg)), drops, latched=inp.get("latched", False)))
         if self.lockstep:
             self.steps: queue.Queue = queue.Queue()
             self._stepped = threading.Event()
@@ -265,11 +302,20 @@ class Runner:
         d.header.stamp = self.now()
         return d
 
+    def node_stats(self) -> NodeStats:
+        dropped = dict(self.inbox.dropped)
+        for n, d in self.drops.items():
+            dropped[n] = dropped.get(n, 0) + d.total
+        st = self.meter.report(self.node_id, dict(self.inbox.received), dropped, dict(self.sent))
+        st.header.stamp = self.now()
+        return st
+
     def _diag_loop(self) -> None:
         ppid = os.getppid()
         while not self.stop_event.wait(1.0):
             try:
                 self._diag_pub.put(self.diagnostics())
+                self._stats_pub.put(self.node_stats())
             except Exception:  # session closing
                 pass
             if os.getppid() != ppid:  # launcher gone: no orphans
@@ -288,6 +334,48 @@ class Runner:
     def stop(self) -> None:
         self.stop_event.set()
         self.inbox.close()
+
+    def _arrive(self, name: str, msg: Any) -> None:
+        """A decoded sample of input ``name`` (zenoh's callback thread): run its hook right here
+        when that keeps the order and the one-hook-at-a-time rule, else queue it."""
+        if self._inline[name] and self._hook_lock.acquire(blocking=False):
+            try:
+                if self.inbox.empty() and not self.stop_event.is_set():
+                    self.inbox.count(name)
+                    try:
+                        self._call(name, msg, inline=True)
+                    except Exception:
+                        self.errors += 1
+                        self._inline_failure = traceback.format_exc()
+                        self.exit_code = 1
+                        self.stop()
+                    return
+            finally:
+                self._hook_lock.release()
+        self.inbox.put(name, msg)
+
+    def _call(self, name: str, msg: Any, inline: bool = False) -> None:
+        """One hook call, timed; an input's first calls decide whether it may run inline."""
+        if not self.handled:
+            startup_mark(f"node {self.node_id}: first input ({name})")
+        inner = msg.msg if isinstance(msg, Received) else msg
+        stamp = getattr(getattr(inner, "header", None), "stamp", 0)
+        age = self.now() - stamp if isinstance(stamp, int) and stamp > 0 else None
+        t0 = time.perf_counter()
+        try:
+            self._handle(name, msg)
+        finally:
+            dt = time.perf_counter() - t0
+            self.meter.record(name, dt, age, inline)
+            n = self._calls.get(name)
+            if n is not None and n >= 0:
+                avg = self._avg_s[name] = dt if n == 0 else 0.8 * self._avg_s[name] + 0.2 * dt
+                if dt > 20 * self._inline_max_s:
+                    self._calls[name] = -1         # a long hook: always through the queue
+                    self._inline[name] = False
+                else:
+                    self._calls[name] = n + 1
+                    self._inline[name] = n + 1 >= INLINE_WARMUP and avg <= self._inline_max_s
 
     def _handle(self, name: str, msg: Any) -> None:
         msg = self.trace.handled(name, msg)
@@ -319,23 +407,31 @@ class Runner:
             msg = self.trace.take(self.inbox, step.input, step.k)
             if msg is None:
                 return
-            self._handle(step.input, msg)
+            self._call(step.input, msg)
 
     def run(self) -> int:
+        startup_mark(f"node {self.node_id}: runner")
         self.open()
+        startup_mark(f"node {self.node_id}: session open, subscribed")
         ctx = RunnerContext(self)
         self.op = self.op_cls(ctx, self.params)
         threading.Thread(target=self._diag_loop, daemon=True, name="diag").start()
         try:
             self.op.setup()
+            startup_mark(f"node {self.node_id}: setup done")
             if self.timers.periods and (self.clock_mode == "wall" or self.is_clock_source):
                 threading.Thread(target=self._wall_timer_loop, daemon=True, name="timers").start()
             if self.lockstep:
                 self._run_gated()
             while not self.stop_event.is_set():
-                item = self.inbox.get(0.2)
-                if item is not None:
-                    self._handle(*item)
+                if not self.inbox.wait_ready(0.2):
+                    continue
+                with self._hook_lock:  # taken out under the lock: an inline hook cannot overtake it
+                    item = self.inbox.get(0.0)
+                    if item is not None:
+                        self._call(*item)
+            if self._inline_failure:
+                self.log.error("operator failed:\n%s", self._inline_failure)
         except Exception:
             self.errors += 1
             self.log.error("operator failed:\n%s", traceback.format_exc())
@@ -349,6 +445,7 @@ class Runner:
                 self.exit_code = self.exit_code or 1
             try:
                 self._diag_pub.put(self.diagnostics())
+                self._stats_pub.put(self.node_stats())
                 self.trace.close()
                 self.session.close()
             except Exception:
@@ -379,6 +476,8 @@ def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozens
     import socket
 
     set_parent_death_signal()
+    from .stats import startup_mark
+    startup_mark("zygote: interpreter up")
     before = _own_threads()
     for m in ["atlas_flow.graph", *modules]:
         if m in excluded:
@@ -391,6 +490,7 @@ def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozens
             os.set_inheritable(fd, True)
             os.execv(sys.executable, [sys.executable, "-m", "atlas_flow.runner", "--zygote", str(fd),
                                       ",".join(sorted(excluded | {m})), *modules])
+    startup_mark("zygote: modules imported")
     gc.freeze()  # keep the collector of each node off these pages: fewer copy-on-write faults
     sock = socket.socket(fileno=fd)
     try:

@@ -1,9 +1,12 @@
 """zenoh sessions from a graph's network section, typed publishers and subscribers.
 
-Wire format (stable; recorder, replay and outside tools rely on it):
+Wire format (versioned, see docs/transport.md; recorder, replay and outside tools rely on it):
 - key expression ``atlas/<graph>/<node>/<output>``
-- payload: the message encoded as msgpack by msgspec
-- attachment: ``<module>:<QualName>#<schema hash>`` (see ``messages.attachment_for``)
+- v1: payload = the message as one msgpack document (msgspec); attachment =
+  ``<module>:<QualName>#<schema hash>`` (``messages.attachment_for``)
+- v2, for messages with a large array: payload = that array's bytes; attachment = the v1
+  attachment, a NUL byte and a frame with the rest of the message (``messages.pack``)
+Recordings always hold v1 documents (:func:`sample_document`).
 """
 from __future__ import annotations
 
@@ -21,7 +24,8 @@ import msgspec
 import zenoh
 import zenoh.ext as zext
 
-from .messages import attachment_for, decode, encode, parse_attachment, resolve_type, schema_hash, type_name
+from .messages import (WireError, attachment_for, decode, from_document, pack, resolve_type, schema_hash,
+                       split_attachment, to_document, type_name, unpack)
 
 log = logging.getLogger("atlas.transport")
 
@@ -155,7 +159,13 @@ class TypedPublisher:
         self.count = 0
 
     def put(self, msg: msgspec.Struct) -> None:
-        self._pub.put(encode(msg), attachment=self._att)
+        payload, att = pack(msg, att=self._att)
+        self._pub.put(payload, attachment=att)
+        self.count += 1
+
+    def put_document(self, doc: bytes, attachment: bytes) -> None:
+        """Publish a recorded message (one msgpack document, v1 attachment) as a live sample."""
+        put_document(self._pub, doc, attachment)
         self.count += 1
 
     def put_raw(self, payload: bytes, attachment: bytes) -> None:
@@ -194,6 +204,63 @@ class DropCounter:
                                   self.what, reason, f": {detail}" if detail else "", self.counts)
 
 
+def sample_bytes(sample: zenoh.Sample) -> tuple[bytes, bytes | None]:
+    """``(payload, attachment)`` of a received sample as bytes (the one copy out of zenoh)."""
+    return sample.payload.to_bytes(), (sample.attachment.to_bytes() if sample.attachment is not None else None)
+
+
+def sample_document(sample: zenoh.Sample) -> tuple[bytes, bytes]:
+    """A received sample as what a recording stores: ONE msgpack document and its
+    ``type#hash`` attachment, whichever wire version it came in. A v2 sample whose frame is
+    broken is returned as it came (the recorder keeps what was on the wire)."""
+    payload, att = sample_bytes(sample)
+    try:
+        return to_document(payload, att)
+    except WireError:
+        return payload, att or b""
+
+
+def put_document(pub: Any, doc: bytes, attachment: bytes) -> None:
+    """Publish a recorded document on a zenoh publisher in the live wire format (split when
+    its type is importable and holds a large array)."""
+    payload, att = from_document(doc, attachment)
+    pub.put(payload, attachment=att)
+
+
+def decode_sample(msg_type: type | None, payload: bytes, att: bytes | None) -> Any:
+    """The message in a sample. ``msg_type=None``: the type the sample names if importable,
+    else the sample as one msgpack document (bytes). Raises ``LookupError`` (wrong type or
+    schema; see :class:`Rejected`), msgspec's errors or
+    :class:`WireError` for a bad sample."""
+    name, h, frame = split_attachment(att)
+    if msg_type is None:
+        try:
+            return unpack(resolve_type(name), payload, frame) if name else payload
+        except (LookupError, msgspec.DecodeError, msgspec.ValidationError, WireError):
+            return payload if frame is None else _document_or_payload(payload, att)
+    want = type_name(msg_type)
+    if name != want:
+        raise Rejected("wrong-type", f"got {name or 'no type'}, want {want}")
+    if h != schema_hash(msg_type):
+        raise Rejected("schema-mismatch", f"{name} hash {h} != {schema_hash(msg_type)}")
+    return unpack(msg_type, payload, frame)
+
+
+def _document_or_payload(payload: bytes, att: bytes | None) -> bytes:
+    try:
+        return to_document(payload, att)[0]
+    except WireError:
+        return payload
+
+
+class Rejected(LookupError):
+    """A sample of another type or schema than the subscriber's (``reason``: the drop counter)."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(detail)
+        self.reason, self.detail = reason, detail
+
+
 def subscribe_typed(session: zenoh.Session, key: str, msg_type: type | None,
                     on_msg: Callable[[Any, zenoh.Sample], None], drops: DropCounter, *,
                     latched: bool = False) -> Any:
@@ -201,28 +268,15 @@ def subscribe_typed(session: zenoh.Session, key: str, msg_type: type | None,
     Samples of another type, with a stale schema, or that fail to decode are dropped and counted.
     ``msg_type=None`` accepts any type: decoded as the type the sample names when importable,
     else passed on as raw payload bytes."""
-    want_name = type_name(msg_type) if msg_type is not None else ""
-    want_hash = schema_hash(msg_type) if msg_type is not None else ""
-
     def cb(sample: zenoh.Sample) -> None:
         try:
-            name, h = parse_attachment(sample.attachment.to_bytes() if sample.attachment else None)
-            if msg_type is None:  # any type: decode by the type the sample names, else raw bytes
-                data = sample.payload.to_bytes()
-                try:
-                    on_msg(decode(resolve_type(name), data) if name else data, sample)
-                except (LookupError, msgspec.DecodeError, msgspec.ValidationError):
-                    on_msg(data, sample)
-                return
-            if name != want_name:
-                drops.drop("wrong-type", f"got {name or 'no type'}, want {want_name}")
-                return
-            if h != want_hash:
-                drops.drop("schema-mismatch", f"{name} hash {h} != {want_hash}")
-                return
+            payload, att = sample_bytes(sample)
             try:
-                msg = decode(msg_type, sample.payload.to_bytes())
-            except (msgspec.DecodeError, msgspec.ValidationError) as e:
+                msg = decode_sample(msg_type, payload, att)
+            except Rejected as r:
+                drops.drop(r.reason, r.detail)
+                return
+            except (msgspec.DecodeError, msgspec.ValidationError, WireError) as e:
                 drops.drop("malformed", str(e)[:120])
                 return
             on_msg(msg, sample)

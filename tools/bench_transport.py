@@ -1,11 +1,15 @@
 #!/usr/bin/env python3
-"""Transport benchmark: atlas-flow operators against raw zenoh-python, in one invocation.
+"""Transport benchmark: atlas-flow operators against raw zenoh-python and dora-rs, in one invocation.
 
-    .venv/bin/python tools/bench_transport.py [--json OUT] [--rounds N] [--startup-runs K]
+    .venv/bin/python tools/bench_transport.py [--json OUT] [--rounds N] [--startup-runs K] [--dora PATH]
 
-1. Round trip: Ping <-> Pong (atlas_flow.examples) launched from a graph by the launcher, and
-   the same between two raw zenoh-python processes, for payloads of 64 B, 8 KB, 230 KB (a
-   320x240x3 image), 1.2 MB and 4 MB: median and p99.
+1. Round trip: Ping <-> Pong (atlas_flow.examples) launched from a graph by the launcher; the
+   same between two raw zenoh-python processes; and between two dora-rs Python nodes run by
+   ``dora run`` when dora is installed (``--dora``, ``$ATLAS_BENCH_DORA`` or ``dora`` on PATH;
+   its nodes run with the python next to the ``dora`` binary, which must have ``dora-rs`` and
+   ``pyarrow``; skipped with a note otherwise). Payloads of 64 B, 8 KB, 230 KB (a 320x240x3
+   image), 1.2 MB and 4 MB, the same bytes for all three: median and p99. Each is two node
+   processes plus one supervising process (launcher / none / the dora CLI with its daemon).
 2. Throughput at 230 KB: one process sends a stream of samples as fast as it can to another
    (congestion control "drop", as the runtime's default); what arrives, per second.
 3. Start-up of a 10-operator graph: from the `atlas-flow run` command to the moment every
@@ -14,7 +18,10 @@
 
 The raw baseline is the least a Python program does with zenoh: both sides take each sample's
 payload as ``bytes`` (``ZBytes.to_bytes()``), the pong side publishes those bytes back, both in
-zenoh's callback thread; same zenoh config (peer, TCP on loopback, shared memory default on).
+zenoh's callback thread. Its config is zenoh's default (``zenoh.Config()``: peer mode, shared
+memory on with its transport optimisation for samples over 3 KB), with only what two processes
+need to find each other set: a TCP endpoint on loopback, and multicast scouting off so that a
+benchmark never joins another program's zenoh peers on the same machine.
 
 This file also holds the two operators of the throughput graph (run as ``bench_transport:...``
 with tools/ on PYTHONPATH) and the raw zenoh worker processes (``--raw ROLE``).
@@ -44,8 +51,6 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 SIZES = [64, 8 * 1024, 320 * 240 * 3, 1_200_000, 4_000_000]
 THROUGHPUT_SIZE = 320 * 240 * 3
-REFERENCE = "reference (our machines): raw zenoh-python 1.10 ~106 µs at 230 KB, ~850 µs at 4 MB; " \
-            "dora-rs 1.1 Python nodes 351 µs and 10.1 ms; dora start-up of 2 nodes 1.24 s"
 
 
 def free_port() -> int:
@@ -210,6 +215,116 @@ def raw_drain(port: int, out: str, idle_s: float = 1.0) -> None:
     os._exit(0)
 
 
+# ---------------------------------------------------------------- dora-rs nodes (run by `dora run`)
+
+DORA_PING = r'''
+import json, sys, time
+import numpy as np, pyarrow as pa
+from dora import Node
+
+sizes, rounds, warmup, out = [int(x) for x in sys.argv[1].split(",")], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+node = Node()
+payloads = {s: pa.array(np.zeros(s, np.uint8)) for s in sizes}
+plan = [(s, i) for s in sizes for i in range(warmup + rounds)]
+k, t0, started, heard, first = -1, 0.0, False, False, 0.0
+results = {}
+
+def send():
+    global t0
+    t0 = time.perf_counter()
+    node.send_output("ping", payloads[plan[k][0]], {"k": k})
+
+for event in node:
+    if event["type"] != "INPUT":
+        continue
+    if event["id"] == "tick":
+        if not started:
+            started, k = True, 0
+            send()
+        elif not heard:
+            send()  # lost before the pong side was up: again
+        heard = False
+        continue
+    if event["metadata"].get("k") != k:
+        continue
+    dt = time.perf_counter() - t0
+    first = first or time.time()
+    heard = True
+    size, i = plan[k]
+    if i >= warmup:
+        results.setdefault(str(size), []).append(dt)
+    k += 1
+    if k >= len(plan):
+        break
+    send()
+with open(out, "w") as f:
+    json.dump({"rtt": results, "first_pong_wall": first}, f)
+'''
+
+DORA_PONG = r'''
+from dora import Node
+
+node = Node()
+for event in node:
+    if event["type"] == "INPUT":
+        node.send_output("pong", event["value"], event["metadata"])
+'''
+
+
+def find_dora(flag: str | None) -> tuple[str | None, str]:
+    """The dora binary and the python its nodes run with, or (None, why not)."""
+    import shutil
+
+    dora = flag or os.environ.get("ATLAS_BENCH_DORA") or shutil.which("dora")
+    if not dora or not Path(dora).exists():
+        return None, "dora not found (pass --dora PATH, set ATLAS_BENCH_DORA, or put dora on PATH)"
+    py = Path(dora).parent / "python"
+    py = str(py) if py.exists() else (shutil.which("python3") or "python3")
+    r = subprocess.run([py, "-c", "import dora, pyarrow, numpy"], capture_output=True, text=True)
+    if r.returncode != 0:
+        return None, f"{py} cannot import dora-rs / pyarrow / numpy: {r.stderr.strip().splitlines()[-1:]}"
+    return dora, py
+
+
+def dora_version(dora: str) -> str:
+    r = subprocess.run([dora, "--version"], capture_output=True, text=True)
+    return (r.stdout or r.stderr).strip()
+
+
+def dora_pingpong(tmp: Path, dora: str, py: str, sizes: list[int], rounds: int,
+                  warmup: int) -> tuple[dict[str, list[float]], float]:
+    """Round trips between two dora Python nodes; also the seconds from the `dora run`
+    command to the first answered ping."""
+    d = tmp / "dora"
+    d.mkdir(exist_ok=True)
+    (d / "ping.py").write_text(DORA_PING)
+    (d / "pong.py").write_text(DORA_PONG)
+    out = d / "rtt.json"
+    (d / "dataflow.yml").write_text(f"""nodes:
+  - id: ping
+    path: {py}
+    args: {d / 'ping.py'} {','.join(map(str, sizes))} {rounds} {warmup} {out}
+    inputs:
+      pong: pong/pong
+      tick: dora/timer/millis/500
+    outputs: [ping]
+  - id: pong
+    path: {py}
+    args: {d / 'pong.py'}
+    inputs:
+      ping: ping/ping
+    outputs: [pong]
+""")
+    env = dict(os.environ, PATH=os.pathsep.join([str(Path(dora).parent), os.environ.get("PATH", "")]))
+    t0 = time.time()
+    r = subprocess.run([dora, "run", str(d / "dataflow.yml")], capture_output=True, text=True, timeout=300,
+                       env=env, cwd=d)
+    if not out.exists():
+        raise RuntimeError(f"dora ping-pong failed (exit {r.returncode}):\n{r.stdout[-3000:]}{r.stderr[-3000:]}")
+    res = json.loads(out.read_text())
+    return res["rtt"], res["first_pong_wall"] - t0
+
+
 # ---------------------------------------------------------------- the measurements
 
 def env_with_tools() -> dict[str, str]:
@@ -322,17 +437,38 @@ def startup_graph(tmp: Path, n: int = 10) -> tuple[Path, Path]:
     return graph, first
 
 
-def startup(tmp: Path, runs: int, zygote: bool = True) -> list[float]:
+def startup(tmp: Path, runs: int, zygote: bool = True) -> tuple[list[float], list[list[tuple[float, str]]]]:
+    """Seconds from the command to the last node's first input, per run; and per run the
+    start-up trace (``ATLAS_FLOW_STARTUP_TRACE``): (seconds after the command, what)."""
     graph, first = startup_graph(tmp)
-    out = []
+    out, traces = [], []
     for k in range(runs):
         first.unlink(missing_ok=True)
+        trace = tmp / f"startup-trace-{k}-{int(zygote)}.txt"
         t0 = time.time_ns()
-        r = launch(graph, tmp / f"run-startup-{k}-{int(zygote)}", timeout=120, ATLAS_FLOW_ZYGOTE="1" if zygote else "0")
+        r = launch(graph, tmp / f"run-startup-{k}-{int(zygote)}", timeout=120, ATLAS_FLOW_ZYGOTE="1" if zygote else "0",
+                   ATLAS_FLOW_STARTUP_TRACE=str(trace))
         if r.returncode != 0 or not first.exists():
             raise RuntimeError(f"start-up graph failed (exit {r.returncode}):\n{r.stdout[-3000:]}{r.stderr[-3000:]}")
         out.append((json.loads(first.read_text().splitlines()[0])["now"] - t0) / 1e9)
-    return out
+        marks = []
+        for line in (trace.read_text().splitlines() if trace.exists() else []):
+            ns, _pid, what = line.split(" ", 2)
+            marks.append(((int(ns) - t0) / 1e9, what))
+        traces.append(sorted(marks))
+    return out, traces
+
+
+def startup_phases(marks: list[tuple[float, str]]) -> list[tuple[str, float, float]]:
+    """(phase, first time, last time) over the nodes: where a start-up's time went."""
+    import re
+
+    phases: dict[str, list[float]] = {}
+    for t, what in marks:
+        key = re.sub(r"^node \S+: ", "nodes: ", what)
+        key = re.sub(r" \(.*\)$", "", key)
+        phases.setdefault(key, []).append(t)
+    return sorted(((k, min(v), max(v)) for k, v in phases.items()), key=lambda x: x[1])
 
 
 # ---------------------------------------------------------------- main
@@ -344,6 +480,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup", type=int, default=30)
     ap.add_argument("--stream", type=int, default=300, help="samples sent in the throughput test")
     ap.add_argument("--startup-runs", type=int, default=3)
+    ap.add_argument("--dora", help="the dora binary (default: $ATLAS_BENCH_DORA, else dora on PATH)")
+    ap.add_argument("--skip-throughput", action="store_true", help="leave out the throughput test")
     ap.add_argument("--raw", nargs="+", help=argparse.SUPPRESS)  # internal: a raw zenoh worker
     args = ap.parse_args(argv)
     if args.raw:
@@ -360,52 +498,98 @@ def main(argv: list[str] | None = None) -> int:
 
     load = os.getloadavg()
     print(f"bench_transport: {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}", flush=True)
+    dora, dora_py = find_dora(args.dora)
+    dora_note = "" if dora else dora_py
+    print(f"dora-rs: {dora_version(dora) + ' (' + dora + ')' if dora else 'skipped: ' + dora_note}", flush=True)
+    dora_rtt: dict[str, list[float]] = {}
+    dora_first = None
     with tempfile.TemporaryDirectory(prefix="bench-transport-") as d:
         tmp = Path(d)
         atlas = atlas_pingpong(tmp, SIZES, args.rounds, args.warmup)
         raw = raw_pingpong(tmp, SIZES, args.rounds, args.warmup)
-        thr_atlas = atlas_throughput(tmp, args.stream)
-        thr_raw = raw_throughput(tmp, args.stream)
-        starts = startup(tmp, args.startup_runs)
-        starts_fresh = startup(tmp, args.startup_runs, zygote=False)
+        if dora:
+            try:
+                dora_rtt, dora_first = dora_pingpong(tmp, dora, dora_py, SIZES, args.rounds, args.warmup)
+            except (RuntimeError, subprocess.TimeoutExpired) as e:
+                dora_note = f"dora run failed: {str(e)[:300]}"
+                print(dora_note, flush=True)
+        if not args.skip_throughput:
+            thr_atlas = atlas_throughput(tmp, args.stream)
+            thr_raw = raw_throughput(tmp, args.stream)
+        starts, start_traces = startup(tmp, args.startup_runs)
+        starts_fresh, _ = startup(tmp, args.startup_runs, zygote=False)
+    load_end = os.getloadavg()
 
     rtt = {str(s): {"atlas": stats_us(atlas[str(s)]), "zenoh": stats_us(raw[str(s)])} for s in SIZES}
-    ratio = {str(s): rtt[str(s)]["atlas"]["median_us"] / rtt[str(s)]["zenoh"]["median_us"] for s in SIZES}
-    print(f"\nround trip (µs), {args.rounds} per size        atlas-flow            raw zenoh-python")
-    print(f"{'payload':>10} {'bytes':>9}   {'median':>9} {'p99':>9}   {'median':>9} {'p99':>9}   {'ratio':>6}")
     for s in SIZES:
-        a, z = rtt[str(s)]["atlas"], rtt[str(s)]["zenoh"]
-        print(f"{human(s):>10} {s:>9}   {a['median_us']:9.1f} {a['p99_us']:9.1f}   "
-              f"{z['median_us']:9.1f} {z['p99_us']:9.1f}   {ratio[str(s)]:5.2f}x")
-    thr_ratio = thr_atlas["msgs_per_s"] / thr_raw["msgs_per_s"] if thr_raw["msgs_per_s"] else float("nan")
-    print(f"\nthroughput at {human(THROUGHPUT_SIZE)} ({args.stream} sent back to back, congestion control drop):")
-    for name, t in (("atlas-flow", thr_atlas), ("raw zenoh", thr_raw)):
-        print(f"  {name:<11} {t['msgs_per_s']:8.0f} msg/s  {t['MB_per_s']:8.0f} MB/s  received {t['received']}/{t['sent']}")
-    print(f"  ratio {thr_ratio:.2f}x")
+        if str(s) in dora_rtt:
+            rtt[str(s)]["dora"] = stats_us(dora_rtt[str(s)])
+    ratio = {str(s): rtt[str(s)]["atlas"]["median_us"] / rtt[str(s)]["zenoh"]["median_us"] for s in SIZES}
+    ratio_dora = {str(s): rtt[str(s)]["atlas"]["median_us"] / rtt[str(s)]["dora"]["median_us"]
+                  for s in SIZES if "dora" in rtt[str(s)]}
+    print(f"\nround trip (µs), {args.rounds} per size: median / p99; ratio = atlas-flow median / the other's")
+    print(f"{'payload':>10} {'bytes':>9}   {'atlas-flow':>19}   {'zenoh (default cfg)':>19}   {'dora-rs':>19}"
+          f"   {'vs zenoh':>8} {'vs dora':>8}")
+    for s in SIZES:
+        r = rtt[str(s)]
+        cell = lambda k: (f"{r[k]['median_us']:9.1f} {r[k]['p99_us']:9.1f}" if k in r else f"{'-':>9} {'-':>9}")
+        vd = f"{ratio_dora[str(s)]:7.2f}x" if str(s) in ratio_dora else f"{'-':>8}"
+        print(f"{human(s):>10} {s:>9}   {cell('atlas')}   {cell('zenoh')}   {cell('dora')}   {ratio[str(s)]:7.2f}x {vd}")
+    if not dora_rtt:
+        print(f"  dora-rs: {dora_note}")
+    if not args.skip_throughput:
+        thr_ratio = thr_atlas["msgs_per_s"] / thr_raw["msgs_per_s"] if thr_raw["msgs_per_s"] else float("nan")
+        print(f"\nthroughput at {human(THROUGHPUT_SIZE)} ({args.stream} sent back to back, congestion control drop):")
+        for name, t in (("atlas-flow", thr_atlas), ("raw zenoh", thr_raw)):
+            print(f"  {name:<11} {t['msgs_per_s']:8.0f} msg/s  {t['MB_per_s']:8.0f} MB/s  received {t['received']}/{t['sent']}")
+        print(f"  ratio {thr_ratio:.2f}x")
     med = statistics.median(starts)
     med_fresh = statistics.median(starts_fresh)
     print("\nstart-up of a 10-operator graph (command -> every operator has its first input):")
     print(f"  nodes forked by the zygote (default)       median {med:.3f} s of {', '.join(f'{x:.3f}' for x in starts)}")
     print(f"  a fresh interpreter per node (ZYGOTE=0)    median {med_fresh:.3f} s of "
           f"{', '.join(f'{x:.3f}' for x in starts_fresh)}")
-    ok_rtt = all(ratio[str(s)] <= 1.2 for s in (320 * 240 * 3, 4_000_000))
-    print(f"\ntargets: <= 1.2x raw zenoh at 230 KB and 4 MB: {'met' if ok_rtt else 'NOT met'} "
-          f"({ratio[str(320 * 240 * 3)]:.2f}x, {ratio['4000000']:.2f}x); start-up <= 1.0 s: "
-          f"{'met' if med <= 1.0 else 'NOT met'} ({med:.3f} s)")
-    print(REFERENCE)
+    k_med = min(range(len(starts)), key=lambda i: abs(starts[i] - med))
+    phases = startup_phases(start_traces[k_med])
+    if phases:
+        print(f"  where the time went (the median run, seconds after the command; first .. last node):")
+        for what, t_first, t_last in phases:
+            span = f"{t_first:6.3f}" + (f" .. {t_last:6.3f}" if t_last - t_first > 1e-3 else "")
+            print(f"    {span:<16} {what}")
+    big = [str(320 * 240 * 3), "4000000"]
+    ok_rtt = all(ratio[k] <= 1.2 for k in big)
+    print(f"\ntargets: <= 1.2x zenoh (default config) at 230 KB and 4 MB: {'met' if ok_rtt else 'NOT met'} "
+          f"({ratio[big[0]]:.2f}x, {ratio[big[1]]:.2f}x); ", end="")
+    if big[0] in ratio_dora:
+        print(f"<= 0.5x dora-rs at 230 KB: {'met' if ratio_dora[big[0]] <= 0.5 else 'NOT met'} "
+              f"({ratio_dora[big[0]]:.2f}x); ", end="")
+    print(f"start-up <= 1.0 s: {'met' if med <= 1.0 else 'NOT met'} ({med:.3f} s)")
+    print(f"load average at the end {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f}")
     if args.json:
-        Path(args.json).write_text(json.dumps({
+        import zenoh
+
+        out = {
             "ratio_vs_zenoh": ratio,
+            "ratio_vs_dora": ratio_dora,
             "startup_10_operators_s": med,
             "startup_runs_s": starts,
+            "startup_phases_s": [{"what": w, "first": a, "last": b} for w, a, b in phases],
             "startup_10_operators_no_zygote_s": med_fresh,
             "startup_no_zygote_runs_s": starts_fresh,
             "rtt_us": rtt,
-            "throughput_230kb": {"atlas": thr_atlas, "zenoh": thr_raw, "ratio": thr_ratio},
+            "zenoh_baseline_config": {"shared_memory": json.loads(zenoh.Config().get_json("transport/shared_memory")),
+                                      "set": ["listen/connect endpoints (tcp on loopback)",
+                                              "scouting/multicast/enabled=false"]},
+            "dora": {"binary": dora, "version": dora_version(dora) if dora else None, "note": dora_note,
+                     "first_pong_after_command_s": dora_first},
             "rounds": args.rounds,
             "cpus": os.cpu_count(),
             "load_average": load,
-        }, indent=2))
+            "load_average_end": load_end,
+        }
+        if not args.skip_throughput:
+            out["throughput_230kb"] = {"atlas": thr_atlas, "zenoh": thr_raw, "ratio": thr_ratio}
+        Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
 
 
