@@ -28,6 +28,7 @@ from .mcapio import META_RUN, McapReader, header_of, package_version
 from .messages import Ack, Clock, Diagnostics, Message, Step, attachment_for, decode, encode, type_name
 from .runner import CLOCK_INPUT, READY
 from .record import TopicFilter
+from .transport import put_document
 
 log = logging.getLogger("atlas.replay")
 
@@ -531,7 +532,7 @@ class Player:
                 is_clock = m.channel.type_name == CLOCK_TYPE
                 if not is_clock:
                     self._publish_clock(m.publish_time)
-                self._publisher(key).put(m.data, attachment=m.channel.attachment)
+                put_document(self._publisher(key), m.data, m.channel.attachment)  # live wire format
                 self.stats.published[key] = self.stats.published.get(key, 0) + 1
                 n += 1
                 if self.lockstep is not None:
