@@ -5,14 +5,16 @@ Drift. The estimate integrates the true velocities through a wrong speed scale (
 yaw-rate bias (drawn once) and white noise, applied only while the base moves (a VIO standing
 still barely drifts). Defaults, and where they come from:
 
-- ``v_scale_std = 0.01``: translation drift about 1 % of the distance travelled — the figure VIO
-  benchmarks (EuRoC, TUM-VI; e.g. Delmerico & Scaramuzza, ICRA 2018) put typical estimators at
-  (0.5–2 %), and the one the issue asks for;
+- ``v_scale_std = 0.01``: translation drift about 1 % of the distance travelled — the figure the
+  benchmark issue asks for, and the order VIO benchmarks report for good estimators (EuRoC-style
+  evaluations such as Delmerico & Scaramuzza, ICRA 2018: roughly 0.5–2 % of the distance); the
+  paper's robot uses the ZED 2i's own VIO;
 - ``w_bias_std = 1e-4`` rad/s (≈ 0.35°/min, 20°/h while moving): yaw is unobservable in VIO
-  and drifts with the residual gyro bias; a few degrees over a few minutes is what those
-  benchmarks show for good estimators;
+  and drifts with the residual gyro bias; a few degrees over several minutes, the order those
+  evaluations show;
 - ``v_noise = 0.01`` m/s/√Hz and ``w_noise = 0.001`` rad/s/√Hz: the random-walk part (over
   100 m at 0.5 m/s, about 0.1 m and 0.8° 1-σ).
+  ``tests/sim/test_sim_sensing.py`` measures the result: 0.4–2.5 % of 100 m on average.
 
 Loop closures. Every ``place_spacing_m`` of travel the estimator keeps a place (time, true pose,
 estimated pose). When the robot is back within ``loop_radius_m`` of a place, facing within
