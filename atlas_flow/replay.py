@@ -707,7 +707,7 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
     if plan.not_launched:
         plan.warnings.append(f"not launching {', '.join(plan.not_launched)}: no input trace of "
                              f"{'it' if len(plan.not_launched) == 1 else 'them'} in the recording "
-                             "(did not run in the recorded run)")
+                             "(they did not run, or handled nothing, in the recorded run)")
     gaps = [f"{n} ({t.gap})" for n, t in sorted(traces.items()) if t.gap and n in plan.consumers]
     if gaps:
         raise ReplayError(f"{path}: input traces with lost batches: {', '.join(gaps)}")

@@ -138,9 +138,10 @@ def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def param_differences(recorded: dict, now: dict, limit: int = 8) -> list[str]:
+    """Parameters set on both sides to different values (a parameter only one side has is a
+    default of another operator version: not reported)."""
     a, b = _flat(json.loads(json.dumps(recorded, default=str))), _flat(json.loads(json.dumps(now, default=str)))
-    diffs = [f"{k}: recorded {a.get(k, '(default)')!r}, graph {b.get(k, '(default)')!r}"
-             for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    diffs = [f"{k}: recorded {a[k]!r}, graph {b[k]!r}" for k in sorted(set(a) & set(b)) if a[k] != b[k]]
     return diffs[:limit] + ([f"... {len(diffs) - limit} more"] if len(diffs) > limit else [])
 
 

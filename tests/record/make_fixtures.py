@@ -2,7 +2,8 @@
 """Makes the recordings under tests/data/ with the project's own tools (the real launcher,
 runner and ``atlas-flow record``). Re-run after a change to the message types:
 
-    .venv/bin/python tests/record/make_fixtures.py
+    .venv/bin/python tests/record/make_fixtures.py          (all)
+    .venv/bin/python tests/record/make_fixtures.py golden   (only the pinned replay recording)
 """
 from __future__ import annotations
 
@@ -127,9 +128,34 @@ def mission(out: str) -> None:
     s.close()
 
 
+def golden(out: str, tmp: str) -> None:
+    """A pinned ("golden") recording for tests/replay/test_replay_golden.py: the chain graph on
+    a sim clock, recorded by its own ``record:`` section (full profile: the sources' outputs and
+    every node's input trace), so ``--replace src,clk --deterministic`` reproduces it exactly,
+    even ``mix``, whose output depends on how its two inputs interleaved in the live run."""
+    import shutil
+
+    from atlas_flow.graph import load_graph
+    from atlas_flow.launcher import Launcher
+
+    text = H.golden_graph(H.free_port()) + f"record: {{path: '{tmp}/golden.mcap', topics: ['*', '*/_trace']}}\n"
+    g = H.write(os.path.join(tmp, "golden.yaml"), text)
+    H.use_child_env()
+    with open(os.devnull, "w") as devnull:
+        launcher = Launcher(load_graph(g), run_dir=os.path.join(tmp, "run3"), console=devnull).start()
+        code = launcher.wait(60)
+    assert code == 0, f"golden graph ended with {code}"
+    shutil.copy(launcher.recording_path, out)
+    print(f"golden recording: {os.path.getsize(out)} bytes")
+
+
 def main() -> int:
     os.makedirs(H.DATA, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
+        if sys.argv[1:] == ["golden"]:   # only the pinned recording
+            golden(os.path.join(H.DATA, "golden_chain.mcap"), tmp)
+            return 0
+        golden(os.path.join(H.DATA, "golden_chain.mcap"), tmp)
         chain(os.path.join(H.DATA, "record_chain.mcap"), tmp)
         chain(os.path.join(H.DATA, "record_sim_clock.mcap"), tmp, clock="sim")
         killed(os.path.join(H.DATA, "record_killed.mcap"), tmp)

@@ -57,6 +57,12 @@ def chain_graph(name: str, port: int, *, rate_hz: float = 50, limit: int = 60,
     return text
 
 
+def golden_graph(port: int) -> str:
+    """The graph of tests/data/golden_chain.mcap (see make_fixtures.golden): the chain on a sim
+    clock, with the order-sensitive ``mix``."""
+    return chain_graph("golden", port, rate_hz=50, limit=40, clock="sim", delay_s=0.5)
+
+
 def write(path: str, text: str) -> str:
     with open(path, "w") as f:
         f.write(text)

@@ -75,6 +75,10 @@ class Double(Operator):
         self.send("twist", Twist(header=self.ctx.header(), v=msg.x * self.params.factor, w=self.ctx.now() / 1e9))
 
 
+class Twice(Double):
+    """``Double`` under another name: a graph of another version (tests/replay)."""
+
+
 class Mix(Operator):
     """Order-sensitive: on every input, emits the last odom x and last twist v it has seen, so
     its output depends on how the two streams interleave (deterministic only in lockstep)."""

@@ -58,16 +58,22 @@ def test_a_node_is_a_replace_candidate_when_all_it_feeds_others_is_recorded():
 def test_another_graph_or_version_is_named():
     g = _shape()
     errors, warnings = graph_mismatches(
-        g, recorded_operators={"enc": "e:Other"}, recorded_params={"enc": {"dim": 12}},
+        g, recorded_operators={"enc": "e:Other"}, recorded_params={"enc": {"dim": 12, "old": 1}},
         channel_types={"enc/features": ("msgs:Features", "aaa"), "sim/odom": ("msgs:Odom", "bbb")},
         expected_types={"enc/features": ("msgs:Features", "ccc"), "sim/odom": ("msgs:Pose", "bbb")},
         recorded_version="0.1.0", version="0.2.0")
     assert errors == ["node enc: recorded with operator e:Other, the graph has e:E",
                       "enc/features: msgs:Features has another schema in the recording (aaa) than in this version (ccc)",
                       "sim/odom: recorded as msgs:Odom, this graph's sim sends msgs:Pose"]
-    assert any("node enc runs with other params than recorded (dim: recorded 12, graph '(default)')" in w
-               for w in warnings)
+    assert not any("node enc" in w for w in warnings)     # only one side sets them: another version's defaults
     assert any("recorded by atlas-flow 0.1.0, replaying with 0.2.0" in w for w in warnings)
+    _, warnings = graph_mismatches(g, recorded_operators={}, recorded_params={"enc": {"dim": 12, "pca": {"k": 2}}},
+                                   channel_types={}, expected_types={})
+    g.params["enc"] = {"dim": 24, "pca": {"k": 2}}
+    _, warnings = graph_mismatches(g, recorded_operators={}, recorded_params={"enc": {"dim": 12, "pca": {"k": 3}}},
+                                   channel_types={}, expected_types={})
+    assert warnings == ["node enc runs with other params than recorded (dim: recorded 12, graph 24; pca.k: recorded 3, "
+                        "graph 2); pass --set enc.PARAM=VALUE to replay what was recorded"]
 
 
 def test_diff_tolerance_on_floats_and_float_arrays():
