@@ -21,10 +21,11 @@ class Judge(Operator):
         backend: str = "relevance"          # relevance | llava-onevision | sim-oracle
         threshold: float = 0.79             # calibrated relevance above which a pixel is "hot"
         mode: str = "calibrated"            # see operators.common.relevance
-        max_depth: float = 2.3              # the target must be this close to the camera to count:
-                                            # along the pixel's ray (range_gate) — 2.3 m + the camera's
-                                            # 0.15 m ahead of the base centre stays inside a 2.5 m
-                                            # success radius from anywhere in the view
+        max_depth: float = 1.3              # the target must be this close to the camera to count:
+                                            # along the pixel's ray (range_gate) — 1.3 m + the camera's
+                                            # 0.15 m ahead of the base centre stays inside the 1.5 m
+                                            # target region of a task (its default radius) from
+                                            # anywhere in the view: a "yes" farther out is no success
         range_gate: bool = True             # max_depth bounds the ray length, not the z depth
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02

@@ -54,7 +54,7 @@ class GlobalConfig:
     max_targets: int = 32
     local_goal_distance: float = 5.0
     line_of_sight: bool = True
-    reach_radius_m: float = 1.5
+    reach_radius_m: float = 1.2
     explore_reach_m: float = 0.5
     explore_giveup_radius_m: float = 1.5      # frontiers this close to one given up are skipped too
     approach_margin_m: float = 0.6

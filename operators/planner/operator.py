@@ -60,7 +60,8 @@ class GlobalPlanner(Operator):
         max_targets: int = 32                 # submaps with utility the search orders at most
         local_goal_distance: float = 5.0
         line_of_sight: bool = True            # veto submap edges through occupied coverage cells
-        reach_radius_m: float = 1.5           # a target is reached this close (its vantage)
+        reach_radius_m: float = 1.2           # a target is reached this close (its vantage): inside the
+                                              # judge's 1.3 m range and a task's 1.5 m target region
         approach_margin_m: float = 0.6        # ... or this close to where the robot can get nearest
         explore_reach_m: float = 0.5          # a frontier target is reached this close
         explore_giveup_radius_m: float = 1.5  # frontiers this close to one given up on are skipped too

@@ -66,7 +66,7 @@ def test_parse_yes():
 def test_judge_operator_says_yes_once_with_evidence():
     rng = np.random.default_rng(2)
     ts = _space(rng)
-    h = Harness(Judge, {"frames": 2, "threshold": 0.6})
+    h = Harness(Judge, {"frames": 2, "threshold": 0.6, "max_depth": 2.3})   # the frames are 2 m deep
     task = TaskEmbedding(text="find it", backend="test", embedding=NDArray.of(ts.embedding),
                          negatives=NDArray.of(ts.negatives), pca_mean=NDArray.of(ts.mean),
                          pca_components=NDArray.of(ts.components))
