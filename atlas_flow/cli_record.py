@@ -221,7 +221,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if args.graph:
             spec = _load_graph(args.graph, args.set)
             plan = plan_graph_replay(args.file, spec, replace, topics=topics, remap=args.remap or [],
-                                     clock=not args.no_clock, deterministic=args.deterministic)
+                                     clock=not args.no_clock, deterministic=args.deterministic,
+                                     recorded_params=args.recorded_params)
             for w in plan.warnings:
                 print(f"replay: warning: {w}", file=sys.stderr)
             stats, rec = replay_into_graph(args.file, spec, opts, plan, deterministic=args.deterministic,
@@ -343,6 +344,8 @@ def register(sub: Any) -> None:
     p.add_argument("--replace", action="append", metavar="NODE[,NODE]", help="nodes whose recorded outputs stand in for them")
     p.add_argument("--set", "-s", action="append", metavar="NODE.PARAM=VALUE",
                    help="with --graph: parameter overrides (as the recorded run had them)")
+    p.add_argument("--recorded-params", action="store_true",
+                   help="--deterministic: run each node with the parameters recorded in its trace, not the graph's")
     p.add_argument("--rate", type=float, help="speed factor (default 1; 0 = as fast as possible; "
                    "with --deterministic default 0)")
     p.add_argument("--loop", action="store_true")

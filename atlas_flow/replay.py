@@ -611,7 +611,8 @@ def _recorded_headers(path: str, keys: set[str]) -> dict[str, list[tuple[int, in
 
 
 def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topics: list[str] | None = None,
-                      remap: Iterable[str] = (), clock: bool = True, deterministic: bool = False) -> GraphReplayPlan:
+                      remap: Iterable[str] = (), clock: bool = True, deterministic: bool = False,
+                      recorded_params: bool = False) -> GraphReplayPlan:
     from .replay_check import GraphShape, missing_outputs, recorded_patterns
     from .transport import topic_key
 
@@ -686,11 +687,12 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
                            consumers=consumers, optional={n.id for n in spec.nodes if n.operator is None},
                            latched=latched, warnings=warnings)
     if deterministic:
-        _plan_traces(path, spec, plan, channels, reader)
+        _plan_traces(path, spec, plan, channels, reader, recorded_params)
     return plan
 
 
-def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, reader: McapReader) -> None:
+def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, reader: McapReader,
+                 recorded_params: bool = False) -> None:
     """Deterministic replay of a recording with input traces: replay each node's recorded order."""
     from .replay_check import GraphShape, graph_mismatches
 
@@ -733,6 +735,16 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
     if errors:
         raise ReplayError(f"{path} does not fit {spec.path}: {errors[0]}"
                           + (f" (and {len(errors) - 1} more: {'; '.join(errors[1:3])})" if len(errors) > 1 else ""))
+    if recorded_params:   # run every traced node with the parameters it had in the recorded run
+        used = []
+        for n in spec.nodes:
+            t = traces.get(n.id)
+            if t is not None and t.operator and n.id in plan.consumers and t.params != n.params:
+                n.params = dict(t.params)
+                used.append(n.id)
+        warns = [w for w in warns if not w.startswith("node ")]
+        if used:
+            warns.append(f"--recorded-params: {', '.join(used)} run with the parameters of the recorded run")
     plan.warnings.extend(warns)
     for n in plan.not_launched:
         plan.consumers.pop(n, None)

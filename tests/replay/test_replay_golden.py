@@ -64,6 +64,11 @@ def test_a_changed_operator_is_caught_by_the_golden_diff(tmp_path, graph):
     assert "runs with other params than recorded (factor: recorded 2.0, graph 2.5)" in p.stderr, p.stderr
     d = diff_recordings(GOLDEN, out, topics=DECISIONS).difference
     assert d is not None and d.topic == "double/twist" and d.field == "v" and d.index == 0
+    # ... and --recorded-params replays what was recorded despite the changed graph file
+    again = str(tmp_path / "recorded-params.mcap")
+    p = replay(GOLDEN, changed, again, "--recorded-params", "--run-dir", str(tmp_path / "run2"))
+    assert p.returncode == 0 and "--recorded-params: double run with the parameters of the recorded run" in p.stderr
+    assert_same_decisions(GOLDEN, again, DECISIONS)
 
 
 def test_a_recording_of_another_graph_is_refused_with_what_differs(tmp_path, graph):
