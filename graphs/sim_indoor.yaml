@@ -49,6 +49,7 @@ nodes:
 
   - id: encoder
     operator: operators.encoder.operator:FeatureEncoder
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {backend: sim-labels}
     inputs:
       rgbd: sim/rgbd
@@ -67,6 +68,7 @@ nodes:
 
   - id: clusterer
     operator: operators.clusterer.operator:Clusterer
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       submap_summary: {source: mapper/submap_summary, queue: {policy: fifo, size: 64}}
       task: {source: encoder/task_embedding, latched: true}
@@ -74,6 +76,7 @@ nodes:
 
   - id: global_planner
     operator: operators.planner.operator:GlobalPlanner
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}
       odom: sim/odom
@@ -84,6 +87,7 @@ nodes:
 
   - id: local_planner
     operator: operators.planner.operator:LocalPlanner
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: latest, size: 1}}   # depth guard: what the map misses
       local_goal: global_planner/local_goal
@@ -94,6 +98,7 @@ nodes:
 
   - id: driver
     operator: operators.driver.operator:Driver
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       cmd_in: local_planner/cmd_vel
       estop: external/estop
@@ -101,6 +106,7 @@ nodes:
 
   - id: judge
     operator: operators.judge.operator:Judge
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 4}}
       features: {source: encoder/features, queue: {policy: fifo, size: 4}}

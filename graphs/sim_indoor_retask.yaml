@@ -58,6 +58,7 @@ nodes:
 
   - id: encoder
     operator: operators.encoder.operator:FeatureEncoder
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {backend: sim-labels}
     inputs:
       rgbd: sim/rgbd
@@ -76,6 +77,7 @@ nodes:
 
   - id: clusterer
     operator: operators.clusterer.operator:Clusterer
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       submap_summary: {source: mapper/submap_summary, queue: {policy: fifo, size: 64}}
       task: {source: encoder/task_embedding, latched: true}
@@ -83,6 +85,7 @@ nodes:
 
   - id: global_planner
     operator: operators.planner.operator:GlobalPlanner
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}
       odom: sim/odom
@@ -93,6 +96,7 @@ nodes:
 
   - id: local_planner
     operator: operators.planner.operator:LocalPlanner
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: latest, size: 1}}   # depth guard: what the map misses
       local_goal: global_planner/local_goal
@@ -103,6 +107,7 @@ nodes:
 
   - id: driver
     operator: operators.driver.operator:Driver
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       cmd_in: local_planner/cmd_vel
       estop: external/estop
@@ -110,6 +115,7 @@ nodes:
 
   - id: judge
     operator: operators.judge.operator:Judge
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 4}}
       features: {source: encoder/features, queue: {policy: fifo, size: 4}}

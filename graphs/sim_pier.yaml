@@ -58,6 +58,7 @@ nodes:
 
   - id: encoder
     operator: operators.encoder.operator:FeatureEncoder
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {backend: sim-labels}
     inputs:
       rgbd: sim/rgbd
@@ -77,6 +78,7 @@ nodes:
 
   - id: clusterer
     operator: operators.clusterer.operator:Clusterer
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {adjacency_distance: 10.0}
     inputs:
       submap_summary: {source: mapper/submap_summary, queue: {policy: fifo, size: 64}}
@@ -85,6 +87,7 @@ nodes:
 
   - id: global_planner
     operator: operators.planner.operator:GlobalPlanner
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {adjacency_m: 10.0, budget_m: 120.0, distance_scale_m: 40.0}
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}
@@ -96,6 +99,7 @@ nodes:
 
   - id: local_planner
     operator: operators.planner.operator:LocalPlanner
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     # outdoors no passage is as narrow as a door: r0 = 0.15 keeps Gaussians 0.64 m from the
     # robot's centre (0.34 m beyond its footprint), so a gap in a hedge is not taken for a way
     params: {r0: 0.15}
@@ -109,6 +113,7 @@ nodes:
 
   - id: driver
     operator: operators.driver.operator:Driver
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       cmd_in: local_planner/cmd_vel
       estop: external/estop
@@ -116,6 +121,7 @@ nodes:
 
   - id: judge
     operator: operators.judge.operator:Judge
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 4}}
       features: {source: encoder/features, queue: {policy: fifo, size: 4}}

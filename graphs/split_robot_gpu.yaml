@@ -54,6 +54,7 @@ nodes:
   - id: driver
     machine: robot
     operator: operators.driver.operator:Driver
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       cmd_in: local_planner/cmd_vel
       estop: external/estop
@@ -62,6 +63,7 @@ nodes:
   - id: local_planner
     machine: robot
     operator: operators.planner.operator:LocalPlanner
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: latest, size: 1}}   # depth guard: what the map misses
       local_goal: global_planner/local_goal
@@ -96,6 +98,7 @@ nodes:
   - id: encoder
     machine: gpu
     operator: operators.encoder.operator:FeatureEncoder
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {backend: sim-labels}
     inputs:
       rgbd: sim/rgbd
@@ -116,6 +119,7 @@ nodes:
   - id: clusterer
     machine: gpu
     operator: operators.clusterer.operator:Clusterer
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       submap_summary: {source: mapper/submap_summary, queue: {policy: fifo, size: 64}}
       task: {source: encoder/task_embedding, latched: true}
@@ -124,6 +128,7 @@ nodes:
   - id: global_planner
     machine: gpu
     operator: operators.planner.operator:GlobalPlanner
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}
       odom: sim/odom
@@ -135,6 +140,7 @@ nodes:
   - id: judge
     machine: gpu
     operator: operators.judge.operator:Judge
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 4}}
       features: {source: encoder/features, queue: {policy: fifo, size: 4}}

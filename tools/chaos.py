@@ -1,0 +1,240 @@
+"""Chaos benchmark: kill each operator of the default mission with SIGKILL, mid-mission, and see
+what the runtime and the operators make of it.
+
+    .venv/bin/python tools/chaos.py --json runs/chaos.json                 # every node + the recorder
+    .venv/bin/python tools/chaos.py --nodes mapper,_recorder --quick --seed 3
+
+For each victim it runs the mission graph (its own zenoh ports, headless), waits until the robot
+is under way and the sim clock passes a moment drawn from ``--seed`` (``--kill-after`` range),
+sends SIGKILL to that node's process and measures:
+
+- ``restart_s``: wall seconds from the kill until the node is heard again (any sample on its key
+  space, its runner's statistics included), or until its new process is up for nodes that
+  publish nothing; ``null`` when it never came back;
+- ``restored``: what the restarted node says in its log it restored (e.g. the mapper's checkpoint);
+- ``mission_success``: the mission's own verdict (scored on ground truth by the mission node).
+
+For the recorder (``_recorder``) it counts what the recorded topics carried before the kill (a
+subscriber of its own) and how much of it the killed file still gives to the official ``mcap``
+reader: ``{"messages_before_kill", "messages_readable", "readable_fraction", "lost_s"}``.
+The restarted recorder writes a new file; the killed one is read as it was left.
+
+Not covered: killing one machine's whole launcher in the split graph (a netns set-up of its own;
+the link-loss tests in tests/network cover the link, not a dead launcher).
+"""
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import os
+import random
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+QUICK_SETS = ["sim.width=160", "sim.height=120", "sim.real_time_factor=1.0", "mapper.iterations=3",
+              "mission.timeout_s=300"]
+
+
+def _env() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    os.environ["HF_HUB_OFFLINE"] = "1"
+    os.environ["TRANSFORMERS_OFFLINE"] = "1"
+
+
+class Listener:
+    """Counts samples per topic key (and the newest wall time per node) over the whole graph."""
+
+    def __init__(self, spec, patterns: list[str] | None = None) -> None:
+        from atlas_flow.graph import endpoints_for
+        from atlas_flow.transport import open_session
+
+        self.prefix = f"atlas/{spec.name}/"
+        self.patterns = patterns
+        self.lock = threading.Lock()
+        self.count = 0                          # samples on recorded topics
+        self.stamps: list[tuple[int, int]] = []  # (wall ns, count) once a second, to count from a moment
+        self.heard: dict[str, float] = {}       # node -> wall time of its newest sample
+        self.session = open_session(endpoints_for(spec, None, role="tool"))
+        self.sub = self.session.declare_subscriber(self.prefix + "**", self._on)
+
+    def _on(self, sample) -> None:
+        key = str(sample.key_expr)
+        rel = key[len(self.prefix):]
+        node = rel.split("/", 1)[0]
+        now = time.monotonic()
+        with self.lock:
+            self.heard[node] = now
+            if self.patterns is not None and any(fnmatch.fnmatchcase(rel, p) for p in self.patterns):
+                self.count += 1
+                t = time.time_ns()
+                if not self.stamps or t - self.stamps[-1][0] >= 100_000_000:
+                    self.stamps.append((t, self.count - 1))
+
+    def count_at(self, wall_ns: int) -> int:
+        """Samples counted before ``wall_ns`` (to 0.1 s)."""
+        with self.lock:
+            return max([c for t, c in self.stamps if t <= wall_ns], default=0)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def _restored(log: Path, since_bytes: int) -> str:
+    if not log.exists():
+        return ""
+    text = log.read_bytes()[since_bytes:].decode(errors="replace")
+    lines = [ln.split("restored", 1)[1].strip(" :") for ln in text.splitlines() if "restored" in ln]
+    return lines[-1][:160] if lines else ""
+
+
+def _readable(path: str, t0_ns: int, t1_ns: int) -> tuple[int, int | None]:
+    """Messages received in [t0_ns, t1_ns] (log time: the recorder's wall clock) that the
+    official mcap reader still gets from ``path``, and the newest log time it gets at all."""
+    from mcap.reader import make_reader
+
+    n, last = 0, None
+    try:
+        with open(path, "rb") as f:
+            for _schema, _channel, msg in make_reader(f).iter_messages(log_time_order=False):
+                n += t0_ns <= msg.log_time <= t1_ns
+                last = msg.log_time if last is None else max(last, msg.log_time)
+    except Exception:   # a file cut by SIGKILL ends somewhere in a chunk: what came before counts
+        pass
+    return n, last
+
+
+def kill_one(graph: str, victim: str, sets: list[str], t_kill_s: float, run_dir: Path, timeout_s: float) -> dict:
+    from operators.mission.graphs import load_mission_graph
+    from operators.mission.live import StatusBoard, watch
+    from operators.mission.run import run_mission
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    spec = load_mission_graph(graph, sets, own_ports=True, write_to=run_dir / "graph.yaml")
+    rec = spec.file.record
+    patterns = rec.profile_topics() if rec is not None else []
+    out: dict = {"node": victim, "kill_at_sim_s": round(t_kill_s, 1)}
+
+    def chaos(launcher) -> None:
+        board, stop = StatusBoard(), threading.Event()
+        threading.Thread(target=watch, args=(spec, stop), kwargs={"out": open(os.devnull, "w"), "board": board},
+                         daemon=True).start()
+        listener = Listener(spec, patterns)
+        out["listen_ns"] = time.time_ns() + 1_000_000_000   # a second for its subscription to take
+        try:
+            end = time.monotonic() + timeout_s
+            while launcher.exit_code is None and time.monotonic() < end and \
+                    not (board.sim_s >= t_kill_s and board.distance_m >= 0.3):
+                time.sleep(0.2)
+            child = next((c for c in launcher.children if c.node.id == victim), None)
+            if child is None or child.proc is None or child.proc.poll() is not None or launcher.exit_code is not None:
+                out["error"] = "the mission ended (or the node was not running) before the kill"
+                return
+            log = Path(launcher.run_dir) / "logs" / f"{victim}.log"
+            log_size = log.stat().st_size if log.exists() else 0
+            before = listener.count - listener.count_at(out["listen_ns"])
+            old_pid = child.proc.pid
+            t0 = time.monotonic()
+            out["kill_ns"] = time.time_ns()
+            os.kill(old_pid, signal.SIGKILL)
+            out["killed_pid"] = old_pid
+            restart = None
+            while time.monotonic() - t0 < 60 and launcher.exit_code is None:
+                alive = child.proc is not None and child.proc.pid != old_pid and child.proc.poll() is None
+                heard = listener.heard.get(victim, 0.0) > t0 + 0.05
+                publishes = bool(spec.node(victim).outputs) if victim != "_recorder" else False
+                if alive and (heard or not publishes):
+                    restart = time.monotonic() - t0
+                    break
+                time.sleep(0.02)
+            out["restart_s"] = round(restart, 3) if restart is not None else None
+            out["restarts"] = child.restarts
+            time.sleep(3.0)             # let it say what it restored
+            out["restored"] = _restored(log, log_size)
+            if victim == "_recorder":
+                out["messages_before_kill"] = before
+                out["recording"] = getattr(launcher, "recording_path", "")
+        finally:
+            listener.close()
+            stop.set()
+
+    wall0 = time.monotonic()
+    res = run_mission(spec, run_dir=str(run_dir), timeout_s=timeout_s, exclude={"viewer"}, during=chaos)
+    s = res.summary or {}
+    out["mission_success"] = bool(s.get("success"))
+    out["mission_reason"] = s.get("reason", "no summary written")
+    out["wall_s"] = round(time.monotonic() - wall0, 1)
+    if victim == "_recorder" and out.get("recording"):
+        path = out.pop("recording")
+        n, last = _readable(path, out["listen_ns"], out["kill_ns"])
+        out["messages_readable"] = n
+        before = out.get("messages_before_kill", 0)
+        out["readable_fraction"] = round(n / before, 4) if before else None
+        out["lost_s"] = round((out["kill_ns"] - last) / 1e9, 2) if last is not None else None
+        out["file"] = path
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--graph", default=str(ROOT / "graphs" / "sim_indoor.yaml"))
+    ap.add_argument("--nodes", default="all", help="comma-separated node ids (and _recorder), or all")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kill-after", default="8,20", help="sim-second range the kill moment is drawn from")
+    ap.add_argument("--quick", action="store_true", help="CI-sized mission (160×120, 3 mapper iterations)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
+    ap.add_argument("--timeout", type=float, default=900.0, help="wall seconds per mission")
+    ap.add_argument("--out", default=str(ROOT / "runs" / f"chaos-{time.strftime('%Y%m%d-%H%M%S')}"))
+    ap.add_argument("--json", help="write the results here")
+    args = ap.parse_args(argv)
+    _env()
+    from operators.mission.graphs import load_mission_graph
+
+    spec = load_mission_graph(args.graph)
+    known = [n.id for n in spec.nodes if n.id != "viewer"] + ["_recorder"]
+    victims = known if args.nodes == "all" else [v for v in args.nodes.split(",") if v]
+    bad = [v for v in victims if v not in known]
+    if bad:
+        print(f"chaos: no node {', '.join(bad)} in {args.graph} (nodes: {', '.join(known)})", file=sys.stderr)
+        return 2
+    lo, hi = (float(x) for x in args.kill_after.split(","))
+    rng = random.Random(args.seed)
+    sets = (QUICK_SETS if args.quick else []) + args.set
+    kills, recorder = [], None
+    for v in victims:
+        t = rng.uniform(lo, hi)
+        print(f"[chaos] killing {v} at ~{t:.1f} sim s ...", flush=True)
+        r = kill_one(args.graph, v, sets, t, Path(args.out) / v, args.timeout)
+        print(f"[chaos] {v}: restart {r.get('restart_s')} s, restored {r.get('restored') or '-'!r}, "
+              f"mission {'success' if r['mission_success'] else 'FAILED: ' + str(r['mission_reason'])}"
+              + (f", {r['error']}" if r.get("error") else ""), flush=True)
+        if v == "_recorder":
+            recorder = {k: r.get(k) for k in ("messages_before_kill", "messages_readable", "readable_fraction",
+                                              "lost_s", "file", "mission_success", "restart_s")}
+        kills.append({k: r.get(k) for k in ("node", "restart_s", "restored", "mission_success", "mission_reason",
+                                            "kill_at_sim_s", "restarts", "wall_s", "error") if k in r})
+        if args.json:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(json.dumps({"graph": args.graph, "seed": args.seed, "kills": kills,
+                                                   "recorder": recorder}, indent=1))
+    print("\n| node | restart (s) | restored | mission |\n|---|---|---|---|")
+    for k in kills:
+        print(f"| {k['node']} | {k.get('restart_s')} | {k.get('restored') or '–'} | "
+              f"{'success' if k['mission_success'] else 'failed'} |")
+    if recorder:
+        print(f"\nrecorder: {recorder['messages_readable']} of {recorder['messages_before_kill']} messages "
+              f"readable after the kill ({recorder['readable_fraction']}); the file ends {recorder['lost_s']} s "
+              f"before the kill")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
