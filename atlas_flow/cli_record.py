@@ -362,7 +362,8 @@ def register(sub: Any) -> None:
     p.add_argument("--listen", "-l", action="append", help="without --graph: zenoh endpoint to listen on")
     p.add_argument("--wait", type=float, default=1.0, help="without --graph: seconds to let subscribers match first")
     p.add_argument("--linger", type=float, default=1.0, help="with --graph: seconds the graph keeps running after the end")
-    p.add_argument("--step-timeout", type=float, default=30.0, help="--deterministic: max seconds for one cascade")
+    p.add_argument("--step-timeout", type=float, default=300.0,
+                   help="--deterministic: max seconds for one step of a live node (a node that exits fails at once)")
     p.add_argument("--ready-timeout", type=float, default=90.0, help="with --graph: max seconds for the nodes' set-up")
     p.add_argument("--run-dir", help="with --graph: where the graph's logs go (default runs/<run-id>)")
     prog = p.add_mutually_exclusive_group()

@@ -119,8 +119,10 @@ class Lockstep:
     def __init__(self, session: Any, graph: str, consumers: dict[str, list[tuple[str, str]]], *,
                  watchers: list[tuple[Callable[[str], bool], Callable[[], dict[str, int]]]] | None = None,
                  timeout_s: float = 30.0, optional: Iterable[str] = (),
-                 schedule: TraceSchedule | None = None) -> None:
+                 schedule: TraceSchedule | None = None,
+                 exited: Callable[[], dict[str, int]] | None = None) -> None:
         self.session = session
+        self.exited = exited              # node -> exit code of runners that are gone (from the launcher)
         self.schedule = schedule          # replay each node's recorded input order (see lockstep.py)
         self.graph = graph
         self.nodes = {n: _NodeState(list(ins)) for n, ins in consumers.items()}
@@ -279,6 +281,11 @@ class Lockstep:
                 p = pending()
                 if not p:
                     return
+                gone = self.exited() if self.exited is not None else {}
+                dead = sorted(n for n in gone if any(x.startswith(n + " ") for x in p))
+                if dead:
+                    raise ReplayError(f"lockstep: {', '.join(f'{n} exited (code {gone[n]})' for n in dead)} while "
+                                      f"waiting for {'; '.join(p)} ({what}; see its log)")
                 left = end - time.monotonic()
                 if left <= 0:
                     raise ReplayError(f"lockstep: still waiting after {self.timeout_s:.0f} s for {'; '.join(p)} "
@@ -775,7 +782,7 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
 
 def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphReplayPlan, *,
                       deterministic: bool = False, record_path: str | None = None,
-                      ready_timeout_s: float = 30.0, step_timeout_s: float = 30.0, linger_s: float = 1.0,
+                      ready_timeout_s: float = 30.0, step_timeout_s: float = 300.0, linger_s: float = 1.0,
                       run_dir: str | None = None, console: Any = None,
                       record_topics: list[str] | None = None) -> tuple[ReplayStats, Any]:
     """Launch ``spec`` without the replaced nodes, replay the recording into it, stop it.
@@ -822,7 +829,9 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
         lockstep = Lockstep(session, spec.name, plan.consumers,
                             watchers=[(recorder.filter, recorder.counts)] if (recorder and deterministic) else None,
                             timeout_s=step_timeout_s, optional=plan.optional,
-                            schedule=plan.schedule if deterministic else None)
+                            schedule=plan.schedule if deterministic else None,
+                            exited=lambda: {c.node.id: (c.exit_codes[-1] if c.exit_codes else -1)
+                                            for c in list(launcher.children) if c.state in ("done", "failed")})
         player = Player(session, path, opts, lockstep=lockstep if deterministic else None)
         launcher.start()
         supervisor = threading.Thread(target=launcher.wait, daemon=True, name="launcher")
