@@ -200,7 +200,7 @@ def _candidates(info: Any, graph_path: str | None) -> Any:
 # ---------------------------------------------------------------- replay
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .mcapio import McapReader
+    from .mcapio import McapFormatError, McapReader
     from .replay import (CLOCK_TYPE, REPLAY_CLOCK, Player, ReplayError, ReplayOptions, parse_remaps,
                          plan_graph_replay, recorded_graph_name, replay_into_graph)
     from .launcher import LaunchError
@@ -268,6 +268,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return 1
     except LaunchError as e:
         print(f"replay: {e}", file=sys.stderr)
+        return 2
+    except (McapFormatError, OSError) as e:
+        print(f"replay: {args.file}: {e}", file=sys.stderr)
         return 2
 
 

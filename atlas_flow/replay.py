@@ -606,6 +606,25 @@ def load_traces(path: str, graph: str | None = None) -> dict[str, NodeTrace]:
     return collect_traces(batches)
 
 
+def _expected_types(spec: Any) -> dict[str, tuple[str, str]]:
+    """``node/output`` -> (type name, schema hash) of this version's operators."""
+    from .messages import resolve_type, schema_hash
+
+    out: dict[str, tuple[str, str]] = {}
+    for n in spec.nodes:
+        for o, tn in n.output_types.items():
+            try:
+                out[f"{n.id}/{o}"] = (tn, schema_hash(resolve_type(tn)))
+            except LookupError:
+                out[f"{n.id}/{o}"] = (tn, "")
+    return out
+
+
+def _channel_types(channels: Iterable[Any]) -> dict[str, tuple[str, str]]:
+    return {"/".join(c.topic.split("/")[2:]): (c.type_name, c.metadata.get("atlas.schema_hash", ""))
+            for c in channels if not c.topic.endswith("/" + TRACE_OUTPUT)}
+
+
 def _recorded_headers(path: str, keys: set[str]) -> dict[str, list[tuple[int, int]]]:
     """(stamp, seq) of every recorded sample of ``keys``, in file order."""
     out: dict[str, list[tuple[int, int]]] = {k: [] for k in keys}
@@ -647,6 +666,13 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
         warnings.append(f"no recorded topic matches {' '.join(pats)} "
                         f"(recorded: {', '.join(sorted({c.topic for c in channels})) or 'none'})")
     out_keys = {remap_key(c.topic, maps): c for c in selected}
+    # recorded messages of another type or schema than this version's would all be dropped
+    from .replay_check import graph_mismatches as _mismatch
+    errors, _ = _mismatch(GraphShape.of_spec(spec), recorded_operators={}, recorded_params={},
+                          channel_types=_channel_types(selected), expected_types=_expected_types(spec))
+    if errors:
+        raise ReplayError(f"{path} does not fit {spec.path}: {errors[0]}"
+                          + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""))
 
     # a replaced node stands in only with what the others read of it (the clock can be derived)
     shape = GraphShape.of_spec(spec)
@@ -722,17 +748,8 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
         raise ReplayError(f"{path}: input traces with lost batches: {', '.join(gaps)}")
     # another graph or version?
     ops = {n: t.operator for n, t in traces.items()}
-    expected: dict[str, tuple[str, str]] = {}
-    from .messages import schema_hash
-    for n in spec.nodes:
-        for out, tn in n.output_types.items():
-            try:
-                from .messages import resolve_type
-                expected[f"{n.id}/{out}"] = (tn, schema_hash(resolve_type(tn)))
-            except LookupError:
-                expected[f"{n.id}/{out}"] = (tn, "")
-    rec = {"/".join(c.topic.split("/")[2:]): (c.type_name, c.metadata.get("atlas.schema_hash", ""))
-           for c in channels if not c.topic.endswith("/" + TRACE_OUTPUT)}
+    expected = _expected_types(spec)
+    rec = _channel_types(channels)
     run = reader.metadata(META_RUN) or {}
     errors, warns = graph_mismatches(GraphShape.of_spec(spec), recorded_operators=ops,
                                      recorded_params={n: t.params for n, t in traces.items()

@@ -9,7 +9,8 @@ import sys
 
 from atlas_flow.lockstep import InputTrace
 from atlas_flow.mcapio import META_RUN, McapReader, McapSink
-from atlas_flow.messages import decode, encode
+from atlas_flow.messages import decode, encode, schema_hash
+from operators.msgs import Odometry
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "record"))
 import recplay_helpers as H  # noqa: E402
@@ -23,7 +24,8 @@ def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
                           env=H.child_env(), cwd=H.ROOT)
 
 
-def _rewrite(src: str, dst: str, keep=lambda topic: True, edit=lambda topic, data: data, topics: str = "") -> str:
+def _rewrite(src: str, dst: str, keep=lambda topic: True, edit=lambda topic, data: data, topics: str = "",
+             att=lambda topic, a: a) -> str:
     """A copy of recording ``src`` with some topics left out or some messages changed."""
     r = McapReader(src)
     msgs = list(r.records())
@@ -34,7 +36,8 @@ def _rewrite(src: str, dst: str, keep=lambda topic: True, edit=lambda topic, dat
     sink.add_metadata(META_RUN, run)
     for m in msgs:
         if keep(m.topic):
-            sink.write(m.topic, edit(m.topic, m.data), m.channel.attachment, m.log_time, m.publish_time, m.sequence)
+            sink.write(m.topic, edit(m.topic, m.data), att(m.topic, m.channel.attachment), m.log_time,
+                       m.publish_time, m.sequence)
     sink.close({})
     return dst
 
@@ -94,3 +97,21 @@ def test_a_cut_off_recording_replays_to_its_last_chunk_with_a_warning():
     assert n == sum(1 for _ in McapReader(KILLED).records()) > 0
     info = _cli("info", KILLED)
     assert "warning:   the recorder did not close this file" in info.stdout, info.stdout
+
+
+def test_a_recording_of_another_version_names_the_message_that_changed(tmp_path):
+    old = _rewrite(GOLDEN, str(tmp_path / "old.mcap"),
+                   att=lambda t, a: a.split(b"#")[0] + b"#0123456789abcdef" if t.endswith("src/odom") else a)
+    p = _cli("replay", old, "--graph", _graph(tmp_path), "--replace", "src,clk", "--deterministic")
+    assert p.returncode == 1
+    line = p.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"replay: {old} does not fit ") and line.endswith(
+        "src/odom: operators.msgs:Odometry has another schema in the recording (0123456789abcdef) than in this "
+        f"version ({schema_hash(Odometry)})"), p.stderr
+
+
+def test_a_file_that_is_not_a_recording(tmp_path):
+    bad = tmp_path / "notes.mcap"
+    bad.write_text("not a recording")
+    p = _cli("replay", str(bad), "--rate", "0", "--wait", "0", "--listen", f"tcp/127.0.0.1:{H.free_port()}")
+    assert p.returncode == 2 and p.stderr.strip() == f"replay: {bad}: {bad}: not an MCAP file (bad magic)", p.stderr
