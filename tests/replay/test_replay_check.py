@@ -101,3 +101,20 @@ def test_record_profiles(monkeypatch):
     with pytest.raises(GraphError) as e:
         parse_graph(GRAPH.replace("profile: light", "profile: fast"), "g.yaml")
     assert e.value.problems == ["g.yaml:12:12: record.profile: invalid enum value 'fast' (one of: full, light)"]
+
+
+def test_the_launcher_records_the_chosen_profile(tmp_path, monkeypatch):
+    from atlas_flow.launcher import Launcher
+
+    spec = parse_graph(GRAPH.replace("path: out.mcap", f"path: {tmp_path}/out.mcap"), str(tmp_path / "g.yaml"))
+    def recorder_topics(env: str | None) -> list[str]:
+        if env:
+            monkeypatch.setenv("ATLAS_FLOW_RECORD_PROFILE", env)
+        launcher = Launcher(spec, run_dir=str(tmp_path / "run"))
+        launcher._build()
+        argv = next(c.argv for c in launcher.children if c.node.id == "_recorder")
+        nodes = [c for c in launcher.children if c.node.id != "_recorder"]
+        assert all(c.env.get("ATLAS_FLOW_RECORDING") == "1" for c in nodes)   # nodes wait for the recorder
+        return argv[argv.index("--compression") + 2:]
+    assert recorder_topics(None) == ["enc/*"]                     # the graph says light
+    assert recorder_topics("full") == ["sim/*", "*/_trace"]      # atlas-flow run --record-profile full
