@@ -13,7 +13,6 @@ import logging
 import sys
 import threading
 import time
-from importlib.metadata import entry_points
 from typing import Any
 
 import msgspec
@@ -39,6 +38,8 @@ def _load_or_report(path: str, overrides: list[str] | None = None):
 def cmd_run(args: argparse.Namespace) -> int:
     from .launcher import LaunchError, run_graph
 
+    from .launcher import prestart_zygote
+    prestart_zygote(args.graph)   # imports the operators while this process parses the graph
     overrides = list(args.set or [])
     spec = _load_or_report(args.graph, overrides)
     if spec is None:
@@ -357,7 +358,11 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     from .top import register as register_top
     register_top(sub)
 
-    for ep in sorted(entry_points(group="atlas_flow.commands") if plugins else [], key=lambda e: e.name):
+    eps = []
+    if plugins:  # imported only here: importlib.metadata is slow to import, and `run` needs no plugin
+        from importlib.metadata import entry_points
+        eps = sorted(entry_points(group="atlas_flow.commands"), key=lambda e: e.name)
+    for ep in eps:
         try:
             ep.load()(sub)
         except Exception as e:  # a broken plugin must not break the runtime's own commands

@@ -157,7 +157,8 @@ class Ping(Operator):
 
     def _send(self) -> None:
         size, _ = self.plan[self.k]
-        data = self._payloads.setdefault(size, NDArray.of(np.zeros(size, np.uint8)))
+        # built once over a bytes buffer (as a raw zenoh sender keeps its bytes): sent as it is
+        data = self._payloads.setdefault(size, NDArray.of(np.frombuffer(bytes(size), np.uint8)))
         self.t0 = time.perf_counter()
         self.token = time.perf_counter_ns()  # the echo must carry it: answers to a resent ping are told apart
         self.send("ping", Blob(data=data, sent_ns=self.token))

@@ -39,6 +39,21 @@ class LaunchError(RuntimeError):
     """The graph cannot start (its message is meant for the user as it is)."""
 
 
+_PRESTARTED: dict[str, "_Zygote"] = {}
+
+
+def prestart_zygote(graph_path: str) -> None:
+    """Start the zygote of graph file ``graph_path`` now, before the graph is parsed: it then
+    imports the runtime and the operator modules while this process parses and validates the
+    graph (which imports them too), instead of after. The launcher of that graph takes it over;
+    an unused one dies with this process."""
+    if os.environ.get("ATLAS_FLOW_ZYGOTE", "1") == "0":
+        return
+    path = os.path.abspath(graph_path)
+    if path not in _PRESTARTED and os.path.isfile(path):
+        _PRESTARTED[path] = _Zygote([f"@graph={path}"])
+
+
 def new_run_id(spec: GraphSpec) -> str:
     return f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
 
@@ -250,6 +265,10 @@ class Launcher:
 
     def _start_zygote(self) -> None:
         if os.environ.get("ATLAS_FLOW_ZYGOTE", "1") == "0":
+            return
+        early = _PRESTARTED.pop(os.path.abspath(self.spec.path), None) if self.spec.path else None
+        if early is not None and early.alive:
+            self._zygote = early
             return
         modules = sorted({c.node.operator.partition(":")[0] for c in self.children  # type: ignore[union-attr]
                           if self._forkable(c.node)})

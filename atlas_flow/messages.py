@@ -19,7 +19,20 @@ from functools import lru_cache
 from typing import Any, ClassVar, Union
 
 import msgspec
-import numpy as np
+
+
+class _LazyNumpy:
+    """numpy, imported on first use: the launcher and the CLI never need it, and its import is
+    a good part of a graph's start-up. The first use replaces this object by the module."""
+
+    def __getattr__(self, name: str) -> Any:
+        import numpy
+
+        globals()["np"] = numpy
+        return getattr(numpy, name)
+
+
+np: Any = _LazyNumpy()
 
 
 class Header(msgspec.Struct, kw_only=True):

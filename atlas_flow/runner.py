@@ -11,7 +11,8 @@ at a time still: both paths hold the hook lock, and the main thread takes queued
 under it, so arrival order is kept). Only inputs whose hooks have proven short take this path
 (a moving average under ``ATLAS_FLOW_INLINE_MAX_MS``, default 2 ms, measured over its first
 calls on the main thread and kept up since; one call 20 times that long sends an input back to
-the queue for good): a long hook must not hold zenoh's receive thread. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs never use it.
+the queue for good): a long hook must not hold zenoh's receive thread. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs and nodes
+with latched outputs (whose puts may block) never use it.
 """
 from __future__ import annotations
 
@@ -213,7 +214,6 @@ class Runner:
         self._inline: dict[str, bool] = {}       # input -> its hook may run in the zenoh callback
         self._calls: dict[str, int] = {}         # input -> calls so far (-1: too slow ever to run inline)
         self._avg_s: dict[str, float] = {}       # input -> moving average of its hook's wall time
-        self._inline_ok = os.environ.get("ATLAS_FLOW_INLINE", "1") != "0" and not self.lockstep
         self._inline_max_s = float(os.environ.get("ATLAS_FLOW_INLINE_MAX_MS", "2")) / 1e3
         self._inline_failure: str | None = None
 
@@ -222,6 +222,10 @@ class Runner:
         self.params = self.op_cls.parse_params(node.get("params") or {})
         self.inputs: dict[str, dict] = node.get("inputs", {})
         self.latched_outputs = set(node.get("latched_outputs", []))
+        # a hook run from zenoh's callback must not block in a put: latched outputs (and
+        # lockstep runs) publish with congestion control BLOCK, so those nodes always queue
+        self._inline_ok = (os.environ.get("ATLAS_FLOW_INLINE", "1") != "0" and not self.lockstep
+                           and not self.latched_outputs)
         periods = {}
         for name, inp in self.inputs.items():
             if inp["source"].startswith("timer/"):
@@ -479,7 +483,7 @@ def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozens
     from .stats import startup_mark
     startup_mark("zygote: interpreter up")
     before = _own_threads()
-    for m in ["atlas_flow.graph", *modules]:
+    for m in ["atlas_flow.graph", *_expand_modules(modules)]:
         if m in excluded:
             continue
         try:
@@ -498,6 +502,27 @@ def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozens
     except (BrokenPipeError, ConnectionResetError):  # the launcher is gone
         pass
     return 0
+
+
+def _expand_modules(modules: list[str]) -> list[str]:
+    """``@graph=PATH`` stands for the operator modules of the forkable nodes of that graph file
+    (read without validating it: a zygote started while the launcher still parses the graph)."""
+    out: list[str] = []
+    for m in modules:
+        if not m.startswith("@graph="):
+            out.append(m)
+            continue
+        try:
+            import yaml
+
+            with open(m[len("@graph="):], encoding="utf-8") as f:
+                doc = yaml.safe_load(f)
+            for n in (doc.get("nodes") or []) if isinstance(doc, dict) else []:
+                if isinstance(n, dict) and n.get("operator") and not n.get("command") and not n.get("env"):
+                    out.append(str(n["operator"]).partition(":")[0])
+        except Exception:  # an unreadable graph: the launcher reports it; nodes then import for themselves
+            pass
+    return list(dict.fromkeys(out))
 
 
 def _own_threads() -> list[str]:

@@ -13,8 +13,8 @@ frame to that use.
 
 From a recording it shows the same table averaged over the run when the recording holds the
 ``*/_stats`` topics (record them with ``--private`` or the pattern ``*/_stats``), and in any case
-per topic: count, rate, size, and the delay from ``header.stamp`` to the recorder's receive time
-(meaningful on the wall clock).
+per topic: count, rate, size, and the age of its messages when recorded (the recorded graph
+clock minus ``header.stamp``; without a recorded clock, receive time minus stamp).
 """
 from __future__ import annotations
 
@@ -178,14 +178,19 @@ class TopicLine:
     bytes: int = 0
     first_ns: int = 0
     last_ns: int = 0
-    delays_ms: list[float] = field(default_factory=list)
+    delays_ms: list[float] = field(default_factory=list)   # receive time - stamp
+    ages_ms: list[float] = field(default_factory=list)     # recorded graph clock - stamp
 
 
-def recording_report(path: str) -> tuple[list[NodeStats], list[TopicLine]]:
-    """(per node averaged stats, per topic lines) of a recording."""
+def recording_report(path: str) -> tuple[list[NodeStats], list[TopicLine], bool]:
+    """(per node averaged stats, per topic lines, whether ages are on a recorded graph clock).
+    A message's age is the graph clock (the latest recorded ``Clock`` sample) minus its
+    ``header.stamp`` when the recording has a clock topic, else its receive time minus stamp."""
     from .mcapio import McapReader, header_of
-    from .messages import decode
+    from .messages import Clock, decode, type_name
 
+    clock_type = type_name(Clock)
+    clock_now: int | None = None
     per_node: dict[str, list[NodeStats]] = defaultdict(list)
     topics: dict[str, TopicLine] = {}
     for m in McapReader(path).records():
@@ -196,21 +201,29 @@ def recording_report(path: str) -> tuple[list[NodeStats], list[TopicLine]]:
                 continue
             per_node[st.node].append(st)
             continue
+        h = header_of(m.data)
+        if m.channel.type_name == clock_type and h is not None:
+            clock_now = max(clock_now or 0, h.stamp)
         t = topics.get(m.topic)
         if t is None:
             t = topics[m.topic] = TopicLine(m.topic, m.channel.type_name, first_ns=m.log_time)
         t.count += 1
         t.bytes += len(m.data)
         t.last_ns = max(t.last_ns, m.log_time)
-        h = header_of(m.data)
-        if h is not None and h.stamp > 0 and len(t.delays_ms) < 100_000:
+        if h is not None and h.stamp > 0 and len(t.delays_ms) < 100_000 and m.channel.type_name != clock_type:
             t.delays_ms.append((m.log_time - h.stamp) / 1e6)
+            if clock_now is not None:
+                t.ages_ms.append((clock_now - h.stamp) / 1e6)
+    if clock_now is not None:
+        for t in topics.values():
+            t.delays_ms = t.ages_ms
     nodes = [average(r[1:] if len(r) > 1 else r) for r in per_node.values()]
-    return nodes, sorted(topics.values(), key=lambda t: t.topic)
+    return nodes, sorted(topics.values(), key=lambda t: t.topic), clock_now is not None
 
 
-def render_topics(lines: list[TopicLine]) -> str:
-    out = [f"{'topic':<44} {'count':>7} {'rate Hz':>8} {'KB/msg':>8} {'stamp->rx ms p50':>17} {'max':>9}"]
+def render_topics(lines: list[TopicLine], on_clock: bool = False) -> str:
+    what = "age ms p50" if on_clock else "stamp->rx ms p50"
+    out = [f"{'topic':<44} {'count':>7} {'rate Hz':>8} {'KB/msg':>8} {what:>17} {'max':>9}"]
     for t in lines:
         span = (t.last_ns - t.first_ns) / 1e9
         rate = (t.count - 1) / span if t.count > 1 and span > 0 else 0.0
@@ -229,7 +242,7 @@ def cmd_top_recording(args: argparse.Namespace) -> int:
         print(f"{args.recording}: no such file", file=sys.stderr)
         return 2
     try:
-        nodes, lines = recording_report(args.recording)
+        nodes, lines, on_clock = recording_report(args.recording)
     except Exception as e:  # not an MCAP file, truncated beyond repair: one line
         print(f"{args.recording}: cannot read: {e}", file=sys.stderr)
         return 2
@@ -242,7 +255,9 @@ def cmd_top_recording(args: argparse.Namespace) -> int:
     else:
         print("(no */_stats topics in this recording: per node CPU needs them; record with --private or "
               "the pattern '*/_stats')\n")
-    print(render_topics(lines))
+    print(render_topics(lines, on_clock))
+    if on_clock:
+        print("(age: the recorded graph clock when the message was recorded, minus its header.stamp)")
     return 0
 
 
