@@ -200,6 +200,17 @@ def _candidates(info: Any, graph_path: str | None) -> Any:
 # ---------------------------------------------------------------- replay
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    """``atlas-flow replay``. Ends the process itself (``os._exit``) once the result is printed:
+    a finished replay once aborted in the interpreter's shutdown (zenoh's native threads,
+    "FATAL: exception not rethrown", exit 134), which would turn a good replay into a failure."""
+    code = _replay(args)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    logging.shutdown()
+    os._exit(code)
+
+
+def _replay(args: argparse.Namespace) -> int:
     from .mcapio import McapFormatError, McapReader
     from .replay import (CLOCK_TYPE, REPLAY_CLOCK, Player, ReplayError, ReplayOptions, parse_remaps,
                          plan_graph_replay, recorded_graph_name, replay_into_graph)

@@ -309,6 +309,17 @@ class TraceSchedule:
                 return n, need[0], self.head(n)[1]   # type: ignore[index]
         return None
 
+    def ready(self, produced: Callable[[str], int], busy: set[str] = frozenset()) -> list[tuple[str, str, int]]:
+        """(node, input, k) of every node not in ``busy`` whose next sample exists."""
+        out = []
+        for n in sorted(self.traces):
+            if n in busy:
+                continue
+            need = self.need(n)
+            if need is not None and produced(need[1]) >= need[2]:
+                out.append((n, need[0], self.head(n)[1]))   # type: ignore[index]
+        return out
+
     def advance(self, node: str) -> None:
         self.pos[node] += 1
         self.steps += 1

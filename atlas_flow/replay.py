@@ -319,14 +319,8 @@ class Lockstep:
         """Block until everything published so far, and all it caused, has been handled."""
         self.steps += 1
         if self.schedule is not None:
-            while True:
-                with self._cv:
-                    ready = self.schedule.next_ready(self._count)
-                if ready is None:
-                    return
-                node, name, k = ready
-                self._step(node, name, k)
-                self.schedule.advance(node)
+            self._settle_trace()
+            return
         if not self.gated:
             self._wait(self._pending_nodes, "cascade")
             return
@@ -337,6 +331,53 @@ class Lockstep:
                 key = self._events.popleft()
             for node, name in self._by_key.get(key, ()):
                 self._step(node, name)
+
+    def _send_step(self, node: str, name: str, k: int) -> int:
+        """Tell ``node`` to handle sample ``k`` of ``name``; returns the count it acks when done."""
+        st = self.nodes[node]
+        pub = self._step_pubs.get(node)
+        if pub is None:
+            pub = self._step_pubs[node] = self.session.declare_publisher(
+                f"atlas/{self.graph}/{node}/_step", congestion_control=zenoh.CongestionControl.BLOCK)
+        with self._cv:
+            want = st.received + 1
+            st.steps += 1
+            msg = Step(node=node, input=name, count=st.steps, k=k)
+        pub.put(encode(msg), attachment=_STEP_ATT)
+        return want
+
+    def _settle_trace(self) -> None:
+        """Step every node whose next recorded input exists, several nodes at once (each node
+        one step at a time, in its own recorded order: what a node computes depends only on its
+        own inputs, not on when the others run), until no node can go on."""
+        inflight: dict[str, tuple[int, str]] = {}      # node -> (ack count when done, what it does)
+        last = time.monotonic()
+        while True:
+            with self._cv:
+                ready = self.schedule.ready(self._count, busy=set(inflight))
+            for node, name, k in ready:
+                inflight[node] = (self._send_step(node, name, k), f"{node} to handle {name} (step {self.nodes[node].steps})")
+                self.schedule.advance(node)
+            if not inflight:
+                return
+            with self._cv:
+                while True:
+                    done = [n for n, (want, _) in inflight.items() if self.nodes[n].received >= want]
+                    if done:
+                        break
+                    gone = self.exited() if self.exited is not None else {}
+                    dead = sorted(n for n in inflight if n in gone)
+                    if dead:
+                        raise ReplayError(f"lockstep: {', '.join(f'{n} exited (code {gone[n]})' for n in dead)} "
+                                          f"while waiting for {'; '.join(inflight[n][1] for n in dead)} (see its log)")
+                    if time.monotonic() - last > self.timeout_s:
+                        raise ReplayError(f"lockstep: still waiting after {self.timeout_s:.0f} s for "
+                                          f"{'; '.join(w for _, w in inflight.values())} (a node dropped a sample — "
+                                          "wrong type or schema? — or hangs: see its log)")
+                    self._cv.wait(0.5)
+            last = time.monotonic()
+            for n in done:
+                del inflight[n]
 
     def drain(self) -> None:
         """After the last recorded sample: run what is left; by trace, every node must have
@@ -833,6 +874,7 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
     recorder = None
     lockstep = None
     supervisor = None
+    player = None
     if record_topics is None:
         rec = spec.file.record
         record_topics = rec.profile_topics("full") if rec is not None else ["*", "*/" + TRACE_OUTPUT]
@@ -894,6 +936,8 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
             recorder.stop()
         if lockstep is not None:
             lockstep.close()
+        if player is not None:
+            player.close()
         try:
             session.close()
         except Exception:
