@@ -9,7 +9,7 @@ No hand-off on the hot path: when a sample of a ``latest``/``fifo`` input arrive
 nothing is queued and no hook is running, the zenoh callback runs the hook itself (one hook
 at a time still: both paths hold the hook lock, and the main thread takes queued samples out
 under it, so arrival order is kept). Only inputs whose hooks have proven short take this path
-(a moving average under ``ATLAS_FLOW_INLINE_MAX_MS``, default 2 ms, measured over its first
+(a moving average under ``ATLAS_FLOW_INLINE_MAX_MS``, default 5 ms, measured over its first
 calls on the main thread and kept up since; one call 20 times that long sends an input back to
 the queue for good): a long hook must not hold zenoh's receive thread. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs and nodes
 with latched outputs (whose puts may block) never use it.
@@ -214,7 +214,7 @@ class Runner:
         self._inline: dict[str, bool] = {}       # input -> its hook may run in the zenoh callback
         self._calls: dict[str, int] = {}         # input -> calls so far (-1: too slow ever to run inline)
         self._avg_s: dict[str, float] = {}       # input -> moving average of its hook's wall time
-        self._inline_max_s = float(os.environ.get("ATLAS_FLOW_INLINE_MAX_MS", "2")) / 1e3
+        self._inline_max_s = float(os.environ.get("ATLAS_FLOW_INLINE_MAX_MS", "5")) / 1e3
         self._inline_failure: str | None = None
 
         from .graph import _import_operator

@@ -24,7 +24,7 @@ import msgspec
 import zenoh
 import zenoh.ext as zext
 
-from .messages import (WireError, attachment_for, decode, from_document, pack, resolve_type, schema_hash,
+from .messages import (WireError, attachment_for, from_document, pack, resolve_type, schema_hash,
                        split_attachment, to_document, type_name, unpack)
 
 log = logging.getLogger("atlas.transport")
