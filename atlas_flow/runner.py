@@ -9,9 +9,12 @@ No hand-off on the hot path: when a sample of a ``latest``/``fifo`` input arrive
 nothing is queued and no hook is running, the zenoh callback runs the hook itself (one hook
 at a time still: both paths hold the hook lock, and the main thread takes queued samples out
 under it, so arrival order is kept). Only inputs whose hooks have proven short take this path
-(a moving average under ``ATLAS_FLOW_INLINE_MAX_MS``, default 5 ms, measured over its first
-calls on the main thread and kept up since; one call 20 times that long sends an input back to
-the queue for good): a long hook must not hold zenoh's receive thread. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs and nodes
+(a moving average of the hook's wall time under ``ATLAS_FLOW_INLINE_MAX_MS``, default 5 ms,
+measured over its first calls on the main thread and kept up since; one call 20 times that long
+sends an input back to the queue for good): a long hook must not hold zenoh's receive thread.
+And an input whose samples queue up inside zenoh while its hooks run inline (the next one
+arrives as soon as a hook returns, three times in a row) goes back to the queue for good, so
+that its policy (``latest`` drops the stale ones) decides what a burst leaves, not zenoh. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs and nodes
 with latched outputs (whose puts may block) never use it.
 """
 from __future__ import annotations
@@ -35,7 +38,7 @@ from .lockstep import Received, Tracer, recording_lossless
 from .messages import Ack, Clock, Diagnostics, Message, NodeStats, Step, Tick, type_name
 from .operator import Context, Operator
 from .stats import HookMeter, startup_mark
-from .transport import DropCounter, Endpoints, TypedPublisher, open_session, subscribe_typed, topic_key
+from .transport import DropCounter, Endpoints, TypedPublisher, open_session, rx_started, subscribe_typed, topic_key
 
 CLOCK_INPUT = "__clock__"
 INLINE_WARMUP = 5      # calls of an input on the main thread before its hook may run inline
@@ -214,6 +217,8 @@ class Runner:
         self._inline: dict[str, bool] = {}       # input -> its hook may run in the zenoh callback
         self._calls: dict[str, int] = {}         # input -> calls so far (-1: too slow ever to run inline)
         self._avg_s: dict[str, float] = {}       # input -> moving average of its hook's wall time
+        self._inline_end: dict[str, float] = {}  # input -> when its last inline hook returned
+        self._back_to_back: dict[str, int] = {}  # input -> arrivals right after an inline hook, in a row
         self._inline_max_s = float(os.environ.get("ATLAS_FLOW_INLINE_MAX_MS", "5")) / 1e3
         self._inline_failure: str | None = None
 
@@ -342,6 +347,15 @@ class Runner:
     def _arrive(self, name: str, msg: Any) -> None:
         """A decoded sample of input ``name`` (zenoh's callback thread): run its hook right here
         when that keeps the order and the one-hook-at-a-time rule, else queue it."""
+        if self._inline[name]:
+            end = self._inline_end.get(name)
+            if end is not None and (rx_started() or time.perf_counter()) - end < 50e-6:   # queued in zenoh
+                k = self._back_to_back[name] = self._back_to_back.get(name, 0) + 1
+                if k >= 3:
+                    self._inline[name] = False
+                    self._calls[name] = -1
+            else:
+                self._back_to_back[name] = 0
         if self._inline[name] and self._hook_lock.acquire(blocking=False):
             try:
                 if self.inbox.empty() and not self.stop_event.is_set():
@@ -353,6 +367,7 @@ class Runner:
                         self._inline_failure = traceback.format_exc()
                         self.exit_code = 1
                         self.stop()
+                    self._inline_end[name] = time.perf_counter()
                     return
             finally:
                 self._hook_lock.release()

@@ -261,6 +261,15 @@ class Rejected(LookupError):
         self.reason, self.detail = reason, detail
 
 
+_rx = threading.local()
+
+
+def rx_started() -> float:
+    """``time.perf_counter()`` when the zenoh callback running on this thread began (before the
+    sample was copied and decoded); 0.0 outside such a callback."""
+    return getattr(_rx, "t", 0.0)
+
+
 def subscribe_typed(session: zenoh.Session, key: str, msg_type: type | None,
                     on_msg: Callable[[Any, zenoh.Sample], None], drops: DropCounter, *,
                     latched: bool = False) -> Any:
@@ -269,6 +278,7 @@ def subscribe_typed(session: zenoh.Session, key: str, msg_type: type | None,
     ``msg_type=None`` accepts any type: decoded as the type the sample names when importable,
     else passed on as raw payload bytes."""
     def cb(sample: zenoh.Sample) -> None:
+        _rx.t = time.perf_counter()
         try:
             payload, att = sample_bytes(sample)
             try:

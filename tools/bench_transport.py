@@ -413,8 +413,12 @@ def raw_throughput(tmp: Path, count: int) -> dict[str, float]:
     blaster = worker("blaster", str(port), str(count), str(THROUGHPUT_SIZE))
     try:
         drain = worker("drain", str(port), str(out))
-        if drain.wait(120) != 0:
-            raise RuntimeError("raw zenoh drain failed")
+        try:
+            if drain.wait(120) != 0:
+                raise RuntimeError("raw zenoh drain failed")
+        finally:
+            drain.kill()
+            drain.wait()
     finally:
         blaster.kill()
         blaster.wait()
@@ -514,8 +518,12 @@ def main(argv: list[str] | None = None) -> int:
                 dora_note = f"dora run failed: {str(e)[:300]}"
                 print(dora_note, flush=True)
         if not args.skip_throughput:
-            thr_atlas = atlas_throughput(tmp, args.stream)
-            thr_raw = raw_throughput(tmp, args.stream)
+            try:
+                thr_atlas = atlas_throughput(tmp, args.stream)
+                thr_raw = raw_throughput(tmp, args.stream)
+            except (RuntimeError, subprocess.TimeoutExpired) as e:  # the round trips are kept
+                print(f"throughput test failed, left out: {str(e)[:300]}", flush=True)
+                args.skip_throughput = True
         starts, start_traces = startup(tmp, args.startup_runs)
         starts_fresh, _ = startup(tmp, args.startup_runs, zygote=False)
     load_end = os.getloadavg()

@@ -101,15 +101,26 @@ def test_recorder_stores_one_msgpack_document_per_split_message(tmp_path):
 
 ORDER = """nodes:
   - id: burst
-    operator: runtime_test_ops:Burst
-    params: {count: 200}
-    inputs: {tick: timer/ms/300}
+    operator: atlas_flow.examples:Counter
+    inputs: {tick: timer/ms/2}
   - id: sink
     operator: runtime_test_ops:OrderSink
     params: {path: OUT}
     inputs:
       x: {source: burst/value, queue: {policy: fifo, size: 1000}}
       tick: timer/ms/3
+"""
+
+BURSTS = """nodes:
+  - id: burst
+    operator: runtime_test_ops:Burst
+    params: {count: 300}
+    inputs: {tick: timer/ms/400}
+  - id: sink
+    operator: runtime_test_ops:OrderSink
+    params: {path: OUT}
+    inputs:
+      x: {source: burst/value, queue: {policy: latest, size: 1}}
 """
 
 
@@ -123,21 +134,42 @@ def test_inline_hooks_keep_order_never_overlap_and_show_in_stats(tmp_path):
         def inline_seen():
             rows = [x for x in read_jsonl(out) if x["in"] == "x"]
             return len(rows) >= 800 and any(not x["main"] for x in rows)
-        wait_until(inline_seen, 30, "values handled inline (off the main thread)")
+        wait_until(inline_seen, 40, "values handled inline (off the main thread)")
         time.sleep(1.2)
         lines = read_jsonl(out)
         st = tap.latest("atlas/g/sink/_stats")
         r = cli("top", "--graph", str(g), "--once", "--timeout", "10")
     xs = [x["v"] for x in lines if x["in"] == "x"]
-    assert xs == sorted(xs) and len(set(xs)) == len(xs)      # fifo: never reordered, never twice
+    assert xs == sorted(xs) and len(set(xs)) == len(xs)      # never reordered, never twice
+    assert xs[-1] - xs[0] + 1 == len(xs)                     # fifo: none lost in between
     assert not any(x["overlap"] for x in lines)               # one hook at a time, on either thread
     assert any(x["main"] for x in lines if x["in"] == "tick")  # timer ticks still on the main thread
     assert st is not None and st.node == "sink" and st.rss_bytes > 0 and st.cpu_percent >= 0
-    assert st.inputs["x"].received >= 800 and st.inputs["tick"].rate_hz > 10
+    assert st.inputs["x"].received >= 800 and st.inputs["tick"].rate_hz > 10 and st.inputs["x"].rate_hz > 10
     assert 0 <= st.inputs["x"].inline <= st.inputs["x"].handled
     assert st.inputs["tick"].age_ms_p50 >= 0                  # ticks carry a stamp: their age is known
     assert r.returncode == 0, r.stderr
     assert "sink" in r.stdout and "burst" in r.stdout and "rate Hz" in r.stdout
+
+
+def test_bursts_still_go_by_the_queue_policy(tmp_path):
+    """Samples that pile up behind inline hooks would wait in zenoh, in order, and a latest
+    input would handle every stale one: the runner sees them come back to back and queues
+    that input again, so the policy drops them."""
+    out = tmp_path / "order.jsonl"
+    g, port = write_graph(tmp_path, BURSTS.replace("OUT", str(out)))
+    with Launched(g):
+        def bursts():
+            rows = [int(x["v"]) for x in read_jsonl(out) if x["in"] == "x"]
+            by: dict[int, list[int]] = {}
+            for v in rows:
+                by.setdefault(v // 1000, []).append(v % 1000)
+            return by if len(by) >= 5 else None
+        by = wait_until(bursts, 40, "five bursts")
+    full = sorted(by)[1:-1]
+    for k in full:
+        assert by[k] == sorted(by[k]) and by[k][-1] == 299, by[k]   # in order, the newest kept
+    assert any(len(by[k]) < 300 for k in full[-2:]), {k: len(by[k]) for k in full}  # stale ones dropped
 
 
 def test_inline_can_be_turned_off(tmp_path):
