@@ -197,10 +197,15 @@ class Lockstep:
                 self._cv.wait(0.1)
             if not lockstep:
                 return
-            # a gated runner announces itself every 0.2 s until its first step: give late ones a moment
+            # A gated runner announces itself (every 0.2 s) once its set-up is done, which takes
+            # a model-loading encoder a minute on a loaded machine: wait for the operator nodes
+            # until the timeout (choosing the cascade protocol while they load deadlocks: they
+            # wait for steps that never come); command nodes get a moment.
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end and not all(st.gated for n, st in self.nodes.items()
+                                                     if n not in self.optional):
+                self._cv.wait(0.05)
             end = time.monotonic() + (3.0 if any(st.gated for st in self.nodes.values()) else 1.0)
-            if self.schedule is not None:   # by trace every runner must step: wait for slow set-ups too
-                end = max(end, time.monotonic() + timeout_s)
             while not all(st.gated for st in self.nodes.values()) and time.monotonic() < end:
                 self._cv.wait(0.05)
             self.gated = bool(self.nodes) and all(st.gated for st in self.nodes.values())
