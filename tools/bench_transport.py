@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Transport benchmark: atlas-flow operators against raw zenoh-python and dora-rs, in one invocation.
 
-    .venv/bin/python tools/bench_transport.py [--json OUT] [--rounds N] [--startup-runs K] [--dora PATH]
+    .venv/bin/python tools/bench_transport.py [--json OUT] [--rounds N] [--repeat B] [--startup-runs K] [--dora PATH]
 
 1. Round trip: Ping <-> Pong (atlas_flow.examples) launched from a graph by the launcher; the
    same between two raw zenoh-python processes; and between two dora-rs Python nodes run by
@@ -486,6 +486,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--startup-runs", type=int, default=3)
     ap.add_argument("--dora", help="the dora binary (default: $ATLAS_BENCH_DORA, else dora on PATH)")
     ap.add_argument("--skip-throughput", action="store_true", help="leave out the throughput test")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="measure the round trips in this many blocks, alternating atlas-flow / zenoh / dora "
+                         "(each block --rounds/--repeat rounds), so that a changing load hits all alike")
     ap.add_argument("--raw", nargs="+", help=argparse.SUPPRESS)  # internal: a raw zenoh worker
     args = ap.parse_args(argv)
     if args.raw:
@@ -509,14 +512,25 @@ def main(argv: list[str] | None = None) -> int:
     dora_first = None
     with tempfile.TemporaryDirectory(prefix="bench-transport-") as d:
         tmp = Path(d)
-        atlas = atlas_pingpong(tmp, SIZES, args.rounds, args.warmup)
-        raw = raw_pingpong(tmp, SIZES, args.rounds, args.warmup)
-        if dora:
-            try:
-                dora_rtt, dora_first = dora_pingpong(tmp, dora, dora_py, SIZES, args.rounds, args.warmup)
-            except (RuntimeError, subprocess.TimeoutExpired) as e:
-                dora_note = f"dora run failed: {str(e)[:300]}"
-                print(dora_note, flush=True)
+        atlas: dict[str, list[float]] = {}
+        raw: dict[str, list[float]] = {}
+        per_block = max(1, args.rounds // max(1, args.repeat))
+        for b in range(max(1, args.repeat)):
+            for k, v in atlas_pingpong(tmp, SIZES, per_block, args.warmup).items():
+                atlas.setdefault(k, []).extend(v)
+            for k, v in raw_pingpong(tmp, SIZES, per_block, args.warmup).items():
+                raw.setdefault(k, []).extend(v)
+            if dora and not dora_note:
+                try:
+                    d_rtt, d_first = dora_pingpong(tmp, dora, dora_py, SIZES, per_block, args.warmup)
+                    for k, v in d_rtt.items():
+                        dora_rtt.setdefault(k, []).extend(v)
+                    dora_first = d_first if dora_first is None else min(dora_first, d_first)
+                except (RuntimeError, subprocess.TimeoutExpired) as e:
+                    dora_note = f"dora run failed: {str(e)[:300]}"
+                    print(dora_note, flush=True)
+            if args.repeat > 1:
+                print(f"  round-trip block {b + 1}/{args.repeat} done, load {os.getloadavg()[0]:.2f}", flush=True)
         if not args.skip_throughput:
             try:
                 thr_atlas = atlas_throughput(tmp, args.stream)
@@ -591,6 +605,7 @@ def main(argv: list[str] | None = None) -> int:
             "dora": {"binary": dora, "version": dora_version(dora) if dora else None, "note": dora_note,
                      "first_pong_after_command_s": dora_first},
             "rounds": args.rounds,
+            "repeat": args.repeat,
             "cpus": os.cpu_count(),
             "load_average": load,
             "load_average_end": load_end,
