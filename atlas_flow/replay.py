@@ -279,7 +279,9 @@ class Lockstep:
                     out.append(f"recorder ({k}: {got.get(k, 0)} of {self._count(k)})")
         return out
 
-    def _wait(self, pending: Callable[[], list[str]], what: str, poll: float = 0.5) -> None:
+    def _wait(self, pending: Callable[[], list[str]], what: str, poll: float = 0.5, ok_exit: bool = False) -> None:
+        """Until ``pending()`` is empty. A node that exits meanwhile fails the replay at once,
+        unless ``ok_exit`` and it ended cleanly (a mission node that finished its tasks)."""
         end = time.monotonic() + self.timeout_s
         with self._cv:
             while True:
@@ -288,6 +290,8 @@ class Lockstep:
                     return
                 gone = self.exited() if self.exited is not None else {}
                 dead = sorted(n for n in gone if any(x.startswith(n + " ") for x in p))
+                if dead and ok_exit and all(gone[n] == 0 for n in dead):
+                    return
                 if dead:
                     raise ReplayError(f"lockstep: {', '.join(f'{n} exited (code {gone[n]})' for n in dead)} while "
                                       f"waiting for {'; '.join(p)} ({what}; see its log)")
@@ -301,6 +305,8 @@ class Lockstep:
     # ---- gated protocol
     def _step(self, node: str, name: str, k: int = 0) -> None:
         st = self.nodes[node]
+        if self.exited is not None and self.exited().get(node) == 0:
+            return   # it ended cleanly (recorded arrival order: it may end before the recording does)
         pub = self._step_pubs.get(node)
         if pub is None:
             pub = self._step_pubs[node] = self.session.declare_publisher(
@@ -312,7 +318,7 @@ class Lockstep:
             msg = Step(node=node, input=name, count=st.steps, k=k)
         pub.put(encode(msg), attachment=_STEP_ATT)
         self._wait(lambda: [] if st.received >= want else [f"{node} to handle {name} (step {st.steps})"],
-                   "gated step", poll=0.5)
+                   "gated step", poll=0.5, ok_exit=True)
         if self.schedule is not None:
             return
         with self._cv:
