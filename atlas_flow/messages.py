@@ -287,7 +287,7 @@ def largest_array(msg: Any, min_bytes: int = 0) -> tuple[list, NDArray] | None:
             if n > best[2]:
                 best[:] = [list(path), obj, n]
         elif isinstance(obj, msgspec.Struct) and depth < 6:
-            for f in obj.__struct_fields__:
+            for f in _container_fields(type(obj)):
                 v = getattr(obj, f)
                 if isinstance(v, (msgspec.Struct, list)):
                     walk(v, path + [f], depth + 1)
@@ -297,6 +297,23 @@ def largest_array(msg: Any, min_bytes: int = 0) -> tuple[list, NDArray] | None:
 
     walk(msg, [], 0)
     return (best[0], best[1]) if best[1] is not None else None
+
+
+@lru_cache(maxsize=None)
+def _container_fields(cls: type) -> tuple[str, ...]:
+    """The fields of a struct type that can hold an array (a struct, a list, or untyped)."""
+    out = []
+    for f in msgspec.structs.fields(cls):
+        t = repr(f.type)
+        if ("NDArray" in t or "list" in t or "List" in t or "Any" in t or "Union" in t or "|" in t
+                or (isinstance(f.type, type) and issubclass(f.type, msgspec.Struct))):
+            out.append(f.name)
+    return tuple(out)
+
+
+@lru_cache(maxsize=64)
+def _placeholder(dtype: str) -> "NDArray":
+    return NDArray(dtype, [0], memoryview(b""))
 
 
 def _get_at(obj: Any, path: list) -> Any:
@@ -332,10 +349,9 @@ def _bytes_of(data: memoryview) -> bytes:
         base = obj
         while isinstance(base, np.ndarray) and base.base is not None:
             base = base.base
+        # a C-contiguous view as large as the bytes it views is those bytes, from the start
         if isinstance(base, bytes) and len(base) == data.nbytes and obj.flags.c_contiguous:
-            a = np.frombuffer(base, np.uint8)
-            if a.ctypes.data == obj.ctypes.data:
-                return base
+            return base
     return data.tobytes()
 
 
@@ -348,7 +364,16 @@ def pack(msg: msgspec.Struct, min_bytes: int | None = None, att: bytes | None = 
     if found is None:
         return _encoder.encode(msg), att
     path, arr = found
-    rest = _encoder.encode(_replace_at(msg, path, NDArray(arr.dtype, [0], memoryview(b""))))
+    hole = _placeholder(arr.dtype)
+    if len(path) == 1 and not type(msg).__struct_config__.frozen:
+        # a top-level field (the usual case): swap it out for the encoding, then back
+        setattr(msg, path[0], hole)
+        try:
+            rest = _encoder.encode(msg)
+        finally:
+            setattr(msg, path[0], arr)
+    else:
+        rest = _encoder.encode(_replace_at(msg, path, hole))
     frame = _encoder.encode(Frame(WIRE_VERSION, path, arr.dtype, list(arr.shape), memoryview(rest)))
     return _bytes_of(arr.data), att + FRAME_SEP + frame
 
@@ -377,9 +402,12 @@ def unpack(cls: type, payload: bytes | memoryview, frame: bytes | None) -> Any:
     if not isinstance(slot, NDArray) or len(slot.data) or not f.path:
         raise WireError(f"frame path {f.path} of {cls.__name__} is not an empty array")
     try:
-        arr = NDArray(f.dtype, list(f.shape), payload if isinstance(payload, memoryview) else memoryview(payload))
+        arr = NDArray(f.dtype, f.shape, payload if isinstance(payload, memoryview) else memoryview(payload))
     except (ValueError, TypeError, OverflowError) as e:
         raise WireError(str(e)) from None
+    if len(f.path) == 1 and not cls.__struct_config__.frozen:
+        setattr(msg, f.path[0], arr)   # the message was just decoded: ours to change
+        return msg
     return _replace_at(msg, f.path, arr)
 
 
