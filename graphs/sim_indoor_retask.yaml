@@ -59,7 +59,7 @@ nodes:
   - id: encoder
     operator: operators.encoder.operator:FeatureEncoder
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
-    params: {backend: sim-labels}
+    params: {backend: learned}
     inputs:
       rgbd: sim/rgbd
       task: {source: mission/task, latched: true}

@@ -58,7 +58,7 @@ nodes:
 
   - id: encoder
     operator: operators.encoder.operator:FeatureEncoder
-    params: {backend: sim-labels, task: navigate to the entrance of the pier}
+    params: {backend: learned, task: navigate to the entrance of the pier}
     inputs:
       rgbd: sim/rgbd
       task: {source: external/task, latched: true}

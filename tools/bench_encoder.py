@@ -2,11 +2,13 @@
 """Encoder cost per 320×240 frame, per backend, on CPU (real architectures; random CLIP
 weights are fine for timing), plus PCA compression and relevance costs.
 
-Baselines in the same run: sim-labels' compressed route against forming the 384-d map then
+Baselines in the same run: learned's compressed route against its 384-d map then PCA, and
+against sim-labels (the oracle's cost); sim-labels' compressed route against forming the 384-d map then
 compressing; clip-dinoiser against plain maskclip (the cost of the heads); implicit-decode
 relevance against explicit decode.
 
     python tools/bench_encoder.py --threads 2 --frames 5
+    python tools/bench_encoder.py --backends learned --frames 20     # the learned encoder only (target <= 50 ms)
 """
 from __future__ import annotations
 
@@ -55,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=5, help="timed frames per backend")
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
-    ap.add_argument("--backends", default="sim-labels,maskclip,clip-dinoiser")
+    ap.add_argument("--backends", default="learned,sim-labels,maskclip,clip-dinoiser")
+    ap.add_argument("--weights", default="", help="learned encoder weights (default: the shipped file)")
     ap.add_argument("--gaussians", type=int, default=100_000, help="features scored in the relevance rows")
     args = ap.parse_args(argv)
 
@@ -71,6 +74,27 @@ def main(argv: list[str] | None = None) -> int:
     names = [n.strip() for n in args.backends.split(",") if n.strip()]
     rng = np.random.default_rng(0)
     rgb = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+
+    if "learned" in names:
+        basis = PCABasis.load(SIM_LABELS_PCA).truncate(24)
+        b = make_backend("learned", weights=args.weights)
+        depth = rng.uniform(0.5, 5.0, (240, 320)).astype(np.float32)
+        frame = Frame(rgb=rgb, depth=depth)
+        naive = timed(lambda: basis.compress(b.encode_image(frame).features), args.frames, warmup=2)
+        print(row("learned: 384-d map, then PCA (baseline)", naive))
+        fast = timed(lambda: b.encode_compressed(frame, basis.mean, basis.components), args.frames, warmup=2)
+        med = statistics.median(fast)
+        print(row("learned: compressed route -> 80×60×24", fast, statistics.median(naive),
+                  f"target <= 50 ms: {'met' if med <= 50 else 'NOT met'}"))
+        black = Frame(rgb=np.zeros_like(rgb), depth=np.zeros_like(depth))
+        ms = timed(lambda: b.encode_compressed(black, basis.mean, basis.components), args.frames)
+        print(row("learned: an all-black frame (denormals flushed)", ms, med))
+        small = Frame(rgb=rgb[::2, ::2].copy(), depth=depth[::2, ::2].copy())
+        ms = timed(lambda: b.encode_compressed(small, basis.mean, basis.components), args.frames)
+        print(row("learned: 160×120 frame (resized to 320×240)", ms, med))
+        n_params = sum(p.numel() for p in b.net.parameters())
+        print(f"{'learned: parameters':<44}{n_params:10d}  weights file {b.weights_path.stat().st_size / 1e6:.1f} MB")
+        del b
 
     if "sim-labels" in names:
         basis = PCABasis.load(SIM_LABELS_PCA).truncate(24)

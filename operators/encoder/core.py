@@ -27,7 +27,8 @@ class Task:
 
 
 def default_pca_path(backend: str) -> Path | None:
-    return SIM_LABELS_PCA if backend == "sim-labels" else None
+    # the learned encoder was trained in the sim-labels basis (its weights carry a copy)
+    return SIM_LABELS_PCA if backend in ("sim-labels", "learned") else None
 
 
 def load_basis(backend: str, path: str | Path = "", dim: int = 24) -> PCABasis:
@@ -47,7 +48,7 @@ class EncoderCore:
         if basis.full_dim != backend.dim:
             raise ValueError(f"PCA basis is for {basis.full_dim}-d features ({basis.backend or 'unknown backend'}), "
                              f"the {backend.name} backend gives {backend.dim}-d")
-        if basis.backend and basis.backend != backend.name:
+        if basis.backend and basis.backend not in (backend.name, getattr(backend, "basis_of", "")):
             log.warning("PCA basis was fitted on %s features, used with %s", basis.backend, backend.name)
         self.backend = backend
         self.basis = basis

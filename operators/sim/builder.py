@@ -8,6 +8,7 @@ footprints the ground truth needs, so the three can never disagree.
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -126,11 +127,47 @@ class Material:
     shininess: float
 
 
-class Builder:
-    """Collects geoms, instances, materials and regions of one world."""
+def _variety_rng(seed: int, *salt) -> np.random.Generator:
+    """A stream of its own for the look of a world (colours, light), apart from the layout's
+    stream, so that variety never moves an object: same seed, same draws."""
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(repr(salt).encode())])
 
-    def __init__(self, texture_seed: int) -> None:
+
+def jitter_colour(seed: int, texture: str, rgb: tuple[float, ...]) -> tuple[float, float, float]:
+    """A world's own shade of a material colour: brightness ×[0.75, 1.15] and each channel
+    ×[0.9, 1.1], drawn from the world seed and the material (the same material always gets the
+    same shade within one world; other seeds get other shades)."""
+    r = _variety_rng(seed, "colour", texture, tuple(round(float(c), 4) for c in rgb[:3]))
+    gain = r.uniform(0.75, 1.15) * r.uniform(0.9, 1.1, 3)
+    return tuple(float(min(1.0, max(0.0, c * g))) for c, g in zip(rgb[:3], gain))
+
+
+def lighting(seed: int, ambient: float, light_dir) -> dict:
+    """A world's light: ambient ×[0.8, 1.2], headlight and sun strength, the sun's direction,
+    and the sky's two gradient colours, all drawn from the seed."""
+    r = _variety_rng(seed, "light")
+    az = r.uniform(0.0, 2 * math.pi)
+    horiz = math.hypot(light_dir[0], light_dir[1]) * r.uniform(0.5, 1.5)
+    sky_top = np.clip(np.array([0.55, 0.7, 0.92]) * r.uniform(0.8, 1.1) + r.uniform(-0.06, 0.06, 3), 0, 1)
+    sky_low = np.clip(np.array([0.92, 0.95, 1.0]) * r.uniform(0.85, 1.05) + r.uniform(-0.04, 0.04, 3), 0, 1)
+    return {"ambient": float(ambient * r.uniform(0.8, 1.2)), "headlight": float(r.uniform(0.25, 0.45)),
+            "sun": float(r.uniform(0.4, 0.7)),
+            "dir": (horiz * math.cos(az), horiz * math.sin(az), float(light_dir[2])),
+            "sky": (tuple(float(c) for c in sky_top), tuple(float(c) for c in sky_low))}
+
+
+class Builder:
+    """Collects geoms, instances, materials and regions of one world.
+
+    With ``variety`` (the default) material colours and the light get a per-world shade drawn
+    from ``texture_seed`` (:func:`jitter_colour`, :func:`lighting`); the textures themselves
+    are drawn from the same seed. A material whose colour is what it is (a white minivan)
+    passes ``jitter=False``.
+    """
+
+    def __init__(self, texture_seed: int, variety: bool = True) -> None:
         self.texture_seed = texture_seed
+        self.variety = bool(variety)
         self.geoms: list[Geom] = []
         self.instances: list[Instance] = [Instance(0, "unknown")]
         self.materials: dict[Material, str] = {}
@@ -144,7 +181,9 @@ class Builder:
         return inst.id
 
     def material(self, texture: str, rgba=(1, 1, 1, 1), repeat=(1.0, 1.0), uniform: bool = True,
-                 specular: float = 0.1, shininess: float = 0.2) -> str:
+                 specular: float = 0.1, shininess: float = 0.2, jitter: bool = True) -> str:
+        if self.variety and jitter:
+            rgba = (*jitter_colour(self.texture_seed, texture, tuple(rgba)), *tuple(rgba)[3:4])
         key = Material(texture, tuple(float(c) for c in rgba), (float(repeat[0]), float(repeat[1])),
                        uniform, float(specular), float(shininess))
         if key not in self.materials:
@@ -210,9 +249,17 @@ class Builder:
                 f'<material name="{mname}" texture="t_{m.texture}" rgba="{rgba}" '
                 f'texrepeat="{m.repeat[0]:.4g} {m.repeat[1]:.4g}" texuniform="{"true" if m.uniform else "false"}" '
                 f'specular="{m.specular:.3g}" shininess="{m.shininess:.3g}"/>')
+        sky_rgb = ((0.55, 0.7, 0.92), (0.92, 0.95, 1.0))
+        head = 0.35
+        sun = (0.55, 0.55, 0.52)
+        if self.variety:
+            light = lighting(self.texture_seed, ambient, light_dir)
+            ambient, head, light_dir, sky_rgb = light["ambient"], light["headlight"], light["dir"], light["sky"]
+            sun = (light["sun"], light["sun"], light["sun"] * 0.95)
         if sky:
-            tex_xml.append('<texture type="skybox" builtin="gradient" rgb1="0.55 0.7 0.92" '
-                           'rgb2="0.92 0.95 1" width="64" height="64"/>')
+            rgb1, rgb2 = (" ".join(f"{c:.3g}" for c in v) for v in sky_rgb)
+            tex_xml.append(f'<texture type="skybox" builtin="gradient" rgb1="{rgb1}" '
+                           f'rgb2="{rgb2}" width="64" height="64"/>')
         geom_xml = []
         for g in self.geoms:
             size = " ".join(f"{s:.4g}" for s in g.size)
@@ -231,7 +278,7 @@ class Builder:
     <quality offsamples="0" shadowsize="0" numslices="12" numstacks="6" numquads="1"/>
     <global offwidth="{offsize[0]}" offheight="{offsize[1]}" fovy="60"/>
     <map znear="{znear:.6g}" zfar="{zfar:.6g}"/>
-    <headlight ambient="{ambient:.3g} {ambient:.3g} {ambient:.3g}" diffuse="0.35 0.35 0.35" specular="0 0 0"/>
+    <headlight ambient="{ambient:.3g} {ambient:.3g} {ambient:.3g}" diffuse="{head:.3g} {head:.3g} {head:.3g}" specular="0 0 0"/>
   </visual>
   <default><geom contype="0" conaffinity="0"/></default>
   <asset>
@@ -239,7 +286,7 @@ class Builder:
     {chr(10).join('    ' + t for t in mat_xml).strip()}
   </asset>
   <worldbody>
-    <light directional="true" castshadow="false" dir="{ldx} {ldy} {ldz}" diffuse="0.55 0.55 0.52" specular="0.05 0.05 0.05"/>
+    <light directional="true" castshadow="false" dir="{ldx:.4g} {ldy:.4g} {ldz:.4g}" diffuse="{sun[0]:.3g} {sun[1]:.3g} {sun[2]:.3g}" specular="0.05 0.05 0.05"/>
     <camera name="robot" pos="0 0 1" xyaxes="0 -1 0 0 0 1" fovy="60"/>
 {chr(10).join('    ' + t for t in geom_xml)}
   </worldbody>

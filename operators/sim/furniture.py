@@ -219,7 +219,8 @@ def car(b: Builder, f: Frame, rng, minivan: bool = False, label: str = "") -> in
     """A car along local x (its length), or a taller white minivan."""
     inst = b.instance("minivan" if minivan else "car", label)
     paint = (0.95, 0.95, 0.95) if minivan else _pick(rng, CAR_PAINTS)
-    body = b.material("paint", paint + (1,), specular=0.5, shininess=0.7)
+    # the minivan is white whatever the world's shades (tasks name it "the white minivan")
+    body = b.material("paint", paint + (1,), specular=0.5, shininess=0.7, jitter=not minivan)
     glass = b.material("screen", (0.6, 0.7, 0.8, 1), uniform=False, specular=0.6, shininess=0.8)
     tyre = b.material("asphalt", (0.5, 0.5, 0.5, 1))
     length, width = (4.9, 1.95) if minivan else (4.3, 1.8)

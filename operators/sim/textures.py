@@ -1,5 +1,8 @@
 """Procedural image textures, one family per surface kind, made with numpy from a seed.
 
+The seed also draws a family's parameters (wood grain frequency, plank and tile counts, weave
+period, rug bands, grass blade mix), so worlds of other seeds show other textures.
+
 The camera (and any feature encoder looking at it) should see surfaces with structure —
 grain, weave, tiles, lane markings — not flat colours. Textures are light and mostly neutral
 where a material tints them (furniture fabrics and woods come in colour variants); ground,
@@ -56,7 +59,7 @@ def plaster(rng, s=SIZE):
 def wood(rng, s=SIZE):
     y = np.linspace(0, 1, s, dtype=np.float32)[:, None]
     warp = _fbm(rng, s, (2, 4, 8)) * 2.5
-    rings = 0.5 + 0.5 * np.sin(2 * np.pi * (y * 9 + warp))
+    rings = 0.5 + 0.5 * np.sin(2 * np.pi * (y * rng.uniform(5.0, 14.0) + warp))
     fine = _noise(rng, s, 64)
     g = 0.55 + 0.3 * rings + 0.15 * fine
     return _u8(_rgb(g, (0.30, 0.18, 0.08), (0.95, 0.80, 0.60)))
@@ -64,7 +67,7 @@ def wood(rng, s=SIZE):
 
 def planks(rng, s=SIZE):
     img = wood(rng, s).astype(np.float32) / 255
-    board = s // 4
+    board = s // int(rng.choice([3, 4, 6]))
     for r in range(0, s, board):
         img[r:r + 1] *= 0.45
         shade = 0.85 + 0.3 * rng.random()
@@ -74,7 +77,9 @@ def planks(rng, s=SIZE):
     return _u8(np.clip(img, 0, 1))
 
 
-def tiles(rng, s=SIZE, n=4, grout=0.55):
+def tiles(rng, s=SIZE, n=None, grout=None):
+    n = int(rng.choice([3, 4, 6])) if n is None else n
+    grout = float(rng.uniform(0.45, 0.65)) if grout is None else grout
     base = 0.85 + 0.1 * _fbm(rng, s, (16, 32))
     img = np.repeat(base[..., None], 3, axis=2)
     step = s // n
@@ -96,7 +101,8 @@ def ceiling(rng, s=SIZE):
 
 def fabric(rng, s=SIZE):
     yy, xx = np.mgrid[0:s, 0:s]
-    weave = 0.5 + 0.25 * (np.sin(xx * np.pi / 2) * np.sin(yy * np.pi / 2))
+    period = float(rng.choice([1.5, 2.0, 3.0, 4.0]))
+    weave = 0.5 + 0.25 * (np.sin(xx * np.pi / period) * np.sin(yy * np.pi / period))
     blot = _fbm(rng, s, (4, 8))
     g = 0.72 + 0.18 * weave + 0.12 * blot
     return _u8(np.repeat(np.clip(g, 0, 1)[..., None], 3, axis=2))
@@ -170,7 +176,8 @@ def paving(rng, s=SIZE):
 
 def grass(rng, s=SIZE):
     blades = cv2.resize(rng.random((s * 2, s // 2)).astype(np.float32), (s, s), interpolation=cv2.INTER_LINEAR)
-    g = 0.35 * _fbm(rng, s, (4, 8, 16)) + 0.45 * blades + 0.2
+    mix = float(rng.uniform(0.3, 0.55))
+    g = (0.8 - mix) * _fbm(rng, s, (4, 8, 16)) + mix * blades + 0.2
     return _u8(_rgb(np.clip(g, 0, 1), (0.10, 0.28, 0.06), (0.45, 0.72, 0.25)))
 
 
@@ -230,7 +237,7 @@ def paint(rng, s=SIZE):
 def rug(rng, s=SIZE):
     yy, xx = np.mgrid[0:s, 0:s].astype(np.float32) / s
     d = np.maximum(np.abs(xx - 0.5), np.abs(yy - 0.5))
-    bands = 0.6 + 0.3 * (np.floor(d * 10) % 2)
+    bands = 0.6 + 0.3 * (np.floor(d * int(rng.integers(6, 15))) % 2)
     return _u8(np.repeat((bands * (0.85 + 0.15 * _noise(rng, s, 32)))[..., None], 3, axis=2))
 
 

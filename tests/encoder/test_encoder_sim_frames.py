@@ -51,7 +51,7 @@ def views():
 
 
 def test_encoder_node_on_rendered_frames(views):
-    h = Harness(FeatureEncoder, {})
+    h = Harness(FeatureEncoder, {"backend": "sim-labels"})
     for v in views:
         h.feed("task", TaskPrompt(text=v.prompt))
         h.feed("rgbd", RGBD(header=Header(stamp=1, frame_id="camera"), rgb=NDArray.of(np.zeros((240, 320, 3), np.uint8)),

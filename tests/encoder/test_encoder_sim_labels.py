@@ -63,7 +63,7 @@ def rgbd(labels: np.ndarray, classes: list[str], stamp: int = 1_000, with_labels
 
 @pytest.fixture(scope="module")
 def encoder():
-    h = Harness(FeatureEncoder, {"task": "find cushions", "threads": 2})
+    h = Harness(FeatureEncoder, {"backend": "sim-labels", "task": "find cushions", "threads": 2})
     h.startup = h.take("task_embedding")                  # sent at start-up from the task param
     yield h
     h.close()
@@ -125,7 +125,7 @@ def test_feature_map_message(encoder):
 
 
 def test_output_stride_and_odd_sizes():
-    h = Harness(FeatureEncoder, {"output_stride": 8})
+    h = Harness(FeatureEncoder, {"backend": "sim-labels", "output_stride": 8})
     h.feed("rgbd", rgbd(indoor_labels(), INDOOR))
     assert h.take("features")[0].features.shape == [30, 40, 24]
     assert h.take("task_embedding") == []                 # no task param, no prompt yet
@@ -174,7 +174,7 @@ def test_imperfections_are_seeded_per_frame(basis):
 
 
 def test_moderate_imperfections_keep_the_ranking():
-    h = Harness(FeatureEncoder, {"sim": {"blur_sigma": 1.0, "noise_std": 0.3, "seed": 5}})
+    h = Harness(FeatureEncoder, {"backend": "sim-labels", "sim": {"blur_sigma": 1.0, "noise_std": 0.3, "seed": 5}})
     for prompt, world, targets in CASES[:2] + CASES[4:7]:
         labels, classes = (indoor_labels(), INDOOR) if world == "indoor" else (outdoor_labels(), OUTDOOR)
         h.feed("task", TaskPrompt(text=prompt))

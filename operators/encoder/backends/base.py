@@ -14,6 +14,7 @@ class Frame:
 
     rgb: np.ndarray | None = None            # H×W×3 uint8
     labels: np.ndarray | None = None         # H×W int, index into ``classes``
+    depth: np.ndarray | None = None          # H×W float32 metres, 0 = none (backends that use depth)
     classes: Sequence[str] = ()
     stamp: int = 0                           # seeds per-frame randomness (deterministic replay)
 
