@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         index = GaussianIndex.from_gaussians(pos, sig, op, model)
         build = 1e3 * (time.perf_counter() - t0)
         safe = index.safe(traj)
-        t_idx = _median_ms(lambda: index.safe(traj), args.repeats)
-        t_risk = _median_ms(lambda: index.risk(traj), args.repeats)
+        t_idx = _median_ms(lambda index=index: index.safe(traj), args.repeats)
+        t_risk = _median_ms(lambda index=index: index.risk(traj), args.repeats)
         near = np.mean([len(x) for x in index.tree.query_ball_point(traj, index.reach)])
         t_bf = float("nan")
         agree = None
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
             bf = brute_force_risk(traj, gx, gs, model, reach=index.reach, device=args.device, dtype=torch.float32)
             agree = bool(np.array_equal(bf <= model.delta, safe))
             reps = args.brute_repeats if n <= 1_000_000 else 1
-            t_bf = _median_ms(lambda: brute_force_risk(traj, gx, gs, model, reach=index.reach, device=args.device,
+            t_bf = _median_ms(lambda reach=index.reach: brute_force_risk(traj, gx, gs, model, reach=reach, device=args.device,
                                                        dtype=torch.float32), reps)
             del gx, gs
         key = str(int(n))

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from operators.msgs import COVERAGE_FREE as FREE, COVERAGE_OCCUPIED as OCCUPIED, COVERAGE_UNKNOWN as UNKNOWN
+from operators.msgs import COVERAGE_FREE as FREE, COVERAGE_OCCUPIED as OCCUPIED
 
 
 class CoverageGrid:

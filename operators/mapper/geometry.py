@@ -1,9 +1,7 @@
 """Rigid transforms, pose messages and frame preparation for the mapper (numpy / torch)."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Sequence
 
 import cv2
 import numpy as np

@@ -31,7 +31,6 @@ frames (only its handedness relative to the original dataset frame changes).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -41,7 +40,7 @@ import numpy as np
 
 import yaml
 
-from operators.common.geometry import matrix_to_quat, quat_to_matrix
+from operators.common.geometry import quat_to_matrix
 from operators.common.images import resize_nearest_centred
 
 YAML_KEYS = {"intrinsics", "depth_scale", "color", "depth", "frames", "poses"}

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import os
 import time
+from typing import TYPE_CHECKING
 
 import msgspec
 
 from atlas_flow.operator import Operator
 from operators.msgs import (RGBD, Coverage, FeatureMap, LocalMap, LocalRelevance, MissionSummary, Odometry, Path,
                             RegionGraph, SubmapSummary, TaskEmbedding, Trajectory, Verdict)
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 
 def default_rrd_path(graph: str) -> str:

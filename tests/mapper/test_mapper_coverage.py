@@ -2,7 +2,8 @@
 import numpy as np
 
 from mapper_synth import camera, pose, render
-from operators.mapper.coverage import FREE, OCCUPIED, UNKNOWN, CoverageGrid
+from operators.mapper.coverage import CoverageGrid
+from operators.msgs import COVERAGE_FREE as FREE, COVERAGE_OCCUPIED as OCCUPIED, COVERAGE_UNKNOWN as UNKNOWN
 
 
 def cell(c: CoverageGrid, x, y):

@@ -12,7 +12,6 @@ import json
 import os
 import time
 
-import pytest
 
 from tests.network import twohost as th
 from tests.network.netns import TwoHosts, stop_process

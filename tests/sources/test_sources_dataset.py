@@ -10,7 +10,8 @@ from scipy.spatial import cKDTree
 from atlas_flow.harness import Harness
 from atlas_flow.messages import Tick
 from operators.common.data import shared_data
-from operators.sources.dataset import DatasetError, RGBDDataset, backproject, matrix_to_quat, quat_to_matrix
+from operators.common.geometry import matrix_to_quat, quat_to_matrix
+from operators.sources.dataset import DatasetError, RGBDDataset, backproject
 from operators.sources.dataset_operator import DatasetSource
 
 ICL = shared_data("icl-livingroom-5")   # $ATLAS_FLOW_DATA or ../shared/data beside the checkout
