@@ -1,6 +1,7 @@
 """Killing the mapper with SIGKILL in the middle of a mission: the launcher restarts it (its
-restart policy in graphs/sim_indoor.yaml), the restarted mapper maps again from the next frames,
-and the mission still succeeds. Real graph, CI-sized."""
+restart policy in graphs/sim_indoor.yaml), the restarted mapper resumes from its checkpoint in the
+run directory (the map of a few seconds before) and maps on, and the mission still succeeds.
+Real graph, CI-sized."""
 from __future__ import annotations
 
 import os
@@ -44,10 +45,14 @@ def test_mapper_sigkilled_mid_mission_is_restarted_and_the_mission_succeeds(tmp_
     assert s["collisions"] == 0
 
     # the restart is visible in the mapper's statistics: a new process (its sequence numbers start
-    # again) with a new, empty store, which then maps on until the mission ends
+    # again) whose first update already holds the checkpointed map, and which then maps on
     stats = [m for _, m in recorded(s["recording"], {"mapper/map_stats"})]
     restart = [i for i in range(1, len(stats)) if stats[i].header.seq < stats[i - 1].header.seq]
     assert len(restart) == 1, [m.header.seq for m in stats]
     after = stats[restart[0]:]
-    assert after[0].num_gaussians < stats[restart[0] - 1].num_gaussians, [m.num_gaussians for m in stats]
-    assert len(after) >= 3 and after[-1].num_gaussians > after[0].num_gaussians, [m.num_gaussians for m in after]
+    before = stats[restart[0] - 1]
+    assert after[0].num_gaussians >= 0.5 * before.num_gaussians, [m.num_gaussians for m in stats]
+    assert after[0].submaps_total >= before.submaps_total - 1, [m.submaps_total for m in stats]
+    assert len(after) >= 3 and after[-1].num_gaussians >= after[0].num_gaussians, [m.num_gaussians for m in after]
+    log = (run_dir / "logs" / "mapper.log").read_text()
+    assert "restored from checkpoint" in log, log[-2000:]
