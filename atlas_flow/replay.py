@@ -211,7 +211,8 @@ class Lockstep:
             self.gated = bool(self.nodes) and all(st.gated for st in self.nodes.values())
             if self.schedule is not None and not self.gated:
                 raise ReplayError("lockstep: " + ", ".join(sorted(n for n, st in self.nodes.items() if not st.gated))
-                                  + " did not announce gated steps (runners of another atlas-flow version?)")
+                                  + f" did not announce gated steps within {timeout_s:.0f} s (still in set-up? raise "
+                                  "--ready-timeout; or runners of another atlas-flow version)")
             for n in sorted(self.nodes):
                 for name, key in self.nodes[n].inputs:
                     self._by_key.setdefault(key, []).append((n, name))
