@@ -23,6 +23,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+import os  # noqa: E402
+# OpenMP threads that spin while waiting make torch ~10x slower on a loaded 2-core machine
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def timed(fn, repeat: int, warmup: int = 1) -> list[float]:
