@@ -4,10 +4,10 @@ Runtime commands live here; ATLAS commands (map, query, relevance, collision-rad
 are plugins registered through the ``atlas_flow.commands`` entry point group, so this package
 never imports ``operators``.
 """
+
 from __future__ import annotations
 
 import argparse
-import fnmatch
 import json
 import logging
 import sys
@@ -35,29 +35,36 @@ def _load_or_report(path: str, overrides: list[str] | None = None):
 
 # ---------------------------------------------------------------- run / check / schema / graph
 
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .launcher import LaunchError, run_graph
 
     from .launcher import prestart_zygote
-    prestart_zygote(args.graph)   # imports the operators while this process parses the graph
+
+    prestart_zygote(args.graph)  # imports the operators while this process parses the graph
     overrides = list(args.set or [])
     spec = _load_or_report(args.graph, overrides)
     if spec is None:
         return 2
     if args.machine and args.machine not in spec.file.machines:
-        print(f"{args.graph}: machine {args.machine!r} is not declared (declared: "
-              f"{', '.join(spec.file.machines) or 'none'})", file=sys.stderr)
+        print(
+            f"{args.graph}: machine {args.machine!r} is not declared (declared: "
+            f"{', '.join(spec.file.machines) or 'none'})",
+            file=sys.stderr,
+        )
         return 2
     exclude = set(filter(None, (args.exclude or "").split(",")))
-    if getattr(args, "record_profile", None):   # read by the launcher (graph.RecordFile.profile_topics)
+    if getattr(args, "record_profile", None):  # read by the launcher (graph.RecordFile.profile_topics)
         import os
+
         os.environ["ATLAS_FLOW_RECORD_PROFILE"] = args.record_profile
     env = {}
     if getattr(args, "task", None):
         env["ATLAS_FLOW_TASK"] = args.task
     try:
-        return run_graph(spec, machine=args.machine, exclude=exclude, extra_env=env,
-                         run_dir=args.run_dir, record=not args.no_record)
+        return run_graph(
+            spec, machine=args.machine, exclude=exclude, extra_env=env, run_dir=args.run_dir, record=not args.no_record
+        )
     except LaunchError as e:
         print(e, file=sys.stderr)
         return 2
@@ -69,10 +76,14 @@ def cmd_check(args: argparse.Namespace) -> int:
         return 1
     n_in = sum(len(n.inputs) for n in spec.nodes)
     machines = f", machines {', '.join(spec.machines)}" if spec.machines else ""
+
     def n(k: int, what: str) -> str:
         return f"{k} {what}{'' if k == 1 else 's'}"
-    print(f"{args.graph}: ok — graph {spec.name!r}: {n(len(spec.nodes), 'node')}, {n(n_in, 'input')}, "
-          f"clock {spec.clock_mode}{machines}")
+
+    print(
+        f"{args.graph}: ok — graph {spec.name!r}: {n(len(spec.nodes), 'node')}, {n(n_in, 'input')}, "
+        f"clock {spec.clock_mode}{machines}"
+    )
     return 0
 
 
@@ -114,6 +125,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- tools on a running graph
 
+
 def connect_tool(args: argparse.Namespace):
     """(session, graph name) for a CLI tool: from --graph FILE or --connect ENDPOINT."""
     from .transport import Endpoints, open_session
@@ -122,8 +134,7 @@ def connect_tool(args: argparse.Namespace):
         spec = _load_or_report(args.graph)
         if spec is None:
             raise SystemExit(2)
-        ep = endpoints_for(spec, getattr(args, "machine", None), role="tool",
-                           connect=args.connect or None)
+        ep = endpoints_for(spec, getattr(args, "machine", None), role="tool", connect=args.connect or None)
         return open_session(ep), spec.name
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     return open_session(Endpoints(connect=connect)), args.name or "*"
@@ -190,8 +201,13 @@ def cmd_echo(args: argparse.Namespace) -> int:
             done.set()
 
     import zenoh.ext as zext
-    sub = zext.declare_advanced_subscriber(session, _topic_key(graph, args.topic), cb,
-                                           history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1))
+
+    sub = zext.declare_advanced_subscriber(
+        session,
+        _topic_key(graph, args.topic),
+        cb,
+        history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+    )
     try:
         done.wait(args.timeout if args.timeout else None)
     except KeyboardInterrupt:
@@ -212,7 +228,12 @@ def cmd_hz(args: argparse.Namespace) -> int:
     session, graph = connect_tool(args)
     stamps: list[float] = []
     lock = threading.Lock()
-    sub = session.declare_subscriber(_topic_key(graph, args.topic), lambda s: (lock.acquire(), stamps.append(time.monotonic()), lock.release()))
+
+    def arrived(_sample) -> None:
+        with lock:
+            stamps.append(time.monotonic())
+
+    sub = session.declare_subscriber(_topic_key(graph, args.topic), arrived)
     end = time.monotonic() + (args.duration or 1e9)
     try:
         while time.monotonic() < end:
@@ -289,6 +310,7 @@ def cmd_pub(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- parser
 
+
 def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="atlas-flow", description="Dataflow runtime over zenoh, and the ATLAS navigator.")
     ap.add_argument("--log", default="WARNING", help="log level of the CLI itself")
@@ -303,8 +325,11 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--task", help="initial task prompt (sets ATLAS_FLOW_TASK for the operators)")
     p.add_argument("--run-dir", help="where logs go (default runs/<run-id>)")
     p.add_argument("--no-record", action="store_true", help="ignore the graph's record section")
-    p.add_argument("--record-profile", choices=["full", "light"],
-                   help="record.profile of the graph: full (what replay needs) or light (decisions; long runs)")
+    p.add_argument(
+        "--record-profile",
+        choices=["full", "light"],
+        help="record.profile of the graph: full (what replay needs) or light (decisions; long runs)",
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("check", help="validate a graph file")
@@ -354,13 +379,16 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_pub)
 
     from .cli_record import register as register_record
+
     register_record(sub)
     from .top import register as register_top
+
     register_top(sub)
 
     eps = []
     if plugins:  # imported only here: importlib.metadata is slow to import, and `run` needs no plugin
         from importlib.metadata import entry_points
+
         eps = sorted(entry_points(group="atlas_flow.commands"), key=lambda e: e.name)
     for ep in eps:
         try:

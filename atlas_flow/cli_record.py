@@ -3,6 +3,7 @@
 ``register(sub)`` adds the subcommands to an ``argparse`` subparsers action; each sets
 ``func(args) -> exit code``. Run standalone as ``python -m atlas_flow.cli_record ...``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,10 +18,11 @@ from typing import Any
 
 log = logging.getLogger("atlas.record")
 
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"   # where `atlas-flow run` listens unless the graph says otherwise
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # where `atlas-flow run` listens unless the graph says otherwise
 
 
 # ---------------------------------------------------------------- shared helpers
+
 
 def _load_graph(path: str, overrides: list[str] | None = None):
     from .graph import GraphError, load_graph
@@ -43,7 +45,7 @@ def _session_and_prefix(args: argparse.Namespace) -> tuple[Any, str, Any]:
         spec = _load_graph(args.graph)
         ep = endpoints_for(spec, args.machine, role="tool", connect=args.connect or None)
         prefix = f"atlas/{spec.name}"
-    else:   # like the other tools: a graph on this machine's default endpoint
+    else:  # like the other tools: a graph on this machine's default endpoint
         ep = Endpoints(mode="peer", connect=list(args.connect or [DEFAULT_CONNECT]))
         prefix = args.prefix or (f"atlas/{args.name}" if args.name else "atlas/*")
     if getattr(args, "prefix", None):
@@ -51,11 +53,12 @@ def _session_and_prefix(args: argparse.Namespace) -> tuple[Any, str, Any]:
     if not prefix.startswith("atlas/"):
         raise SystemExit(f"--prefix must look like atlas/<graph>, got {prefix!r}")
     from .record import eager
+
     return open_session(eager(ep)), prefix, spec
 
 
 def _fmt_ns(ns: int) -> str:
-    if ns > 10**17:   # looks like a wall-clock time
+    if ns > 10**17:  # looks like a wall-clock time
         return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(ns / 1e9)) + f".{(ns // 1_000_000) % 1000:03d}"
     return f"{ns / 1e9:.3f} s"
 
@@ -75,31 +78,52 @@ def _install_stop(stop: threading.Event) -> None:
 
 # ---------------------------------------------------------------- record
 
+
 def cmd_record(args: argparse.Namespace) -> int:
     from .record import Recorder, run_metadata
 
     session, prefix, spec = _session_and_prefix(args)
     try:
-        patterns = args.topics or (spec.file.record.profile_topics(args.profile)
-                                   if spec is not None and spec.file.record else ["*"])
+        patterns = args.topics or (
+            spec.file.record.profile_topics(args.profile) if spec is not None and spec.file.record else ["*"]
+        )
     except ValueError as e:
         print(f"record: {e}", file=sys.stderr)
         return 2
-    compression = args.compression or (spec.file.record.compression if spec is not None and spec.file.record else "zstd")
+    compression = args.compression or (
+        spec.file.record.compression if spec is not None and spec.file.record else "zstd"
+    )
     out = args.output
     if not out:
         template = spec.file.record.path if spec is not None and spec.file.record else "runs/{name}-{stamp}.mcap"
-        out = template.format(name=spec.name if spec else prefix.split("/")[1].replace("*", "all"),
-                              stamp=time.strftime("%Y%m%d-%H%M%S"), run="", machine=args.machine or "all")
-    meta = run_metadata(graph_name=spec.name if spec else (prefix.split("/")[1] if "*" not in prefix else ""),
-                        graph_path=os.path.abspath(spec.path) if spec else "",
-                        graph_text=spec.source_text if spec else "", prefix=prefix, patterns=patterns,
-                        compression=compression)
+        out = template.format(
+            name=spec.name if spec else prefix.split("/")[1].replace("*", "all"),
+            stamp=time.strftime("%Y%m%d-%H%M%S"),
+            run="",
+            machine=args.machine or "all",
+        )
+    meta = run_metadata(
+        graph_name=spec.name if spec else (prefix.split("/")[1] if "*" not in prefix else ""),
+        graph_path=os.path.abspath(spec.path) if spec else "",
+        graph_text=spec.source_text if spec else "",
+        prefix=prefix,
+        patterns=patterns,
+        compression=compression,
+    )
     stop = threading.Event()
     _install_stop(stop)
-    rec = Recorder(session, out, prefix=prefix, patterns=patterns, private=args.private,
-                   compression=compression, chunk_size=int(args.chunk_mb * (1 << 20)),
-                   flush_every_s=args.flush_s, max_queue_bytes=int(args.queue_mb * (1 << 20)), metadata=meta)
+    rec = Recorder(
+        session,
+        out,
+        prefix=prefix,
+        patterns=patterns,
+        private=args.private,
+        compression=compression,
+        chunk_size=int(args.chunk_mb * (1 << 20)),
+        flush_every_s=args.flush_s,
+        max_queue_bytes=int(args.queue_mb * (1 << 20)),
+        metadata=meta,
+    )
     rec.start()
     if not args.quiet:
         print(f"recording {prefix}/{{{','.join(patterns)}}} -> {out} ({compression}); Ctrl-C to stop", flush=True)
@@ -118,6 +142,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- info
 
+
 def format_info(info: Any) -> str:
     lines = []
     state = "complete" if info.complete else f"NO SUMMARY ({info.stop_reason}); scanned the readable part"
@@ -126,20 +151,26 @@ def format_info(info: Any) -> str:
     if run:
         g = run.get("graph_name") or "?"
         where = f" ({run['graph_path']})" if run.get("graph_path") else ""
-        lines.append(f"graph:     {g}{where}; recorded by atlas-flow {run.get('version', '?')}"
-                     f"{', started ' + run['start_time'] if run.get('start_time') else ''}")
+        lines.append(
+            f"graph:     {g}{where}; recorded by atlas-flow {run.get('version', '?')}"
+            f"{', started ' + run['start_time'] if run.get('start_time') else ''}"
+        )
     if info.messages:
         lines.append(f"start:     {_fmt_ns(info.start_ns)}")
         lines.append(f"end:       {_fmt_ns(info.end_ns)}")
         lines.append(f"duration:  {info.duration_s:.3f} s")
         if abs(info.first_publish_ns - info.start_ns) > 500_000_000:
-            lines.append(f"clock:     {_fmt_ns(info.first_publish_ns)} .. {_fmt_ns(info.last_publish_ns)} (header stamps)")
+            lines.append(
+                f"clock:     {_fmt_ns(info.first_publish_ns)} .. {_fmt_ns(info.last_publish_ns)} (header stamps)"
+            )
     lines.append(f"messages:  {info.messages} in {info.chunks} chunks")
     if info.stats:
         lost = info.stats.get("lost_total", "0")
         detail = ""
         if lost not in ("0", ""):
-            detail = f" (queue full: {info.stats.get('lost_queue_full')}; vs publishers: {info.stats.get('lost_upstream')})"
+            detail = (
+                f" (queue full: {info.stats.get('lost_queue_full')}; vs publishers: {info.stats.get('lost_upstream')})"
+            )
         lines.append(f"lost:      {lost}{detail}")
     else:
         lines.append("lost:      unknown (the recorder did not close the file)")
@@ -170,8 +201,10 @@ def cmd_info(args: argparse.Namespace) -> int:
     else:
         print(format_info(info))
         if not info.complete:
-            print(f"warning:   the recorder did not close this file ({info.stop_reason}): replay reads it up to "
-                  "its last complete chunk")
+            print(
+                f"warning:   the recorder did not close this file ({info.stop_reason}): replay reads it up to "
+                "its last complete chunk"
+            )
         if cands is not None:
             ok = [c.node for c in cands if c.ok]
             print(f"--replace: {', '.join(ok) if ok else 'none'} (nodes whose every consumed output is recorded)")
@@ -199,6 +232,7 @@ def _candidates(info: Any, graph_path: str | None) -> Any:
 
 # ---------------------------------------------------------------- replay
 
+
 def cmd_replay(args: argparse.Namespace) -> int:
     """``atlas-flow replay``. Ends the process itself (``os._exit``) once the result is printed:
     a finished replay once aborted in the interpreter's shutdown (zenoh's native threads,
@@ -212,8 +246,17 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     from .mcapio import McapFormatError, McapReader
-    from .replay import (CLOCK_TYPE, REPLAY_CLOCK, Player, ReplayError, ReplayOptions, parse_remaps,
-                         plan_graph_replay, recorded_graph_name, replay_into_graph)
+    from .replay import (
+        CLOCK_TYPE,
+        REPLAY_CLOCK,
+        Player,
+        ReplayError,
+        ReplayOptions,
+        parse_remaps,
+        plan_graph_replay,
+        recorded_graph_name,
+        replay_into_graph,
+    )
     from .launcher import LaunchError
     from .record import TopicFilter
 
@@ -221,8 +264,13 @@ def _replay(args: argparse.Namespace) -> int:
         print(f"replay: no such file {args.file}", file=sys.stderr)
         return 2
     rate = args.rate if args.rate is not None else (0.0 if args.deterministic else 1.0)
-    opts = ReplayOptions(rate=rate, loop=args.loop, start_s=args.start, duration_s=args.duration,
-                         progress=args.progress if args.progress is not None else sys.stderr.isatty())
+    opts = ReplayOptions(
+        rate=rate,
+        loop=args.loop,
+        start_s=args.start,
+        duration_s=args.duration,
+        progress=args.progress if args.progress is not None else sys.stderr.isatty(),
+    )
     replace = [r for item in (args.replace or []) for r in item.split(",") if r]
     topics = [t for item in (args.topics or []) for t in item.split(",") if t] or None
     if args.deterministic and args.loop:
@@ -231,18 +279,40 @@ def _replay(args: argparse.Namespace) -> int:
     try:
         if args.graph:
             spec = _load_graph(args.graph, args.set)
-            plan = plan_graph_replay(args.file, spec, replace, topics=topics, remap=args.remap or [],
-                                     clock=not args.no_clock, deterministic=args.deterministic,
-                                     recorded_params=args.recorded_params)
+            plan = plan_graph_replay(
+                args.file,
+                spec,
+                replace,
+                topics=topics,
+                remap=args.remap or [],
+                clock=not args.no_clock,
+                deterministic=args.deterministic,
+                recorded_params=args.recorded_params,
+            )
             for w in plan.warnings:
                 print(f"replay: warning: {w}", file=sys.stderr)
-            stats, rec = replay_into_graph(args.file, spec, opts, plan, deterministic=args.deterministic,
-                                           record_path=args.record, step_timeout_s=args.step_timeout,
-                                           linger_s=args.linger, run_dir=args.run_dir,
-                                           ready_timeout_s=args.ready_timeout)
+            stats, rec = replay_into_graph(
+                args.file,
+                spec,
+                opts,
+                plan,
+                deterministic=args.deterministic,
+                record_path=args.record,
+                step_timeout_s=args.step_timeout,
+                linger_s=args.linger,
+                run_dir=args.run_dir,
+                ready_timeout_s=args.ready_timeout,
+            )
             _warn_truncated(args.file, stats)
-            print(stats.line() + (f"; {plan.schedule.steps} traced inputs handled in recorded order"
-                                  if plan.schedule is not None else ""), flush=True)
+            print(
+                stats.line()
+                + (
+                    f"; {plan.schedule.steps} traced inputs handled in recorded order"
+                    if plan.schedule is not None
+                    else ""
+                ),
+                flush=True,
+            )
             if rec is not None:
                 print(rec.line(), flush=True)
             return 0
@@ -261,6 +331,7 @@ def _replay(args: argparse.Namespace) -> int:
         if not args.no_clock and not has_clock:
             opts.clock_key = f"atlas/{graph}/{REPLAY_CLOCK}"
         from .record import eager
+
         connect = list(args.connect or ([] if args.listen else [DEFAULT_CONNECT]))
         session = open_session(eager(Endpoints(mode="peer", connect=connect, listen=list(args.listen or []))))
         player = Player(session, args.file, opts)
@@ -287,11 +358,14 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _warn_truncated(path: str, stats: Any) -> None:
     if getattr(stats, "truncated", ""):
-        print(f"replay: warning: {path} is cut off ({stats.truncated}): replayed up to its last complete chunk",
-              file=sys.stderr)
+        print(
+            f"replay: warning: {path} is cut off ({stats.truncated}): replayed up to its last complete chunk",
+            file=sys.stderr,
+        )
 
 
 # ---------------------------------------------------------------- diff
+
 
 def cmd_diff(args: argparse.Namespace) -> int:
     from .diff import diff_recordings
@@ -315,8 +389,10 @@ def cmd_diff(args: argparse.Namespace) -> int:
         return 2
     per = ", ".join(f"{t} {c}" for t, c in sorted(res.compared.items()))
     if res.within_tolerance:
-        print(f"equal within tolerance {args.tolerance:g}: {n} messages on {len(res.compared)} topics "
-              f"({res.within_tolerance} differ by at most {res.max_abs:.3g}; {per})")
+        print(
+            f"equal within tolerance {args.tolerance:g}: {n} messages on {len(res.compared)} topics "
+            f"({res.within_tolerance} differ by at most {res.max_abs:.3g}; {per})"
+        )
     else:
         print(f"identical: {n} messages on {len(res.compared)} topics ({per})")
     return 0
@@ -324,14 +400,23 @@ def cmd_diff(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- argparse
 
+
 def register(sub: Any) -> None:
     p = sub.add_parser("record", help="record topics of a running graph to MCAP")
-    p.add_argument("topics", nargs="*", metavar="TOPIC_PATTERN",
-                   help="node/output globs (default: the graph's record.topics, else all); _diag/_ack only when named")
-    p.add_argument("-o", "--output", help="output .mcap (default: the graph's record.path, else runs/{name}-{stamp}.mcap)")
+    p.add_argument(
+        "topics",
+        nargs="*",
+        metavar="TOPIC_PATTERN",
+        help="node/output globs (default: the graph's record.topics, else all); _diag/_ack only when named",
+    )
+    p.add_argument(
+        "-o", "--output", help="output .mcap (default: the graph's record.path, else runs/{name}-{stamp}.mcap)"
+    )
     p.add_argument("--graph", "-g", help="graph file: its name and network settings")
     p.add_argument("--machine", "-m", help="use this machine's endpoints of the graph")
-    p.add_argument("--connect", "-c", action="append", help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_CONNECT})")
+    p.add_argument(
+        "--connect", "-c", action="append", help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_CONNECT})"
+    )
     p.add_argument("--prefix", help="key prefix to record under (default atlas/<graph>)")
     p.add_argument("--name", help="graph name (with --connect; same as --prefix atlas/NAME)")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], help="chunk compression (default zstd)")
@@ -339,8 +424,11 @@ def register(sub: Any) -> None:
     p.add_argument("--flush-s", type=float, default=1.0, help="close a chunk at least this often (s)")
     p.add_argument("--queue-mb", type=float, default=128.0, help="memory for samples waiting to be written")
     p.add_argument("--private", action="store_true", help="also record _diag/_ack topics")
-    p.add_argument("--profile", choices=["full", "light"],
-                   help="with --graph and no topics: the graph's record profile (default its record.profile)")
+    p.add_argument(
+        "--profile",
+        choices=["full", "light"],
+        help="with --graph and no topics: the graph's record profile (default its record.profile)",
+    )
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=cmd_record)
@@ -355,33 +443,59 @@ def register(sub: Any) -> None:
     p = sub.add_parser("replay", help="publish a recording (optionally into a graph in place of nodes)")
     p.add_argument("file")
     p.add_argument("--graph", "-g", help="launch this graph (without the --replace nodes) on the recording")
-    p.add_argument("--replace", action="append", metavar="NODE[,NODE]", help="nodes whose recorded outputs stand in for them")
-    p.add_argument("--set", "-s", action="append", metavar="NODE.PARAM=VALUE",
-                   help="with --graph: parameter overrides (as the recorded run had them)")
-    p.add_argument("--recorded-params", action="store_true",
-                   help="--deterministic: run each node with the parameters recorded in its trace, not the graph's")
-    p.add_argument("--rate", type=float, help="speed factor (default 1; 0 = as fast as possible; "
-                   "with --deterministic default 0)")
+    p.add_argument(
+        "--replace", action="append", metavar="NODE[,NODE]", help="nodes whose recorded outputs stand in for them"
+    )
+    p.add_argument(
+        "--set",
+        "-s",
+        action="append",
+        metavar="NODE.PARAM=VALUE",
+        help="with --graph: parameter overrides (as the recorded run had them)",
+    )
+    p.add_argument(
+        "--recorded-params",
+        action="store_true",
+        help="--deterministic: run each node with the parameters recorded in its trace, not the graph's",
+    )
+    p.add_argument(
+        "--rate", type=float, help="speed factor (default 1; 0 = as fast as possible; with --deterministic default 0)"
+    )
     p.add_argument("--loop", action="store_true")
     p.add_argument("--start", type=float, default=0.0, metavar="SECONDS", help="skip this much of the recording")
     p.add_argument("--duration", type=float, metavar="SECONDS", help="replay only this much")
     p.add_argument("--topics", nargs="+", metavar="PATTERN", help="node/output globs to replay")
     p.add_argument("--remap", action="append", metavar="FROM:TO", help="publish topic FROM as TO (node/output or node)")
-    p.add_argument("--deterministic", action="store_true",
-                   help="lockstep: one sample at a time, each downstream cascade finished before the next")
+    p.add_argument(
+        "--deterministic",
+        action="store_true",
+        help="lockstep: one sample at a time, each downstream cascade finished before the next",
+    )
     p.add_argument("--record", metavar="OUT.mcap", help="with --graph: record the graph's topics while replaying")
     p.add_argument("--no-clock", action="store_true", help="do not publish a clock")
-    p.add_argument("--connect", "-c", action="append",
-                   help=f"without --graph: zenoh endpoint to connect to (default {DEFAULT_CONNECT} unless --listen)")
+    p.add_argument(
+        "--connect",
+        "-c",
+        action="append",
+        help=f"without --graph: zenoh endpoint to connect to (default {DEFAULT_CONNECT} unless --listen)",
+    )
     p.add_argument("--listen", "-l", action="append", help="without --graph: zenoh endpoint to listen on")
     p.add_argument("--wait", type=float, default=1.0, help="without --graph: seconds to let subscribers match first")
-    p.add_argument("--linger", type=float, default=1.0, help="with --graph: seconds the graph keeps running after the end")
-    p.add_argument("--step-timeout", type=float, default=300.0,
-                   help="--deterministic: max seconds for one step of a live node (a node that exits fails at once)")
+    p.add_argument(
+        "--linger", type=float, default=1.0, help="with --graph: seconds the graph keeps running after the end"
+    )
+    p.add_argument(
+        "--step-timeout",
+        type=float,
+        default=300.0,
+        help="--deterministic: max seconds for one step of a live node (a node that exits fails at once)",
+    )
     p.add_argument("--ready-timeout", type=float, default=90.0, help="with --graph: max seconds for the nodes' set-up")
     p.add_argument("--run-dir", help="with --graph: where the graph's logs go (default runs/<run-id>)")
     prog = p.add_mutually_exclusive_group()
-    prog.add_argument("--progress", dest="progress", action="store_true", default=None, help="progress bar (default: on a terminal)")
+    prog.add_argument(
+        "--progress", dest="progress", action="store_true", default=None, help="progress bar (default: on a terminal)"
+    )
     prog.add_argument("--no-progress", dest="progress", action="store_false")
     p.set_defaults(func=cmd_replay)
 
@@ -390,8 +504,13 @@ def register(sub: Any) -> None:
     p.add_argument("b")
     p.add_argument("--topics", nargs="+", metavar="PATTERN", help="node/output globs to compare (default all)")
     p.add_argument("--ignore", action="append", metavar="FIELD", help="field path glob to ignore (e.g. header.stamp)")
-    p.add_argument("--tolerance", type=float, default=0.0, metavar="ABS",
-                   help="floats (and float arrays) equal when they differ by at most ABS (default 0: exact)")
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=0.0,
+        metavar="ABS",
+        help="floats (and float arrays) equal when they differ by at most ABS (default 0: exact)",
+    )
     p.set_defaults(func=cmd_diff)
 
 

@@ -5,6 +5,7 @@ with different names compare. The i-th message of a topic in A is compared with 
 the same topic in B: equal payload bytes are equal; otherwise both are decoded (with the
 recorded type when it is importable) and walked field by field to name the first difference.
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -37,8 +38,8 @@ class Difference:
 class DiffResult:
     compared: dict[str, int] = field(default_factory=dict)
     difference: Difference | None = None
-    within_tolerance: int = 0      # messages that differ, but only by floats within the tolerance
-    max_abs: float = 0.0           # the largest such difference
+    within_tolerance: int = 0  # messages that differ, but only by floats within the tolerance
+    max_abs: float = 0.0  # the largest such difference
 
     @property
     def same(self) -> bool:
@@ -92,8 +93,9 @@ class _Tol:
         return False
 
 
-def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = None,
-                     tol: _Tol | None = None) -> tuple[str, str, str] | None:
+def first_difference(
+    a: Any, b: Any, path: str = "", ignore: list[str] | None = None, tol: _Tol | None = None
+) -> tuple[str, str, str] | None:
     """(field path, value in a, value in b) of the first difference, or None. With ``tol``,
     floats (and float arrays) within ``tol.abs`` of each other are equal."""
     ignore = ignore or []
@@ -116,7 +118,7 @@ def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = 
                 tol.seen = max(tol.seen, float(within.max()))
             if not neq.any():
                 return None
-        if not neq.any():   # equal values, different bytes (e.g. -0.0 / 0.0, NaN payloads)
+        if not neq.any():  # equal values, different bytes (e.g. -0.0 / 0.0, NaN payloads)
             i = next(i for i, (p, q) in enumerate(zip(bytes(a.data), bytes(b.data))) if p != q)
             return _join(path, f"data (byte {i})"), "", ""
         idx = tuple(int(v) for v in np.argwhere(neq)[0])
@@ -132,7 +134,11 @@ def first_difference(a: Any, b: Any, path: str = "", ignore: list[str] | None = 
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b), key=str):
             if k not in a or k not in b:
-                return _join(path, str(k)), "missing" if k not in a else _short(a[k]), "missing" if k not in b else _short(b[k])
+                return (
+                    _join(path, str(k)),
+                    "missing" if k not in a else _short(a[k]),
+                    "missing" if k not in b else _short(b[k]),
+                )
             d = first_difference(a[k], b[k], _join(path, str(k)), ignore, tol)
             if d:
                 return d
@@ -175,8 +181,9 @@ def _decoder(ch: ChannelInfo):
     return msgspec.msgpack.decode
 
 
-def compare_messages(ma: RecordedMessage, mb: RecordedMessage, ignore: list[str],
-                     tol: _Tol | None = None) -> tuple[str, str, str] | None:
+def compare_messages(
+    ma: RecordedMessage, mb: RecordedMessage, ignore: list[str], tol: _Tol | None = None
+) -> tuple[str, str, str] | None:
     if ma.data == mb.data and ma.channel.type_name == mb.channel.type_name:
         return None
     if ma.channel.type_name != mb.channel.type_name:
@@ -191,8 +198,9 @@ def compare_messages(ma: RecordedMessage, mb: RecordedMessage, ignore: list[str]
     return d
 
 
-def diff_recordings(path_a: str, path_b: str, topics: Iterable[str] | None = None,
-                    ignore: Iterable[str] = (), tolerance: float = 0.0) -> DiffResult:
+def diff_recordings(
+    path_a: str, path_b: str, topics: Iterable[str] | None = None, ignore: Iterable[str] = (), tolerance: float = 0.0
+) -> DiffResult:
     """Stop at the first difference (or a topic with more messages in one file). Floats that
     differ by at most ``tolerance`` count as equal (counted in ``within_tolerance``)."""
     tol = _Tol(tolerance)

@@ -1,9 +1,11 @@
 """Small real operators for examples, tests and benchmarks of the runtime itself."""
+
 from __future__ import annotations
 
 import json
 import os
 import time
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -29,7 +31,7 @@ class Counter(Operator):
     class Params(msgspec.Struct, forbid_unknown_fields=True):
         start: float = 0.0
         step: float = 1.0
-        limit: int = 0          # stop (exit 0) after this many values; 0 = never
+        limit: int = 0  # stop (exit 0) after this many values; 0 = never
 
     inputs = {"tick": Tick}
     outputs = {"value": Scalar}
@@ -48,7 +50,7 @@ class Counter(Operator):
 class Scale(Operator):
     class Params(msgspec.Struct, forbid_unknown_fields=True):
         factor: float = 2.0
-        crash_after: int = 0    # raise on this input number (tests the restart policy); 0 = never
+        crash_after: int = 0  # raise on this input number (tests the restart policy); 0 = never
 
     inputs = {"x": Scalar}
     outputs = {"y": Scalar}
@@ -86,7 +88,7 @@ class Collect(Operator):
         count: int = 0
 
     inputs = {"x": Message}  # any type
-    outputs: dict = {}
+    outputs = {}
 
     def setup(self) -> None:
         self.n = 0
@@ -94,7 +96,7 @@ class Collect(Operator):
 
     def on_input(self, name: str, msg) -> None:
         self.n += 1
-        line = {"n": self.n, "pid": os.getpid(), "now": self.ctx.now()}
+        line: dict[str, Any] = {"n": self.n, "pid": os.getpid(), "now": self.ctx.now()}
         if isinstance(msg, bytes):
             line["bytes"] = len(msg)
         else:

@@ -10,6 +10,7 @@ Params struct, inputs and outputs the operator does not declare, dangling ``node
 sources, timer sources, producer/consumer message type mismatches, undeclared machines, and
 cycles that no latched or feedback edge breaks.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -27,6 +28,7 @@ from .messages import Message, Tick, type_name
 
 # ---------------------------------------------------------------- the file format
 
+
 class QueueSpec(msgspec.Struct, forbid_unknown_fields=True):
     """How an input buffers samples the operator has not handled yet."""
 
@@ -37,7 +39,7 @@ class QueueSpec(msgspec.Struct, forbid_unknown_fields=True):
 class InputSpec(msgspec.Struct, forbid_unknown_fields=True):
     source: str
     queue: QueueSpec | None = None
-    latched: bool = False   # receive the last value after a late start / restart
+    latched: bool = False  # receive the last value after a late start / restart
     feedback: bool = False  # this edge closes a control loop (allowed in a cycle)
 
 
@@ -49,16 +51,16 @@ class RestartSpec(msgspec.Struct, forbid_unknown_fields=True):
 
 class NodeFile(msgspec.Struct, forbid_unknown_fields=True):
     id: str
-    operator: str | None = None          # "package.module:Class"
-    command: list[str] | None = None     # any program (gets ATLAS_FLOW_* env vars)
+    operator: str | None = None  # "package.module:Class"
+    command: list[str] | None = None  # any program (gets ATLAS_FLOW_* env vars)
     machine: str | None = None
     description: str = ""
     params: dict[str, Any] = {}
     inputs: dict[str, str | InputSpec] = {}
     outputs: list[str] = []
     restart: RestartSpec = msgspec.field(default_factory=RestartSpec)
-    required: bool = False               # failing for good stops the graph (non-zero exit)
-    ends_graph: bool = False             # exiting with code 0 stops the graph (exit 0)
+    required: bool = False  # failing for good stops the graph (non-zero exit)
+    ends_graph: bool = False  # exiting with code 0 stops the graph (exit 0)
     env: dict[str, str] = {}
 
 
@@ -68,10 +70,10 @@ class TlsSpec(msgspec.Struct, forbid_unknown_fields=True):
     certificate and key under its machine). Relative paths are relative to the graph file."""
 
     root_ca_certificate: str | None = None
-    certificate: str | None = None       # this machine's certificate (listen and connect)
+    certificate: str | None = None  # this machine's certificate (listen and connect)
     private_key: str | None = None
-    mutual: bool | None = None           # require client certificates (mTLS); default true
-    verify_name_on_connect: bool | None = None   # default true
+    mutual: bool | None = None  # require client certificates (mTLS); default true
+    verify_name_on_connect: bool | None = None  # default true
 
 
 class NetworkFile(msgspec.Struct, forbid_unknown_fields=True):
@@ -80,8 +82,8 @@ class NetworkFile(msgspec.Struct, forbid_unknown_fields=True):
     connect: list[str] = []
     multicast: bool = False
     tls: TlsSpec | None = None
-    access_control: dict[str, Any] | None = None   # zenoh's access_control section, as is
-    zenoh: dict[str, Any] = {}                     # raw zenoh config keys ("a/b": value)
+    access_control: dict[str, Any] | None = None  # zenoh's access_control section, as is
+    zenoh: dict[str, Any] = {}  # raw zenoh config keys ("a/b": value)
 
 
 class MachineFile(msgspec.Struct, forbid_unknown_fields=True):
@@ -94,19 +96,19 @@ class MachineFile(msgspec.Struct, forbid_unknown_fields=True):
 
 class ClockFile(msgspec.Struct, forbid_unknown_fields=True):
     mode: Literal["wall", "sim"] = "wall"
-    source: str | None = None            # "node/output" publishing atlas_flow.messages:Clock
+    source: str | None = None  # "node/output" publishing atlas_flow.messages:Clock
 
 
 RECORD_PROFILES = ("full", "light")
-RECORD_PROFILE_ENV = "ATLAS_FLOW_RECORD_PROFILE"   # overrides record.profile (atlas-flow run --record-profile)
+RECORD_PROFILE_ENV = "ATLAS_FLOW_RECORD_PROFILE"  # overrides record.profile (atlas-flow run --record-profile)
 
 
 class RecordFile(msgspec.Struct, forbid_unknown_fields=True):
     path: str = "runs/{name}-{stamp}.mcap"
-    topics: list[str] = msgspec.field(default_factory=lambda: ["*"])    # the full profile
+    topics: list[str] = msgspec.field(default_factory=lambda: ["*"])  # the full profile
     compression: Literal["zstd", "lz4", "none"] = "zstd"
     profile: Literal["full", "light"] = "full"
-    light: list[str] | None = None       # topics of the light profile (default: the full ones)
+    light: list[str] | None = None  # topics of the light profile (default: the full ones)
 
     def profile_topics(self, profile: str | None = None) -> list[str]:
         """The topics of ``profile`` (default: $ATLAS_FLOW_RECORD_PROFILE, else ``profile``)."""
@@ -133,7 +135,7 @@ class GraphFile(msgspec.Struct, forbid_unknown_fields=True):
 
 TIMER_RE = re.compile(r"^timer/(hz|ms)/([0-9]+(?:\.[0-9]+)?)$")
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
-EXTERNAL = "external"   # sources "external/NAME": key atlas/<graph>/external/NAME, fed from outside
+EXTERNAL = "external"  # sources "external/NAME": key atlas/<graph>/external/NAME, fed from outside
 
 
 @dataclass
@@ -175,7 +177,7 @@ class NodeSpec:
     ends_graph: bool
     env: dict[str, str]
     latched_outputs: list[str] = field(default_factory=list)
-    output_types: dict[str, str] = field(default_factory=dict)   # output -> type name
+    output_types: dict[str, str] = field(default_factory=dict)  # output -> type name
     input_types: dict[str, str] = field(default_factory=dict)
 
 
@@ -220,8 +222,7 @@ class GraphError(Exception):
 PathT = tuple[Any, ...]
 
 
-def _marks(node: yaml.Node, path: PathT, out: dict[PathT, tuple[int, int]],
-           keys: dict[PathT, tuple[int, int]]) -> None:
+def _marks(node: yaml.Node, path: PathT, out: dict[PathT, tuple[int, int]], keys: dict[PathT, tuple[int, int]]) -> None:
     out[path] = (node.start_mark.line + 1, node.start_mark.column + 1)
     if isinstance(node, yaml.MappingNode):
         for k, v in node.value:
@@ -290,9 +291,11 @@ class _Checker:
 
     def ordered(self) -> list[str]:
         """Problems in file order (those without a position, e.g. from --set, first)."""
+
         def pos(p: str) -> tuple[int, int]:
-            m = re.match(r"(\d+):(\d+): ", p[len(self.file) + 1:]) if p.startswith(self.file + ":") else None
+            m = re.match(r"(\d+):(\d+): ", p[len(self.file) + 1 :]) if p.startswith(self.file + ":") else None
             return (int(m.group(1)), int(m.group(2))) if m else (0, 0)
+
         return sorted(self.problems, key=pos)
 
     def add(self, path: PathT, what: str, hint: str = "", key: bool = False) -> None:
@@ -300,8 +303,9 @@ class _Checker:
         tail = f" ({hint})" if hint else ""
         self.problems.append(f"{self.file}:{line}:{col}: {_fmt_path(path)}: {what}{tail}")
 
-    def convert(self, raw: Any, typ: type, path: PathT, unknown: str = "unknown key {key!r}",
-                allowed: str = "allowed: ") -> Any:
+    def convert(
+        self, raw: Any, typ: type, path: PathT, unknown: str = "unknown key {key!r}", allowed: str = "allowed: "
+    ) -> Any:
         """``raw`` as ``typ``, adding one problem per bad field. Structs (also inside dicts) are
         checked field by field: msgspec alone stops at the first error and names dict entries
         ``[...]``, which would lose the other problems and their positions. A bad field takes
@@ -314,7 +318,7 @@ class _Checker:
             self.add(path, f"expected a mapping, got {_kind(raw)}", "keys: " + ", ".join(_field_names(typ)))
             return None
         fields = {f.encode_name: f for f in msgspec.structs.fields(typ)}
-        strict = typ.__struct_config__.forbid_unknown_fields
+        strict = getattr(typ, "__struct_config__").forbid_unknown_fields
         out: dict[str, Any] = {}
         for k, v in raw.items():  # in file order, so problems come out in file order
             if k in fields:
@@ -370,8 +374,15 @@ def _field_names(t: type) -> list[str]:
 
 
 def _kind(v: Any) -> str:
-    return {dict: "a mapping", list: "a list", str: "a string", bool: "a boolean", int: "a number",
-            float: "a number", type(None): "nothing"}.get(type(v), type(v).__name__)
+    return {
+        dict: "a mapping",
+        list: "a list",
+        str: "a string",
+        bool: "a boolean",
+        int: "a number",
+        float: "a number",
+        type(None): "nothing",
+    }.get(type(v), type(v).__name__)
 
 
 def _friendly(text: str) -> str:
@@ -411,8 +422,8 @@ def _type_label(t: type) -> str:
 
 # ---------------------------------------------------------------- load and check
 
-def load_graph(path: str | os.PathLike, overrides: list[str] | None = None,
-               import_operators: bool = True) -> GraphSpec:
+
+def load_graph(path: str | os.PathLike, overrides: list[str] | None = None, import_operators: bool = True) -> GraphSpec:
     """Parse and validate a graph file. ``overrides`` are ``node.param=value`` strings
     (value parsed as YAML; dots go into nested params: ``mapper.pca.dim=12``)."""
     path = os.fspath(path)
@@ -424,8 +435,9 @@ def load_graph(path: str | os.PathLike, overrides: list[str] | None = None,
     return parse_graph(text, path, overrides, import_operators)
 
 
-def parse_graph(text: str, path: str = "<graph>", overrides: list[str] | None = None,
-                import_operators: bool = True) -> GraphSpec:
+def parse_graph(
+    text: str, path: str = "<graph>", overrides: list[str] | None = None, import_operators: bool = True
+) -> GraphSpec:
     ck = _Checker(path, text)
     try:
         root = yaml.compose(text)
@@ -438,7 +450,11 @@ def parse_graph(text: str, path: str = "<graph>", overrides: list[str] | None = 
     ck.pos = _Positions(root)
     if not isinstance(raw, dict):
         what = "the file is empty" if raw is None else f"expected a mapping, got {_kind(raw)}"
-        raise GraphError([f"{path}:1:1: (top level): {what} (a graph is a mapping with keys name, nodes, ...; see `atlas-flow schema`)"])
+        raise GraphError(
+            [
+                f"{path}:1:1: (top level): {what} (a graph is a mapping with keys name, nodes, ...; see `atlas-flow schema`)"
+            ]
+        )
 
     # top level without nodes first, then node by node so that several problems show at once
     raw_nodes = raw.get("nodes")
@@ -465,8 +481,15 @@ def parse_graph(text: str, path: str = "<graph>", overrides: list[str] | None = 
     clock_mode, clock_source = _check_clock(ck, gf, specs)
     if ck.problems:
         raise GraphError(ck.ordered())
-    return GraphSpec(name=gf.name, path=path, source_text=text, file=gf, nodes=specs,
-                     clock_mode=clock_mode, clock_source=clock_source)
+    return GraphSpec(
+        name=gf.name,
+        path=path,
+        source_text=text,
+        file=gf,
+        nodes=specs,
+        clock_mode=clock_mode,
+        clock_source=clock_source,
+    )
 
 
 def _apply_overrides(ck: _Checker, nodes_f: list[tuple[int, NodeFile]], overrides: list[str]) -> None:
@@ -492,8 +515,9 @@ def _apply_overrides(ck: _Checker, nodes_f: list[tuple[int, NodeFile]], override
         d[parts[-1]] = val
 
 
-def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]],
-                 import_operators: bool) -> list[NodeSpec]:
+def _check_nodes(
+    ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]], import_operators: bool
+) -> list[NodeSpec]:
     seen: dict[str, int] = {}
     classes: dict[str, type | None] = {}
     specs: list[NodeSpec] = []
@@ -501,8 +525,11 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
     for i, nf in nodes_f:
         p = ("nodes", i)
         if not ID_RE.match(nf.id) or nf.id in ("timer", EXTERNAL):
-            ck.add(p + ("id",), f"invalid node id {nf.id!r}",
-                   "letters, digits, '_' and '-', starting with a letter; not 'timer' or 'external'")
+            ck.add(
+                p + ("id",),
+                f"invalid node id {nf.id!r}",
+                "letters, digits, '_' and '-', starting with a letter; not 'timer' or 'external'",
+            )
         if nf.id in seen:
             ck.add(p + ("id",), f"duplicate node id {nf.id!r}", f"first defined at nodes[{seen[nf.id]}]")
         seen.setdefault(nf.id, i)
@@ -510,30 +537,48 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
             ck.add(p, "a node needs exactly one of 'operator' or 'command'", "operator: package.module:Class")
         machine = nf.machine
         if machine is not None and machine not in gf.machines:
-            ck.add(p + ("machine",), f"machine {machine!r} is not declared",
-                   "declared: " + ", ".join(machines) if machines else "add it under 'machines:'")
+            ck.add(
+                p + ("machine",),
+                f"machine {machine!r} is not declared",
+                "declared: " + ", ".join(machines) if machines else "add it under 'machines:'",
+            )
         if machine is None and machines:
             machine = machines[0]
-        cls: type | None = None
+        cls: Any = None  # the operator class (duck-typed: Params, inputs, outputs)
         if nf.operator is not None and not re.match(r"^[\w.]+:[\w.]+$", nf.operator):
-            ck.add(p + ("operator",), f"operator {nf.operator!r} is not of the form package.module:Class",
-                   "e.g. atlas_flow.examples:Counter")
+            ck.add(
+                p + ("operator",),
+                f"operator {nf.operator!r} is not of the form package.module:Class",
+                "e.g. atlas_flow.examples:Counter",
+            )
         elif nf.operator is not None and import_operators:
             try:
                 cls = _import_operator(nf.operator)
                 from .operator import Operator
+
                 if not (isinstance(cls, type) and issubclass(cls, Operator)):
-                    ck.add(p + ("operator",), f"{nf.operator} is not an Operator subclass",
-                           "an operator class derives from atlas_flow.operator:Operator")
+                    ck.add(
+                        p + ("operator",),
+                        f"{nf.operator} is not an Operator subclass",
+                        "an operator class derives from atlas_flow.operator:Operator",
+                    )
                     cls = None
             except Exception as e:  # any import-time failure is the user's problem to see, not a traceback
-                ck.add(p + ("operator",), f"cannot import operator {nf.operator!r}: {type(e).__name__}: {e}",
-                       "expected 'package.module:Class' importable from this environment")
+                ck.add(
+                    p + ("operator",),
+                    f"cannot import operator {nf.operator!r}: {type(e).__name__}: {e}",
+                    "expected 'package.module:Class' importable from this environment",
+                )
         classes[nf.id] = cls
         params = dict(nf.params)
         if cls is not None:
-            params_struct = ck.convert(params, cls.Params, p + ("params",),
-                                       unknown=f"unknown parameter {{key!r}} of {cls.__name__}", allowed="parameters: ")
+            params_struct = ck.convert(
+                params,
+                cls.Params,
+                p + ("params",),
+                unknown=f"unknown parameter {{key!r}} of {cls.__name__}",
+                allowed="parameters: ",
+            )
             if params_struct is not None:
                 params = msgspec.to_builtins(params_struct)
         inputs: dict[str, Input] = {}
@@ -542,24 +587,47 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
                 inp = Input(name=name, source=src)
             else:
                 q = src.queue or QueueSpec()
-                inp = Input(name=name, source=src.source, policy=q.policy, size=q.size,
-                            latched=src.latched, feedback=src.feedback)
+                inp = Input(
+                    name=name,
+                    source=src.source,
+                    policy=q.policy,
+                    size=q.size,
+                    latched=src.latched,
+                    feedback=src.feedback,
+                )
                 if q.size < 1:
                     ck.add(p + ("inputs", name, "queue", "size"), f"queue size must be >= 1, got {q.size}")
             if cls is not None and cls.inputs and name not in cls.inputs:
-                ck.add(p + ("inputs", name), f"{cls.__name__} has no input {name!r}",
-                       "inputs: " + ", ".join(sorted(cls.inputs)), key=True)
+                ck.add(
+                    p + ("inputs", name),
+                    f"{cls.__name__} has no input {name!r}",
+                    "inputs: " + ", ".join(sorted(cls.inputs)),
+                    key=True,
+                )
             inputs[name] = inp
         outputs = list(nf.outputs)
         if cls is not None:
             for j, o in enumerate(outputs):
                 if o not in cls.outputs:
-                    ck.add(p + ("outputs", j), f"{cls.__name__} does not declare output {o!r}",
-                           "outputs: " + ", ".join(sorted(cls.outputs)))
+                    ck.add(
+                        p + ("outputs", j),
+                        f"{cls.__name__} does not declare output {o!r}",
+                        "outputs: " + ", ".join(sorted(cls.outputs)),
+                    )
             outputs = list(cls.outputs)
-        spec = NodeSpec(id=nf.id, operator=nf.operator, command=nf.command, machine=machine,
-                        params=params, inputs=inputs, outputs=outputs, restart=nf.restart,
-                        required=nf.required, ends_graph=nf.ends_graph, env=dict(nf.env))
+        spec = NodeSpec(
+            id=nf.id,
+            operator=nf.operator,
+            command=nf.command,
+            machine=machine,
+            params=params,
+            inputs=inputs,
+            outputs=outputs,
+            restart=nf.restart,
+            required=nf.required,
+            ends_graph=nf.ends_graph,
+            env=dict(nf.env),
+        )
         if cls is not None:
             spec.output_types = {o: _type_label(t) for o, t in cls.outputs.items()}
             spec.input_types = {n: _type_label(t) for n, t in cls.inputs.items()}
@@ -576,8 +644,11 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
                 if inp.timer_period_ns is None or inp.timer_period_ns <= 0:
                     ck.add(ip, f"bad timer source {inp.source!r}", "timer/hz/N or timer/ms/N with N > 0")
                 elif s.input_types.get(name) not in (None, type_name(Tick), type_name(Message)):
-                    ck.add(ip, f"a timer delivers {type_name(Tick)} but input {name!r} expects {s.input_types[name]}",
-                           "connect a node output of that type")
+                    ck.add(
+                        ip,
+                        f"a timer delivers {type_name(Tick)} but input {name!r} expects {s.input_types[name]}",
+                        "connect a node output of that type",
+                    )
                 continue
             node, out = inp.node_output
             if node == EXTERNAL:  # published from outside the graph (CLI, another program)
@@ -592,15 +663,21 @@ def _check_nodes(ck: _Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]
                 ck.add(ip, f"source {inp.source!r} names no node {node!r}", "nodes: " + ", ".join(sorted(by_id)))
                 continue
             if out not in prod.outputs and (prod.outputs or prod.operator):
-                ck.add(ip, f"node {node!r} has no output {out!r}",
-                       "outputs: " + ", ".join(prod.outputs) if prod.outputs else "it declares no outputs")
+                ck.add(
+                    ip,
+                    f"node {node!r} has no output {out!r}",
+                    "outputs: " + ", ".join(prod.outputs) if prod.outputs else "it declares no outputs",
+                )
                 continue
             want = s.input_types.get(name)
             got = prod.output_types.get(out)
             if want and got and want != got and want != type_name(Message):
                 same = [f"{q.id}/{o}" for q in specs for o, t in q.output_types.items() if t == want]
-                ck.add(ip, f"type mismatch: {inp.source} publishes {got} but input {name!r} expects {want}",
-                       "outputs of that type: " + ", ".join(same) if same else "no output in this graph publishes it")
+                ck.add(
+                    ip,
+                    f"type mismatch: {inp.source} publishes {got} but input {name!r} expects {want}",
+                    "outputs of that type: " + ", ".join(same) if same else "no output in this graph publishes it",
+                )
             if inp.latched and out not in prod.latched_outputs:
                 prod.latched_outputs.append(out)
     if len(seen) == len(specs):  # with duplicate ids the edges are ambiguous
@@ -625,7 +702,7 @@ def _check_cycles(ck: _Checker, specs: list[NodeSpec], index: dict[str, int]) ->
         stack.append(u)
         for v in sorted(edges[u]):
             if color.get(v) == 1:
-                return stack[stack.index(v):] + [v]
+                return stack[stack.index(v) :] + [v]
             if not color.get(v):
                 c = visit(v)
                 if c:
@@ -638,13 +715,17 @@ def _check_cycles(ck: _Checker, specs: list[NodeSpec], index: dict[str, int]) ->
         if not color.get(s.id):
             cyc = visit(s.id)
             if cyc:
-                ck.add(("nodes", index[cyc[1]], "inputs"), "cycle without a latched or feedback edge: " + " -> ".join(cyc),
-                       "mark one input on the loop 'latched: true' or 'feedback: true'")
+                ck.add(
+                    ("nodes", index[cyc[1]], "inputs"),
+                    "cycle without a latched or feedback edge: " + " -> ".join(cyc),
+                    "mark one input on the loop 'latched: true' or 'feedback: true'",
+                )
                 return
 
 
 def _check_clock(ck: _Checker, gf: GraphFile, specs: list[NodeSpec]) -> tuple[str, str | None]:
     from .messages import Clock
+
     c = gf.clock
     mode, source = (c, None) if isinstance(c, str) else (c.mode, c.source)
     if mode == "wall":
@@ -653,8 +734,11 @@ def _check_clock(ck: _Checker, gf: GraphFile, specs: list[NodeSpec]) -> tuple[st
     if source is None:
         cands = [f"{s.id}/{o}" for s in specs for o, t in s.output_types.items() if t == clock_name]
         if len(cands) != 1:
-            ck.add(("clock",), f"a sim clock needs one source publishing {clock_name}",
-                   "clock: {mode: sim, source: node/output}" + (f"; candidates: {', '.join(cands)}" if cands else ""))
+            ck.add(
+                ("clock",),
+                f"a sim clock needs one source publishing {clock_name}",
+                "clock: {mode: sim, source: node/output}" + (f"; candidates: {', '.join(cands)}" if cands else ""),
+            )
             return mode, None
         source = cands[0]
     node, _, out = source.partition("/")
@@ -669,6 +753,7 @@ def graph_schema() -> dict:
 
 
 # ---------------------------------------------------------------- network endpoints per process
+
 
 def _local(ep: str) -> str:
     """An endpoint a process on the same machine can connect to (0.0.0.0 -> 127.0.0.1)."""
@@ -706,16 +791,17 @@ def _tls_config(net: TlsSpec | None, machine: TlsSpec | None = None, base_dir: s
         raise ValueError("tls: certificate and private_key go together")
     if mutual and cert is None:
         raise ValueError("tls: mutual TLS needs this machine's certificate and private_key")
-    out: dict[str, Any] = {"root_ca_certificate": ca, "enable_mtls": mutual,
-                           "verify_name_on_connect": pick("verify_name_on_connect") is not False}
+    out: dict[str, Any] = {
+        "root_ca_certificate": ca,
+        "enable_mtls": mutual,
+        "verify_name_on_connect": pick("verify_name_on_connect") is not False,
+    }
     if cert and key:
-        out.update(listen_certificate=cert, listen_private_key=key,
-                   connect_certificate=cert, connect_private_key=key)
+        out.update(listen_certificate=cert, listen_private_key=key, connect_certificate=cert, connect_private_key=key)
     return out
 
 
-def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool",
-                  connect: list[str] | None = None):
+def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool", connect: list[str] | None = None):
     """zenoh endpoints of one process of this graph.
 
     - ``launcher``: listens on the machine's (or the network's) ``listen`` and connects to its
@@ -735,12 +821,26 @@ def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool
     acl = m.access_control if m and m.access_control else net.access_control
     extra = dict(net.zenoh)
     if role == "launcher":
-        return Endpoints(mode=net.mode, listen=listen, connect=conn, multicast=net.multicast,
-                         tls=tls, access_control=acl, extra=extra)
+        return Endpoints(
+            mode=net.mode,
+            listen=listen,
+            connect=conn,
+            multicast=net.multicast,
+            tls=tls,
+            access_control=acl,
+            extra=extra,
+        )
     targets = connect if connect else [_local(e) for e in listen]
     own = [_ephemeral(e) for e in listen] if role == "node" else []
     mode = "peer" if net.mode != "client" else "client"
     # nodes listen too (peers on other machines link to them directly), so they enforce the
     # access control as their launcher does; tools only connect out
-    return Endpoints(mode=mode, listen=own, connect=targets, multicast=net.multicast, tls=tls,
-                     access_control=acl if role == "node" else None, extra=extra)
+    return Endpoints(
+        mode=mode,
+        listen=own,
+        connect=targets,
+        multicast=net.multicast,
+        tls=tls,
+        access_control=acl if role == "node" else None,
+        extra=extra,
+    )

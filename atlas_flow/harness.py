@@ -7,6 +7,7 @@
 Messages are round-tripped through the wire encoding by default, so a harness test also
 checks that the operator's messages encode and decode.
 """
+
 from __future__ import annotations
 
 import logging
@@ -42,8 +43,15 @@ class HarnessContext(Context):
 
 
 class Harness:
-    def __init__(self, op_cls: type[Operator], params: dict | None = None, *, node_id: str = "node",
-                 roundtrip: bool = True, setup: bool = True) -> None:
+    def __init__(
+        self,
+        op_cls: type[Operator],
+        params: dict | None = None,
+        *,
+        node_id: str = "node",
+        roundtrip: bool = True,
+        setup: bool = True,
+    ) -> None:
         self.roundtrip = roundtrip
         self.outputs: dict[str, list[Any]] = defaultdict(list)
         self.ctx = HarnessContext(self, node_id)

@@ -11,6 +11,7 @@ interpreter starts and ten imports of numpy, zenoh, torch, ... A node with its o
 (which may have to act at interpreter start or at import) and ``command:`` nodes are started
 as fresh processes, and so is every node when ``ATLAS_FLOW_ZYGOTE=0``.
 """
+
 from __future__ import annotations
 
 import json
@@ -88,16 +89,21 @@ class _Zygote:
     def __init__(self, modules: list[str]) -> None:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen([sys.executable, "-m", "atlas_flow.runner", "--zygote", str(theirs.fileno()),
-                                      "", *modules], pass_fds=(theirs.fileno(),), env=env,
-                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, preexec_fn=_child_preexec)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "atlas_flow.runner", "--zygote", str(theirs.fileno()), "", *modules],
+            pass_fds=(theirs.fileno(),),
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            preexec_fn=_child_preexec,
+        )
         theirs.close()
         self.sock = ours
         self.alive = True
         self._cv = threading.Condition()
         self._pids: deque[int | None] = deque()
         self._procs: dict[int, _ForkedProc] = {}
-        self._exited: dict[int, int] = {}   # exits reported before their proc was registered
+        self._exited: dict[int, int] = {}  # exits reported before their proc was registered
         threading.Thread(target=self._read, daemon=True, name="zygote").start()
 
     def _read(self) -> None:
@@ -177,18 +183,27 @@ class Child:
     proc: subprocess.Popen | None = None
     restarts: int = 0
     next_start: float = 0.0
-    state: str = "pending"      # pending | running | backoff | done | failed
+    state: str = "pending"  # pending | running | backoff | done | failed
     exit_codes: list[int] = field(default_factory=list)
     log_file: IO[str] | None = None
 
 
 class Launcher:
-    def __init__(self, spec: GraphSpec, machine: str | None = None, exclude: frozenset[str] | set[str] = frozenset(),
-                 extra_env: dict[str, str] | None = None, run_dir: str | None = None,
-                 console: IO[str] | None = None, record: bool = True) -> None:
+    def __init__(
+        self,
+        spec: GraphSpec,
+        machine: str | None = None,
+        exclude: frozenset[str] | set[str] = frozenset(),
+        extra_env: dict[str, str] | None = None,
+        run_dir: str | None = None,
+        console: IO[str] | None = None,
+        record: bool = True,
+    ) -> None:
         if machine is not None and machine not in spec.file.machines:
-            raise ValueError(f"machine {machine!r} is not declared in {spec.path} "
-                             f"(declared: {', '.join(spec.file.machines) or 'none'})")
+            raise ValueError(
+                f"machine {machine!r} is not declared in {spec.path} "
+                f"(declared: {', '.join(spec.file.machines) or 'none'})"
+            )
         self.spec = spec
         self.machine = machine  # None: every node of the graph runs here
         self.exclude = set(exclude)
@@ -201,7 +216,7 @@ class Launcher:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self.exit_code: int | None = None
-        self.session = None
+        self.session: Any = None
         self.started_at = 0.0
         self._zygote: _Zygote | None = None
 
@@ -210,10 +225,16 @@ class Launcher:
         ep = endpoints_for(self.spec, node.machine, role="node")
         cfg = {
             "graph": self.spec.name,
-            "node": {"id": node.id, "operator": node.operator, "params": node.params,
-                     "inputs": {n: {"source": i.source, "policy": i.policy, "size": i.size, "latched": i.latched}
-                                for n, i in node.inputs.items()},
-                     "latched_outputs": node.latched_outputs},
+            "node": {
+                "id": node.id,
+                "operator": node.operator,
+                "params": node.params,
+                "inputs": {
+                    n: {"source": i.source, "policy": i.policy, "size": i.size, "latched": i.latched}
+                    for n, i in node.inputs.items()
+                },
+                "latched_outputs": node.latched_outputs,
+            },
             "clock_mode": self.spec.clock_mode,
             "clock_source": self.spec.clock_source,
             "endpoints": json.loads(ep.to_json()),
@@ -228,7 +249,7 @@ class Launcher:
         env["ATLAS_FLOW_RUN_DIR"] = os.path.abspath(self.run_dir)
         env["ATLAS_FLOW_ZENOH_CONNECT"] = json.dumps(ep.connect)
         env["PYTHONUNBUFFERED"] = "1"
-        if self.record and self.spec.file.record is not None:   # nodes wait until the recorder hears them
+        if self.record and self.spec.file.record is not None:  # nodes wait until the recorder hears them
             env["ATLAS_FLOW_RECORDING"] = "1"
         return env
 
@@ -244,16 +265,36 @@ class Launcher:
         rec = self.spec.file.record
         if rec is not None and self.record:
             stamp = time.strftime("%Y%m%d-%H%M%S")
-            out = rec.path.format(name=self.spec.name, stamp=stamp, run=self.run_id,
-                                  machine=self.machine or "all")
+            out = rec.path.format(name=self.spec.name, stamp=stamp, run=self.run_id, machine=self.machine or "all")
             os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-            argv = [sys.executable, "-m", "atlas_flow.cli", "record", "--graph", self.spec.path, "-o", out,
-                    "--compression", rec.compression, *rec.profile_topics()]
+            argv = [
+                sys.executable,
+                "-m",
+                "atlas_flow.cli",
+                "record",
+                "--graph",
+                self.spec.path,
+                "-o",
+                out,
+                "--compression",
+                rec.compression,
+                *rec.profile_topics(),
+            ]
             if self.machine:
                 argv += ["--machine", self.machine]
-            rnode = NodeSpec(id="_recorder", operator=None, command=argv, machine=self.machine, params={},
-                             inputs={}, outputs=[], restart=type(self.spec.nodes[0].restart)(policy="on-failure", max=3),
-                             required=False, ends_graph=False, env={})
+            rnode = NodeSpec(
+                id="_recorder",
+                operator=None,
+                command=argv,
+                machine=self.machine,
+                params={},
+                inputs={},
+                outputs=[],
+                restart=type(self.spec.nodes[0].restart)(policy="on-failure", max=3),
+                required=False,
+                ends_graph=False,
+                env={},
+            )
             env = dict(os.environ)
             env["PYTHONUNBUFFERED"] = "1"
             self.children.append(Child(node=rnode, argv=argv, env=env))
@@ -270,8 +311,13 @@ class Launcher:
         if early is not None and early.alive:
             self._zygote = early
             return
-        modules = sorted({c.node.operator.partition(":")[0] for c in self.children  # type: ignore[union-attr]
-                          if self._forkable(c.node)})
+        modules = sorted(
+            {
+                c.node.operator.partition(":")[0]
+                for c in self.children  # type: ignore[union-attr]
+                if self._forkable(c.node)
+            }
+        )
         if modules:
             self._zygote = _Zygote(modules)
 
@@ -293,8 +339,16 @@ class Launcher:
         if c.log_file is None:
             c.log_file = open(os.path.join(self.run_dir, "logs", f"{c.node.id}.log"), "a", encoding="utf-8")
         c.proc = self._fork(c) or subprocess.Popen(  # type: ignore[assignment]
-            c.argv, env=c.env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            preexec_fn=_child_preexec, text=True, errors="replace", bufsize=1)
+            c.argv,
+            env=c.env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            preexec_fn=_child_preexec,
+            text=True,
+            errors="replace",
+            bufsize=1,
+        )
         c.state = "running"
         threading.Thread(target=self._pump, args=(c, c.proc), daemon=True, name=f"log-{c.node.id}").start()
 
@@ -385,8 +439,9 @@ class Launcher:
                     c.restarts += 1
                     c.state = "backoff"
                     c.next_start = now + pol.backoff_s * (2 ** (c.restarts - 1))
-                    self.say(f"{c.node.id} exited with {rc}; restart {c.restarts}/{pol.max} "
-                             f"in {c.next_start - now:.1f} s")
+                    self.say(
+                        f"{c.node.id} exited with {rc}; restart {c.restarts}/{pol.max} in {c.next_start - now:.1f} s"
+                    )
                 else:
                     c.state = "failed" if failed else "done"
                     self.say(f"{c.node.id} exited with {rc}" + ("; not restarting" if failed else ""))
@@ -396,8 +451,7 @@ class Launcher:
                         return self.exit_code
             elif c.state == "backoff" and now >= c.next_start:
                 self._spawn(c)
-        if self.children and all(c.state in ("done", "failed") for c in self.children
-                                 if c.node.id != "_recorder"):
+        if self.children and all(c.state in ("done", "failed") for c in self.children if c.node.id != "_recorder"):
             failed = any(c.state == "failed" and c.node.required for c in self.children)
             self._finish(1 if failed else 0)
         return self.exit_code

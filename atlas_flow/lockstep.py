@@ -20,6 +20,7 @@ whatever order the scheduler happens to step the nodes in.
 
 No zenoh in :class:`TraceSchedule`; :class:`Tracer` is the runner-side part.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,14 +30,14 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable
+from typing import AbstractSet, Any, Callable, Iterable, cast
 
 from .messages import Message
 
 TRACE_OUTPUT = "_trace"
-SEEDS_ENV = "ATLAS_FLOW_SEEDS"      # JSON {node id: seed}: replay gives each node its recorded seed
-SEED_ENV = "ATLAS_FLOW_SEED"        # one integer: every node's seed derives from it (reproducible live runs)
-RECORDING_ENV = "ATLAS_FLOW_RECORDING"   # "1" (set by the launcher): a recorder runs; wait until it hears us
+SEEDS_ENV = "ATLAS_FLOW_SEEDS"  # JSON {node id: seed}: replay gives each node its recorded seed
+SEED_ENV = "ATLAS_FLOW_SEED"  # one integer: every node's seed derives from it (reproducible live runs)
+RECORDING_ENV = "ATLAS_FLOW_RECORDING"  # "1" (set by the launcher): a recorder runs; wait until it hears us
 
 
 class InputTrace(Message, kw_only=True):
@@ -51,12 +52,12 @@ class InputTrace(Message, kw_only=True):
     inputs: list[str] = []
     codes: list[int] = []
     k: list[int] = []
-    stamp: list[int] = []        # header stamp and seq of each handled sample (which recorded sample it was)
+    stamp: list[int] = []  # header stamp and seq of each handled sample (which recorded sample it was)
     seq: list[int] = []
     start: int = 0
     first: dict[str, list[int]] = {}
     final: bool = False
-    operator: str = ""           # the first batch names the operator and its effective params (JSON)
+    operator: str = ""  # the first batch names the operator and its effective params (JSON)
     params: str = ""
 
 
@@ -84,6 +85,7 @@ def node_seed(node: str) -> int:
     base = os.environ.get(SEED_ENV)
     if base:
         import zlib
+
         return (int(base) * 1_000_003 + zlib.crc32(node.encode())) & 0xFFFFFFFF
     return int.from_bytes(os.urandom(4), "little")
 
@@ -110,13 +112,14 @@ def wait_for_recorder(session: Any, key: str, timeout_s: float = 10.0) -> bool:
             try:
                 if probe.matching_status.matching:
                     return True
-            except AttributeError:   # a zenoh without matching status: cannot tell
+            except AttributeError:  # a zenoh without matching status: cannot tell
                 return True
             time.sleep(0.01)
     finally:
         probe.undeclare()
-    logging.getLogger("atlas.lockstep").warning("no recorder heard %s after %.0f s: the recording may miss "
-                                                "this node's first samples", key, timeout_s)
+    logging.getLogger("atlas.lockstep").warning(
+        "no recorder heard %s after %.0f s: the recording may miss this node's first samples", key, timeout_s
+    )
     return False
 
 
@@ -135,9 +138,18 @@ class Tracer:
     """Runner side: counts arrivals per input (:meth:`arrived`, on zenoh's threads), notes
     each handled input (:meth:`handled`, on the operator thread) and publishes the batches."""
 
-    def __init__(self, session: Any, graph: str, node: str, *, operator: str = "", params: Any = None,
-                 every_s: float = 0.5, max_batch: int = 512,
-                 publish: Callable[[InputTrace], None] | None = None) -> None:
+    def __init__(
+        self,
+        session: Any,
+        graph: str,
+        node: str,
+        *,
+        operator: str = "",
+        params: Any = None,
+        every_s: float = 0.5,
+        max_batch: int = 512,
+        publish: Callable[[InputTrace], None] | None = None,
+    ) -> None:
         self.node = node
         self.operator = operator
         self.params = json.dumps(params or {}, sort_keys=True, default=str)
@@ -156,6 +168,7 @@ class Tracer:
         self._last = time.monotonic()
         if publish is None:
             from .transport import TypedPublisher, topic_key
+
             key = topic_key(graph, node, TRACE_OUTPUT)
             pub = TypedPublisher(session, key, InputTrace, block=True)
             publish = pub.put
@@ -195,9 +208,19 @@ class Tracer:
             return
         with self._lock:
             first = dict(self._first)
-        t = InputTrace(node=self.node, seed=self.seed, inputs=list(self._names), codes=self._codes, k=self._k,
-                       stamp=self._stamp, seq=self._seq, start=self._start, first=first, final=final,
-                       **({"operator": self.operator, "params": self.params} if self._start == 0 else {}))
+        t = InputTrace(
+            node=self.node,
+            seed=self.seed,
+            inputs=list(self._names),
+            codes=self._codes,
+            k=self._k,
+            stamp=self._stamp,
+            seq=self._seq,
+            start=self._start,
+            first=first,
+            final=final,
+            **cast(dict[str, Any], {"operator": self.operator, "params": self.params} if self._start == 0 else {}),
+        )
         self._start += len(self._codes)
         self._codes, self._k, self._stamp, self._seq = [], [], [], []
         try:
@@ -222,15 +245,16 @@ class Tracer:
 
 # ---------------------------------------------------------------- replay side (no zenoh)
 
+
 @dataclass
 class NodeTrace:
     node: str
     seed: int = 0
-    entries: list[tuple[str, int]] = field(default_factory=list)       # (input, k)
-    headers: list[tuple[int, int]] = field(default_factory=list)       # (stamp, seq) of each entry's sample
+    entries: list[tuple[str, int]] = field(default_factory=list)  # (input, k)
+    headers: list[tuple[int, int]] = field(default_factory=list)  # (stamp, seq) of each entry's sample
     first: dict[str, list[int]] = field(default_factory=dict)
-    final: bool = False          # the node's last batch (sent at its teardown) is there
-    gap: str = ""                # a batch is missing: what is missing
+    final: bool = False  # the node's last batch (sent at its teardown) is there
+    gap: str = ""  # a batch is missing: what is missing
     operator: str = ""
     params: dict = field(default_factory=dict)
 
@@ -245,8 +269,12 @@ def collect_traces(messages: Iterable[tuple[str, InputTrace]]) -> dict[str, Node
     restarted node is a replay of its last process)."""
     out: dict[str, NodeTrace] = {}
     for node, b in messages:
-        if len(b.codes) != len(b.k) or len(b.stamp) != len(b.seq) or (b.stamp and len(b.stamp) != len(b.k)) \
-                or any(c < 0 or c >= len(b.inputs) for c in b.codes):
+        if (
+            len(b.codes) != len(b.k)
+            or len(b.stamp) != len(b.seq)
+            or (b.stamp and len(b.stamp) != len(b.k))
+            or any(c < 0 or c >= len(b.inputs) for c in b.codes)
+        ):
             raise TraceError(f"trace of {node}: malformed batch at entry {b.start}")
         t = out.get(node)
         if t is None or (b.start == 0 and t.entries):
@@ -273,16 +301,25 @@ class TraceSchedule:
     ``offsets``: key -> samples the producer had sent before the node's first one (default 0),
     per (node, input). :meth:`next_ready` takes ``produced(key)`` (samples sent so far)."""
 
-    def __init__(self, traces: dict[str, list[tuple[str, int]]], sources: dict[str, dict[str, str]],
-                 offsets: dict[tuple[str, str], int] | None = None) -> None:
+    def __init__(
+        self,
+        traces: dict[str, list[tuple[str, int]]],
+        sources: dict[str, dict[str, str]],
+        offsets: dict[tuple[str, str], int] | None = None,
+    ) -> None:
         unknown = sorted({f"{n}.{i}" for n, es in traces.items() for i, _ in es if i not in sources.get(n, {})})
         if unknown:
-            raise TraceError(f"the recorded traces name inputs this graph does not have: {', '.join(unknown[:6])}"
-                             + (" ..." if len(unknown) > 6 else "") + " (a recording of another graph or version?)")
+            raise TraceError(
+                f"the recorded traces name inputs this graph does not have: {', '.join(unknown[:6])}"
+                + (" ..." if len(unknown) > 6 else "")
+                + " (a recording of another graph or version?)"
+            )
         timers = sorted({f"{n}.{i}" for n, es in traces.items() for i, k in es if k <= 0})
         if timers:
-            raise TraceError(f"inputs handled outside any subscription (wall-clock timers): {', '.join(timers[:6])}; "
-                             "only graphs on a sim clock replay in recorded order")
+            raise TraceError(
+                f"inputs handled outside any subscription (wall-clock timers): {', '.join(timers[:6])}; "
+                "only graphs on a sim clock replay in recorded order"
+            )
         self.traces = traces
         self.sources = sources
         self.offsets = dict(offsets or {})
@@ -306,10 +343,10 @@ class TraceSchedule:
         for n in sorted(self.traces):
             need = self.need(n)
             if need is not None and produced(need[1]) >= need[2]:
-                return n, need[0], self.head(n)[1]   # type: ignore[index]
+                return n, need[0], self.head(n)[1]  # type: ignore[index]
         return None
 
-    def ready(self, produced: Callable[[str], int], busy: set[str] = frozenset()) -> list[tuple[str, str, int]]:
+    def ready(self, produced: Callable[[str], int], busy: AbstractSet[str] = frozenset()) -> list[tuple[str, str, int]]:
         """(node, input, k) of every node not in ``busy`` whose next sample exists."""
         out = []
         for n in sorted(self.traces):
@@ -317,7 +354,7 @@ class TraceSchedule:
                 continue
             need = self.need(n)
             if need is not None and produced(need[1]) >= need[2]:
-                out.append((n, need[0], self.head(n)[1]))   # type: ignore[index]
+                out.append((n, need[0], self.head(n)[1]))  # type: ignore[index]
         return out
 
     def advance(self, node: str) -> None:
@@ -339,8 +376,10 @@ class TraceSchedule:
             if need is None:
                 continue
             name, key, want = need
-            out.append(f"{n} waits for input {name} (sample {want} of {key}; {produced(key)} were sent) "
-                       f"at step {self.pos[n] + 1} of {len(self.traces[n])}")
+            out.append(
+                f"{n} waits for input {name} (sample {want} of {key}; {produced(key)} were sent) "
+                f"at step {self.pos[n] + 1} of {len(self.traces[n])}"
+            )
         return out
 
 

@@ -13,6 +13,7 @@ Layout of a recording (readable by any MCAP tool):
 The reader does not need the summary section: it scans records in file order and stops at
 the first incomplete or corrupt one, so it also reads files whose writer was killed.
 """
+
 from __future__ import annotations
 
 import json
@@ -42,6 +43,7 @@ OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x09, 0x0C, 0x0F
 def package_version() -> str:
     try:
         from importlib.metadata import version
+
         return version("atlas-flow")
     except Exception:  # running from a source tree that is not installed
         return "unknown"
@@ -64,14 +66,21 @@ def header_of(payload: bytes | memoryview) -> Header | None:
 
 # ---------------------------------------------------------------- writing
 
+
 class McapSink:
     """Writes samples as they arrive on the wire (payload bytes + attachment) to an MCAP file.
 
     Not thread-safe: one writer thread owns it."""
 
-    def __init__(self, path: str | os.PathLike, *, compression: str = "zstd",
-                 chunk_size: int = 4 << 20, flush_every_s: float = 1.0,
-                 profile: str = "atlas-flow") -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        compression: str = "zstd",
+        chunk_size: int = 4 << 20,
+        flush_every_s: float = 1.0,
+        profile: str = "atlas-flow",
+    ) -> None:
         from mcap.writer import CompressionType, Writer
 
         if compression not in COMPRESSIONS:
@@ -115,16 +124,21 @@ class McapSink:
         if cid is None:
             name, h = parse_attachment(attachment)
             sid = self._schema_id(attachment)
-            meta = {"atlas.type": name, "atlas.schema_hash": h,
-                    "atlas.schema": "local" if sid else "unavailable"}
-            cid = self._w.register_channel(topic=key, message_encoding=MESSAGE_ENCODING,
-                                           schema_id=sid, metadata=meta)
+            meta = {"atlas.type": name, "atlas.schema_hash": h, "atlas.schema": "local" if sid else "unavailable"}
+            cid = self._w.register_channel(topic=key, message_encoding=MESSAGE_ENCODING, schema_id=sid, metadata=meta)
             self._channels[(key, attachment)] = cid
             self.types[key] = name
         return cid
 
-    def write(self, key: str, payload: bytes, attachment: bytes, log_time: int,
-              publish_time: int | None = None, sequence: int | None = None) -> None:
+    def write(
+        self,
+        key: str,
+        payload: bytes,
+        attachment: bytes,
+        log_time: int,
+        publish_time: int | None = None,
+        sequence: int | None = None,
+    ) -> None:
         if publish_time is None or sequence is None:
             h = header_of(payload)
             if publish_time is None:
@@ -132,8 +146,9 @@ class McapSink:
             if sequence is None:
                 sequence = h.seq if h is not None else 0
         cid = self.channel(key, attachment)
-        self._w.add_message(channel_id=cid, log_time=log_time, data=payload,
-                            publish_time=publish_time, sequence=sequence & 0xFFFFFFFF)
+        self._w.add_message(
+            channel_id=cid, log_time=log_time, data=payload, publish_time=publish_time, sequence=sequence & 0xFFFFFFFF
+        )
         self.counts[key] = self.counts.get(key, 0) + 1
         self.bytes[key] = self.bytes.get(key, 0) + len(payload)
         if self.first_ns is None:
@@ -165,6 +180,7 @@ class McapSink:
 
 
 # ---------------------------------------------------------------- reading
+
 
 @dataclass
 class ChannelInfo:
@@ -207,7 +223,7 @@ class ScanState:
     channels: dict[int, ChannelInfo] = field(default_factory=dict)
     metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
     header: tuple[str, str] | None = None
-    complete: bool = False        # footer and closing magic present
+    complete: bool = False  # footer and closing magic present
     data_end: bool = False
     stopped_at: int | None = None  # offset of the first record that could not be read
     stop_reason: str = ""
@@ -224,7 +240,7 @@ def _str(b: memoryview, o: int) -> tuple[str, int]:
     o += 4
     if o + n > len(b):
         raise McapFormatError("string runs past its record")
-    return str(b[o:o + n], "utf-8"), o + n
+    return str(b[o : o + n], "utf-8"), o + n
 
 
 def _map(b: memoryview, o: int) -> tuple[dict[str, str], int]:
@@ -244,9 +260,11 @@ def _decompress(compression: str, data: memoryview, size: int) -> bytes:
         return bytes(data)
     if compression == "zstd":
         import zstandard
+
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     if compression == "lz4":
         import lz4.frame
+
         return lz4.frame.decompress(bytes(data))
     raise McapFormatError(f"unsupported chunk compression {compression!r}")
 
@@ -254,10 +272,10 @@ def _decompress(compression: str, data: memoryview, size: int) -> bytes:
 class McapReader:
     """Sequential reader of an MCAP file that tolerates a missing summary and a cut-off tail.
 
-        r = McapReader("run.mcap")
-        for m in r.messages(topics={"atlas/g/sim/rgbd"}):
-            ...
-        r.state.complete, r.state.stop_reason
+    r = McapReader("run.mcap")
+    for m in r.messages(topics={"atlas/g/sim/rgbd"}):
+        ...
+    r.state.complete, r.state.stop_reason
     """
 
     def __init__(self, path: str | os.PathLike) -> None:
@@ -298,7 +316,7 @@ class McapReader:
         name, o = _str(b, 2)
         enc, o = _str(b, o)
         (n,) = struct.unpack_from("<I", b, o)
-        schemas[sid] = (name, enc, bytes(b[o + 4:o + 4 + n]))
+        schemas[sid] = (name, enc, bytes(b[o + 4 : o + 4 + n]))
 
     def _on_channel(self, b: memoryview, schemas: dict[int, tuple[str, str, bytes]]) -> None:
         cid, sid = struct.unpack_from("<HH", b, 0)
@@ -309,8 +327,7 @@ class McapReader:
         if cid not in self.state.channels:
             self.state.channels[cid] = ChannelInfo(cid, topic, enc, meta, sname, senc, sdata)
 
-    def records(self, *, start_ns: int | None = None, end_ns: int | None = None
-                ) -> Iterator[RecordedMessage]:
+    def records(self, *, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[RecordedMessage]:
         """Every readable message in file order (within ``[start_ns, end_ns)`` of log time)."""
         schemas: dict[int, tuple[str, str, bytes]] = {}
         st = self.state
@@ -321,7 +338,7 @@ class McapReader:
                         t0, t1, usize, crc = struct.unpack_from("<QQQI", b, 0)
                         comp, o = _str(b, 28)
                         (n,) = struct.unpack_from("<Q", b, o)
-                        raw = _decompress(comp, b[o + 8:o + 8 + n], usize)
+                        raw = _decompress(comp, b[o + 8 : o + 8 + n], usize)
                         if crc and zlib.crc32(raw) != crc:
                             raise McapFormatError("chunk CRC mismatch")
                         st.chunks += 1
@@ -345,19 +362,21 @@ class McapReader:
                     st.stopped_at, st.stop_reason = off, f"corrupt record at offset {off}: {e}"
                     return
 
-    def _inner(self, b: memoryview, schemas: dict, start_ns: int | None, end_ns: int | None,
-               skip: bool) -> Iterator[RecordedMessage]:
+    def _inner(
+        self, b: memoryview, schemas: dict, start_ns: int | None, end_ns: int | None, skip: bool
+    ) -> Iterator[RecordedMessage]:
         o, n = 0, len(b)
         while o + 9 <= n:
             op, length = struct.unpack_from("<BQ", b, o)
-            body = b[o + 9:o + 9 + length]
+            body = b[o + 9 : o + 9 + length]
             if len(body) < length:
                 raise McapFormatError("record runs past its chunk")
             o += 9 + length
             yield from self._inner_one(op, body, schemas, start_ns, end_ns, skip)
 
-    def _inner_one(self, op: int, b: memoryview, schemas: dict, start_ns: int | None,
-                   end_ns: int | None, skip: bool) -> Iterator[RecordedMessage]:
+    def _inner_one(
+        self, op: int, b: memoryview, schemas: dict, start_ns: int | None, end_ns: int | None, skip: bool
+    ) -> Iterator[RecordedMessage]:
         if op == OP_MESSAGE:
             if skip:
                 return
@@ -373,8 +392,9 @@ class McapReader:
         elif op == OP_CHANNEL:
             self._on_channel(b, schemas)
 
-    def messages(self, topics: Iterable[str] | None = None, *, start_ns: int | None = None,
-                 end_ns: int | None = None) -> Iterator[RecordedMessage]:
+    def messages(
+        self, topics: Iterable[str] | None = None, *, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[RecordedMessage]:
         want = set(topics) if topics is not None else None
         for m in self.records(start_ns=start_ns, end_ns=end_ns):
             if want is None or m.channel.topic in want:
@@ -390,14 +410,24 @@ class McapReader:
         """All channels: from the summary section when the file has one, else by a full scan."""
         try:
             from mcap.reader import make_reader
+
             with open(self.path, "rb") as f:
                 summary = make_reader(f).get_summary()
             if summary is not None and summary.channels:
                 out = []
                 for c in summary.channels.values():
                     s = summary.schemas.get(c.schema_id)
-                    out.append(ChannelInfo(c.id, c.topic, c.message_encoding, dict(c.metadata),
-                                           s.name if s else "", s.encoding if s else "", s.data if s else b""))
+                    out.append(
+                        ChannelInfo(
+                            c.id,
+                            c.topic,
+                            c.message_encoding,
+                            dict(c.metadata),
+                            s.name if s else "",
+                            s.encoding if s else "",
+                            s.data if s else b"",
+                        )
+                    )
                 return sorted(out, key=lambda c: c.id)
         except Exception:  # no or damaged summary: fall back to scanning
             pass
@@ -447,6 +477,7 @@ class McapReader:
 
 # ---------------------------------------------------------------- summary (atlas-flow info)
 
+
 @dataclass
 class TopicStats:
     topic: str
@@ -484,11 +515,19 @@ class RecordingInfo:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "path": self.path, "file_size": self.file_size, "complete": self.complete,
-            "stop_reason": self.stop_reason, "start_ns": self.start_ns, "end_ns": self.end_ns,
-            "duration_s": self.duration_s, "messages": self.messages, "chunks": self.chunks,
-            "topics": {t: {"type": s.type_name, "count": s.count, "bytes": s.bytes,
-                           "rate_hz": s.rate_hz} for t, s in self.topics.items()},
+            "path": self.path,
+            "file_size": self.file_size,
+            "complete": self.complete,
+            "stop_reason": self.stop_reason,
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": self.duration_s,
+            "messages": self.messages,
+            "chunks": self.chunks,
+            "topics": {
+                t: {"type": s.type_name, "count": s.count, "bytes": s.bytes, "rate_hz": s.rate_hz}
+                for t, s in self.topics.items()
+            },
             "run": {k: v for k, v in (self.run or {}).items() if k != "graph_text"},
             "stats": self.stats,
         }
@@ -514,7 +553,18 @@ def read_info(path: str | os.PathLike) -> RecordingInfo:
         p1 = max(p1, m.publish_time)
         n += 1
     st = r.state
-    return RecordingInfo(path=r.path, file_size=st.file_size, topics=topics, start_ns=t0, end_ns=t1,
-                         messages=n, complete=st.complete, stop_reason="" if st.complete else st.stop_reason,
-                         run=r.metadata(META_RUN), stats=r.metadata(META_STATS), chunks=st.chunks,
-                         first_publish_ns=p0, last_publish_ns=p1)
+    return RecordingInfo(
+        path=r.path,
+        file_size=st.file_size,
+        topics=topics,
+        start_ns=t0,
+        end_ns=t1,
+        messages=n,
+        complete=st.complete,
+        stop_reason="" if st.complete else st.stop_reason,
+        run=r.metadata(META_RUN),
+        stats=r.metadata(META_STATS),
+        chunks=st.chunks,
+        first_publish_ns=p0,
+        last_publish_ns=p1,
+    )

@@ -8,6 +8,7 @@ A message type is named ``module:QualName`` (importable, so tools such as ``atla
 can decode a topic without knowing its types in advance) and identified on the wire by that
 name plus a short hash of its JSON schema.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -16,7 +17,7 @@ import json
 import math
 import os
 from functools import lru_cache
-from typing import Any, ClassVar, Union
+from typing import Any, Union, cast
 
 import msgspec
 
@@ -105,7 +106,7 @@ class Diagnostics(Message, kw_only=True):
     node: str = ""
     pid: int = 0
     received: dict[str, int] = {}
-    dropped: dict[str, int] = {}   # per input: malformed / wrong type / queue overflow
+    dropped: dict[str, int] = {}  # per input: malformed / wrong type / queue overflow
     sent: dict[str, int] = {}
     errors: int = 0
 
@@ -113,15 +114,15 @@ class Diagnostics(Message, kw_only=True):
 class InputStats(msgspec.Struct, kw_only=True):
     """One input of a node over the last stats period (see :class:`NodeStats`)."""
 
-    received: int = 0          # samples so far (cumulative)
-    dropped: int = 0           # queue overflow + bad samples so far (cumulative)
-    rate_hz: float = 0.0       # samples received per wall second, this period
-    handled: int = 0           # hook calls this period
-    inline: int = 0            # of those, run straight from the transport's thread (no hand-off)
+    received: int = 0  # samples so far (cumulative)
+    dropped: int = 0  # queue overflow + bad samples so far (cumulative)
+    rate_hz: float = 0.0  # samples received per wall second, this period
+    handled: int = 0  # hook calls this period
+    inline: int = 0  # of those, run straight from the transport's thread (no hand-off)
     hook_ms_mean: float = 0.0
     hook_ms_max: float = 0.0
-    busy: float = 0.0          # fraction of the period spent in this input's hook
-    age_ms_p50: float = -1.0   # graph-clock age of the message at use (now - header.stamp); -1: none
+    busy: float = 0.0  # fraction of the period spent in this input's hook
+    age_ms_p50: float = -1.0  # graph-clock age of the message at use (now - header.stamp); -1: none
     age_ms_max: float = -1.0
 
 
@@ -131,8 +132,8 @@ class NodeStats(Message, kw_only=True):
 
     node: str = ""
     pid: int = 0
-    period_s: float = 0.0      # wall seconds this report covers
-    cpu_percent: float = 0.0   # process CPU time over the period, all threads (100 = one core)
+    period_s: float = 0.0  # wall seconds this report covers
+    cpu_percent: float = 0.0  # process CPU time over the period, all threads (100 = one core)
     rss_bytes: int = 0
     threads: int = 0
     inputs: dict[str, InputStats] = {}
@@ -140,6 +141,7 @@ class NodeStats(Message, kw_only=True):
 
 
 # ---------------------------------------------------------------- names, schemas, registry
+
 
 def type_name(cls: type) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
@@ -156,7 +158,7 @@ def resolve_type(name: str) -> type[Message]:
         raise LookupError(f"unknown message type {name!r}: {e}") from None
     if not (isinstance(obj, type) and issubclass(obj, msgspec.Struct)):
         raise LookupError(f"{name!r} is not a message type")
-    return obj
+    return cast("type[Message]", obj)
 
 
 def inline_schema(cls: type) -> dict:
@@ -235,7 +237,7 @@ class Step(Message, kw_only=True):
     node: str = ""
     input: str = ""
     count: int = 0
-    k: int = 0        # the receive index of the sample to handle (replay by trace); 0: the next one
+    k: int = 0  # the receive index of the sample to handle (replay by trace); 0: the next one
 
 
 # ---------------------------------------------------------------- wire format (docs/transport.md)
@@ -305,8 +307,15 @@ def _container_fields(cls: type) -> tuple[str, ...]:
     out = []
     for f in msgspec.structs.fields(cls):
         t = repr(f.type)
-        if ("NDArray" in t or "list" in t or "List" in t or "Any" in t or "Union" in t or "|" in t
-                or (isinstance(f.type, type) and issubclass(f.type, msgspec.Struct))):
+        if (
+            "NDArray" in t
+            or "list" in t
+            or "List" in t
+            or "Any" in t
+            or "Union" in t
+            or "|" in t
+            or (isinstance(f.type, type) and issubclass(f.type, msgspec.Struct))
+        ):
             out.append(f.name)
     return tuple(out)
 
@@ -405,8 +414,8 @@ def unpack(cls: type, payload: bytes | memoryview, frame: bytes | None) -> Any:
         arr = NDArray(f.dtype, f.shape, payload if isinstance(payload, memoryview) else memoryview(payload))
     except (ValueError, TypeError, OverflowError) as e:
         raise WireError(str(e)) from None
-    if len(f.path) == 1 and not cls.__struct_config__.frozen:
-        setattr(msg, f.path[0], arr)   # the message was just decoded: ours to change
+    if len(f.path) == 1 and not getattr(cls, "__struct_config__").frozen:
+        setattr(msg, str(f.path[0]), arr)  # the message was just decoded: ours to change
         return msg
     return _replace_at(msg, f.path, arr)
 

@@ -16,6 +16,7 @@ the hooks from one thread, one input at a time, so operator code needs no locks.
 The same class runs in its own process under the runner (over zenoh) or in-process under
 ``atlas_flow.harness.Harness`` (tests).
 """
+
 from __future__ import annotations
 
 import logging

@@ -7,6 +7,7 @@ at close — never dropped silently. A second, cheaper check compares the counts
 it sent (its ``_diag`` topic) with what arrived, which catches loss upstream of the recorder
 (zenoh congestion drops on the publisher side).
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -30,8 +31,7 @@ def eager(ep: Any) -> Any:
     """Endpoints of a tool that joins a graph which may not be up yet: retry the connection
     every 0.1-0.5 s (zenoh's default backs off to 4 s, which would miss a graph's first
     seconds). The graph file's own zenoh settings win."""
-    ep.extra.setdefault("connect/retry", {"period_init_ms": 100, "period_max_ms": 500,
-                                          "period_increase_factor": 1.5})
+    ep.extra.setdefault("connect/retry", {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5})
     return ep
 
 
@@ -61,7 +61,7 @@ class ByteQueue:
         with self._cv:
             if not self._q:
                 self._cv.wait(timeout)
-            out = []
+            out: list[Any] = []
             while self._q and len(out) < max_items:
                 item, size = self._q.popleft()
                 self._bytes -= size
@@ -95,9 +95,9 @@ class TopicFilter:
 
     def relative(self, key: str) -> str | None:
         parts = key.split("/")
-        if len(parts) <= self.depth or not fnmatch.fnmatchcase("/".join(parts[:self.depth]), self.prefix):
+        if len(parts) <= self.depth or not fnmatch.fnmatchcase("/".join(parts[: self.depth]), self.prefix):
             return None
-        return "/".join(parts[self.depth:])
+        return "/".join(parts[self.depth :])
 
     def __call__(self, key: str) -> bool:
         ok = self._cache.get(key)
@@ -129,8 +129,8 @@ class RecordSummary:
     start_ns: int
     end_ns: int
     types: dict[str, str] = field(default_factory=dict)
-    first_rx_ns: int = 0          # first sample received
-    last_write_ns: int = 0        # last sample handed to the file (with first_rx: writer throughput)
+    first_rx_ns: int = 0  # first sample received
+    last_write_ns: int = 0  # last sample handed to the file (with first_rx: writer throughput)
 
     @property
     def lost(self) -> int:
@@ -144,9 +144,14 @@ class RecordSummary:
         if self.lost:
             parts = []
             if self.lost_queue:
-                parts.append("recorder queue full: " + ", ".join(f"{k} {v}" for k, v in sorted(self.lost_queue.items())))
+                parts.append(
+                    "recorder queue full: " + ", ".join(f"{k} {v}" for k, v in sorted(self.lost_queue.items()))
+                )
             if self.lost_upstream:
-                parts.append("missing vs publishers' counts: " + ", ".join(f"{k} {v}" for k, v in sorted(self.lost_upstream.items())))
+                parts.append(
+                    "missing vs publishers' counts: "
+                    + ", ".join(f"{k} {v}" for k, v in sorted(self.lost_upstream.items()))
+                )
             text += f"; LOST {self.lost} messages ({'; '.join(parts)})"
         else:
             text += "; lost 0"
@@ -166,8 +171,15 @@ class RecordSummary:
         }
 
 
-def run_metadata(*, graph_name: str = "", graph_path: str = "", graph_text: str = "",
-                 prefix: str = "", patterns: Iterable[str] = (), compression: str = "") -> dict[str, str]:
+def run_metadata(
+    *,
+    graph_name: str = "",
+    graph_path: str = "",
+    graph_text: str = "",
+    prefix: str = "",
+    patterns: Iterable[str] = (),
+    compression: str = "",
+) -> dict[str, str]:
     now = time.time_ns()
     return {
         "graph_name": graph_name,
@@ -176,7 +188,7 @@ def run_metadata(*, graph_name: str = "", graph_path: str = "", graph_text: str 
         "version": package_version(),
         "start_time_ns": str(now),
         "start_time": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(now / 1e9))
-                      + time.strftime("%z", time.localtime(now / 1e9)),
+        + time.strftime("%z", time.localtime(now / 1e9)),
         "host": socket.gethostname(),
         "prefix": prefix,
         "topics": ",".join(patterns),
@@ -188,21 +200,34 @@ def run_metadata(*, graph_name: str = "", graph_path: str = "", graph_text: str 
 class Recorder:
     """Records the samples under ``prefix`` (``atlas/<graph>``) that ``patterns`` select.
 
-        with Recorder(session, "out.mcap", prefix="atlas/g") as rec:
-            ...
-        print(rec.summary.line())
+    with Recorder(session, "out.mcap", prefix="atlas/g") as rec:
+        ...
+    print(rec.summary.line())
     """
 
-    def __init__(self, session: Any, path: str, *, prefix: str, patterns: Iterable[str] = ("*",),
-                 private: bool = False, compression: str = "zstd", chunk_size: int = 4 << 20,
-                 flush_every_s: float = 1.0, max_queue_bytes: int = 128 << 20,
-                 metadata: dict[str, str] | None = None, check_upstream: bool = True) -> None:
+    def __init__(
+        self,
+        session: Any,
+        path: str,
+        *,
+        prefix: str,
+        patterns: Iterable[str] = ("*",),
+        private: bool = False,
+        compression: str = "zstd",
+        chunk_size: int = 4 << 20,
+        flush_every_s: float = 1.0,
+        max_queue_bytes: int = 128 << 20,
+        metadata: dict[str, str] | None = None,
+        check_upstream: bool = True,
+    ) -> None:
         self.session = session
         self.path = path
         self.prefix = prefix.rstrip("/")
         self.filter = TopicFilter(self.prefix, patterns, private)
         self.sink = McapSink(path, compression=compression, chunk_size=chunk_size, flush_every_s=flush_every_s)
-        meta = dict(metadata or run_metadata(prefix=self.prefix, patterns=self.filter.patterns, compression=compression))
+        meta = dict(
+            metadata or run_metadata(prefix=self.prefix, patterns=self.filter.patterns, compression=compression)
+        )
         self.sink.add_metadata(META_RUN, meta)
         self.start_ns = int(meta.get("start_time_ns") or time.time_ns())
         self.queue = ByteQueue(max_queue_bytes)
@@ -242,8 +267,11 @@ class Recorder:
             now = time.monotonic()
             if now - self._last_loss_log > 2.0:
                 self._last_loss_log = now
-                log.warning("recorder falling behind: queue full (%.0f MB); lost so far: %s",
-                            self.queue.bytes / 1e6, dict(self.lost_queue))
+                log.warning(
+                    "recorder falling behind: queue full (%.0f MB); lost so far: %s",
+                    self.queue.bytes / 1e6,
+                    dict(self.lost_queue),
+                )
 
     def _on_diag(self, sample: Any) -> None:
         key = str(sample.key_expr)
@@ -332,11 +360,20 @@ class Recorder:
         with self._lock:
             received = dict(self.received)
             lost_q = {k: v for k, v in self.lost_queue.items() if v}
-        summary = RecordSummary(path=self.path, received=received, written=dict(self.sink.counts),
-                                bytes=dict(self.sink.bytes), lost_queue=lost_q,
-                                lost_upstream=self._upstream_loss(), queue_peak_bytes=self.queue.peak_bytes,
-                                start_ns=self.start_ns, end_ns=end, types=dict(self.sink.types),
-                                first_rx_ns=self.first_rx_ns, last_write_ns=self.last_write_ns)
+        summary = RecordSummary(
+            path=self.path,
+            received=received,
+            written=dict(self.sink.counts),
+            bytes=dict(self.sink.bytes),
+            lost_queue=lost_q,
+            lost_upstream=self._upstream_loss(),
+            queue_peak_bytes=self.queue.peak_bytes,
+            start_ns=self.start_ns,
+            end_ns=end,
+            types=dict(self.sink.types),
+            first_rx_ns=self.first_rx_ns,
+            last_write_ns=self.last_write_ns,
+        )
         if self.error is None:
             self.sink.close(summary.to_metadata())
         self.summary = summary
@@ -349,4 +386,3 @@ class Recorder:
 
     def __exit__(self, *exc: Any) -> None:
         self.stop()
-

@@ -10,6 +10,7 @@ every downstream runner has acknowledged every sample it must receive, including
 other runners sent in reaction (the whole cascade), before the next one goes out. Runners in
 lockstep (``ATLAS_FLOW_LOCKSTEP=1``) publish :class:`atlas_flow.messages.Ack` after each input.
 """
+
 from __future__ import annotations
 
 import logging
@@ -22,10 +23,18 @@ from typing import Any, Callable, Iterable
 
 import zenoh
 
-from .lockstep import (SEEDS_ENV, TRACE_OUTPUT, InputTrace, NodeTrace, TraceError, TraceSchedule, collect_traces,
-                       map_to_recorded)
+from .lockstep import (
+    SEEDS_ENV,
+    TRACE_OUTPUT,
+    InputTrace,
+    NodeTrace,
+    TraceError,
+    TraceSchedule,
+    collect_traces,
+    map_to_recorded,
+)
 from .mcapio import META_RUN, McapReader, header_of, package_version
-from .messages import Ack, Clock, Diagnostics, Message, Step, attachment_for, decode, encode, type_name
+from .messages import Ack, Clock, Diagnostics, Step, attachment_for, decode, encode, type_name
 from .runner import CLOCK_INPUT, READY
 from .record import TopicFilter
 from .transport import put_document
@@ -33,7 +42,7 @@ from .transport import put_document
 log = logging.getLogger("atlas.replay")
 
 CLOCK_TYPE = type_name(Clock)
-REPLAY_CLOCK = "_replay/clock"   # node/output of the synthesised clock when the recording has none
+REPLAY_CLOCK = "_replay/clock"  # node/output of the synthesised clock when the recording has none
 _CLOCK_ATT = attachment_for(Clock)
 
 
@@ -42,6 +51,7 @@ class ReplayError(RuntimeError):
 
 
 # ---------------------------------------------------------------- topics and remapping
+
 
 def parse_remaps(items: Iterable[str], src_graph: str, dst_graph: str | None = None) -> list[tuple[str, str]]:
     """``FROM:TO`` pairs. A side without ``atlas/`` is a topic (``node/output``, or ``node`` for
@@ -66,7 +76,7 @@ def remap_key(key: str, remaps: list[tuple[str, str]]) -> str:
         if key == src:
             return dst
         if key.startswith(src + "/"):
-            return dst + key[len(src):]
+            return dst + key[len(src) :]
     return key
 
 
@@ -88,13 +98,13 @@ _STEP_ATT = attachment_for(Step)
 
 @dataclass
 class _NodeState:
-    inputs: list[tuple[str, str]]     # (input name, key) it consumes, the clock included
+    inputs: list[tuple[str, str]]  # (input name, key) it consumes, the clock included
     received: int = 0
-    sent: dict[str, int] = field(default_factory=dict)   # key -> count
+    sent: dict[str, int] = field(default_factory=dict)  # key -> count
     seen: bool = False
     gated: bool = False
     steps: int = 0
-    diag_sent: int = 0                # samples sent, from its last _diag (also outside lockstep)
+    diag_sent: int = 0  # samples sent, from its last _diag (also outside lockstep)
 
 
 class Lockstep:
@@ -116,14 +126,21 @@ class Lockstep:
     in-process recorder) as (wants(key), counts() -> {key: received}); waited for at the end.
     """
 
-    def __init__(self, session: Any, graph: str, consumers: dict[str, list[tuple[str, str]]], *,
-                 watchers: list[tuple[Callable[[str], bool], Callable[[], dict[str, int]]]] | None = None,
-                 timeout_s: float = 30.0, optional: Iterable[str] = (),
-                 schedule: TraceSchedule | None = None,
-                 exited: Callable[[], dict[str, int]] | None = None) -> None:
+    def __init__(
+        self,
+        session: Any,
+        graph: str,
+        consumers: dict[str, list[tuple[str, str]]],
+        *,
+        watchers: list[tuple[Callable[[str], bool], Callable[[], dict[str, int]]]] | None = None,
+        timeout_s: float = 30.0,
+        optional: Iterable[str] = (),
+        schedule: TraceSchedule | None = None,
+        exited: Callable[[], dict[str, int]] | None = None,
+    ) -> None:
         self.session = session
-        self.exited = exited              # node -> exit code of runners that are gone (from the launcher)
-        self.schedule = schedule          # replay each node's recorded input order (see lockstep.py)
+        self.exited = exited  # node -> exit code of runners that are gone (from the launcher)
+        self.schedule = schedule  # replay each node's recorded input order (see lockstep.py)
         self.graph = graph
         self.nodes = {n: _NodeState(list(ins)) for n, ins in consumers.items()}
         self.optional = set(optional)
@@ -136,8 +153,10 @@ class Lockstep:
         self._by_key: dict[str, list[tuple[str, str]]] = {}
         self._step_pubs: dict[str, Any] = {}
         self._cv = threading.Condition()
-        self._subs = [session.declare_subscriber(f"atlas/{graph}/*/_ack", self._on_ack),
-                      session.declare_subscriber(f"atlas/{graph}/*/_diag", self._on_diag)]
+        self._subs = [
+            session.declare_subscriber(f"atlas/{graph}/*/_ack", self._on_ack),
+            session.declare_subscriber(f"atlas/{graph}/*/_diag", self._on_diag),
+        ]
 
     def notify(self) -> None:
         with self._cv:
@@ -176,7 +195,7 @@ class Lockstep:
         """Until every runner has shown up (a ready ack, or its first _diag — sent once its inputs
         are subscribed), then (``lockstep``) pick the protocol."""
         end = time.monotonic() + timeout_s
-        grace_end: float | None = None   # optional (command) nodes get a few seconds more, not all
+        grace_end: float | None = None  # optional (command) nodes get a few seconds more, not all
         with self._cv:
             while True:
                 missing = [n for n, st in self.nodes.items() if not st.seen]
@@ -186,14 +205,19 @@ class Lockstep:
                 if set(missing) <= self.optional:
                     grace_end = grace_end or now + 5.0
                     if now >= grace_end:
-                        log.warning("lockstep: no ack or _diag from %s (command nodes that do not speak "
-                                    "atlas-flow?); not waiting for them", ", ".join(sorted(missing)))
+                        log.warning(
+                            "lockstep: no ack or _diag from %s (command nodes that do not speak "
+                            "atlas-flow?); not waiting for them",
+                            ", ".join(sorted(missing)),
+                        )
                         for n in missing:
                             del self.nodes[n]
                         break
                 elif now >= end:
-                    raise ReplayError(f"lockstep: no sign of life from {', '.join(sorted(missing))} "
-                                      f"after {timeout_s:.0f} s (did they start? see their logs)")
+                    raise ReplayError(
+                        f"lockstep: no sign of life from {', '.join(sorted(missing))} "
+                        f"after {timeout_s:.0f} s (did they start? see their logs)"
+                    )
                 self._cv.wait(0.1)
             if not lockstep:
                 return
@@ -202,33 +226,42 @@ class Lockstep:
             # until the timeout (choosing the cascade protocol while they load deadlocks: they
             # wait for steps that never come); command nodes get a moment.
             end = time.monotonic() + timeout_s
-            while time.monotonic() < end and not all(st.gated for n, st in self.nodes.items()
-                                                     if n not in self.optional):
+            while time.monotonic() < end and not all(
+                st.gated for n, st in self.nodes.items() if n not in self.optional
+            ):
                 self._cv.wait(0.05)
             end = time.monotonic() + (3.0 if any(st.gated for st in self.nodes.values()) else 1.0)
             while not all(st.gated for st in self.nodes.values()) and time.monotonic() < end:
                 self._cv.wait(0.05)
             self.gated = bool(self.nodes) and all(st.gated for st in self.nodes.values())
             if self.schedule is not None and not self.gated:
-                raise ReplayError("lockstep: " + ", ".join(sorted(n for n, st in self.nodes.items() if not st.gated))
-                                  + f" did not announce gated steps within {timeout_s:.0f} s (still in set-up? raise "
-                                  "--ready-timeout; or runners of another atlas-flow version)")
+                raise ReplayError(
+                    "lockstep: "
+                    + ", ".join(sorted(n for n, st in self.nodes.items() if not st.gated))
+                    + f" did not announce gated steps within {timeout_s:.0f} s (still in set-up? raise "
+                    "--ready-timeout; or runners of another atlas-flow version)"
+                )
             for n in sorted(self.nodes):
                 for name, key in self.nodes[n].inputs:
                     self._by_key.setdefault(key, []).append((n, name))
         if not self.gated and self.nodes:
             merges = self._merge_nodes()
             if merges:
-                log.warning("runners do not take lockstep steps: inputs of %s can arrive in either order "
-                            "(they merge paths from one sample), so outputs may differ between runs",
-                            ", ".join(merges))
+                log.warning(
+                    "runners do not take lockstep steps: inputs of %s can arrive in either order "
+                    "(they merge paths from one sample), so outputs may differ between runs",
+                    ", ".join(merges),
+                )
 
     def _merge_nodes(self) -> list[str]:
         """Nodes fed by two inputs that can both descend from one sample."""
         producers = {f"atlas/{self.graph}/{n}/": n for n in self.nodes}
+
         def node_of(key: str) -> str | None:
             return next((n for p, n in producers.items() if key.startswith(p)), None)
+
         ups: dict[str, set[str]] = {}
+
         def upstream(n: str, seen: frozenset = frozenset()) -> set[str]:
             if n in ups:
                 return ups[n]
@@ -240,6 +273,7 @@ class Lockstep:
                     out |= upstream(m, seen | {n})
             ups[n] = out
             return out
+
         merges = []
         for n, st in self.nodes.items():
             sets = []
@@ -294,32 +328,41 @@ class Lockstep:
                 if dead and ok_exit and all(gone[n] == 0 for n in dead):
                     return
                 if dead:
-                    raise ReplayError(f"lockstep: {', '.join(f'{n} exited (code {gone[n]})' for n in dead)} while "
-                                      f"waiting for {'; '.join(p)} ({what}; see its log)")
+                    raise ReplayError(
+                        f"lockstep: {', '.join(f'{n} exited (code {gone[n]})' for n in dead)} while "
+                        f"waiting for {'; '.join(p)} ({what}; see its log)"
+                    )
                 left = end - time.monotonic()
                 if left <= 0:
-                    raise ReplayError(f"lockstep: still waiting after {self.timeout_s:.0f} s for {'; '.join(p)} "
-                                      f"({what}; a node dropped a sample — wrong type or schema? — or died: "
-                                      "see its log)")
+                    raise ReplayError(
+                        f"lockstep: still waiting after {self.timeout_s:.0f} s for {'; '.join(p)} "
+                        f"({what}; a node dropped a sample — wrong type or schema? — or died: "
+                        "see its log)"
+                    )
                 self._cv.wait(min(left, poll))
 
     # ---- gated protocol
     def _step(self, node: str, name: str, k: int = 0) -> None:
         st = self.nodes[node]
         if self.exited is not None and self.exited().get(node) == 0:
-            return   # it ended cleanly (recorded arrival order: it may end before the recording does)
+            return  # it ended cleanly (recorded arrival order: it may end before the recording does)
         pub = self._step_pubs.get(node)
         if pub is None:
             pub = self._step_pubs[node] = self.session.declare_publisher(
-                f"atlas/{self.graph}/{node}/_step", congestion_control=zenoh.CongestionControl.BLOCK)
+                f"atlas/{self.graph}/{node}/_step", congestion_control=zenoh.CongestionControl.BLOCK
+            )
         with self._cv:
             before = dict(st.sent)
             want = st.received + 1
             st.steps += 1
             msg = Step(node=node, input=name, count=st.steps, k=k)
         pub.put(encode(msg), attachment=_STEP_ATT)
-        self._wait(lambda: [] if st.received >= want else [f"{node} to handle {name} (step {st.steps})"],
-                   "gated step", poll=0.5, ok_exit=True)
+        self._wait(
+            lambda: [] if st.received >= want else [f"{node} to handle {name} (step {st.steps})"],
+            "gated step",
+            poll=0.5,
+            ok_exit=True,
+        )
         if self.schedule is not None:
             return
         with self._cv:
@@ -350,7 +393,8 @@ class Lockstep:
         pub = self._step_pubs.get(node)
         if pub is None:
             pub = self._step_pubs[node] = self.session.declare_publisher(
-                f"atlas/{self.graph}/{node}/_step", congestion_control=zenoh.CongestionControl.BLOCK)
+                f"atlas/{self.graph}/{node}/_step", congestion_control=zenoh.CongestionControl.BLOCK
+            )
         with self._cv:
             want = st.received + 1
             st.steps += 1
@@ -362,13 +406,16 @@ class Lockstep:
         """Step every node whose next recorded input exists, several nodes at once (each node
         one step at a time, in its own recorded order: what a node computes depends only on its
         own inputs, not on when the others run), until no node can go on."""
-        inflight: dict[str, tuple[int, str]] = {}      # node -> (ack count when done, what it does)
+        inflight: dict[str, tuple[int, str]] = {}  # node -> (ack count when done, what it does)
         last = time.monotonic()
         while True:
             with self._cv:
                 ready = self.schedule.ready(self._count, busy=set(inflight))
             for node, name, k in ready:
-                inflight[node] = (self._send_step(node, name, k), f"{node} to handle {name} (step {self.nodes[node].steps})")
+                inflight[node] = (
+                    self._send_step(node, name, k),
+                    f"{node} to handle {name} (step {self.nodes[node].steps})",
+                )
                 self.schedule.advance(node)
             if not inflight:
                 return
@@ -380,12 +427,16 @@ class Lockstep:
                     gone = self.exited() if self.exited is not None else {}
                     dead = sorted(n for n in inflight if n in gone)
                     if dead:
-                        raise ReplayError(f"lockstep: {', '.join(f'{n} exited (code {gone[n]})' for n in dead)} "
-                                          f"while waiting for {'; '.join(inflight[n][1] for n in dead)} (see its log)")
+                        raise ReplayError(
+                            f"lockstep: {', '.join(f'{n} exited (code {gone[n]})' for n in dead)} "
+                            f"while waiting for {'; '.join(inflight[n][1] for n in dead)} (see its log)"
+                        )
                     if time.monotonic() - last > self.timeout_s:
-                        raise ReplayError(f"lockstep: still waiting after {self.timeout_s:.0f} s for "
-                                          f"{'; '.join(w for _, w in inflight.values())} (a node dropped a sample — "
-                                          "wrong type or schema? — or hangs: see its log)")
+                        raise ReplayError(
+                            f"lockstep: still waiting after {self.timeout_s:.0f} s for "
+                            f"{'; '.join(w for _, w in inflight.values())} (a node dropped a sample — "
+                            "wrong type or schema? — or hangs: see its log)"
+                        )
                     self._cv.wait(0.5)
             last = time.monotonic()
             for n in done:
@@ -398,9 +449,11 @@ class Lockstep:
         if self.schedule is not None and not self.schedule.done:
             with self._cv:
                 stalled = self.schedule.stalled(self._count)
-            raise ReplayError(f"lockstep stalled after {self.schedule.steps} steps, {self.schedule.left()} recorded "
-                              f"inputs not handled: {stalled[0]}" + (f" (and {len(stalled) - 1} more nodes)"
-                                                                     if len(stalled) > 1 else ""))
+            raise ReplayError(
+                f"lockstep stalled after {self.schedule.steps} steps, {self.schedule.left()} recorded "
+                f"inputs not handled: {stalled[0]}"
+                + (f" (and {len(stalled) - 1} more nodes)" if len(stalled) > 1 else "")
+            )
 
     def sent_total(self) -> int:
         """Samples the replayed nodes have published (from their acks)."""
@@ -421,18 +474,19 @@ class Lockstep:
 
 # ---------------------------------------------------------------- the player
 
+
 @dataclass
 class ReplayOptions:
-    rate: float = 1.0                       # 0: as fast as possible
+    rate: float = 1.0  # 0: as fast as possible
     loop: bool = False
-    start_s: float = 0.0                    # from the first recorded message
+    start_s: float = 0.0  # from the first recorded message
     duration_s: float | None = None
-    topics: list[str] | None = None         # patterns over node/output (or full keys)
+    topics: list[str] | None = None  # patterns over node/output (or full keys)
     remap: list[tuple[str, str]] = field(default_factory=list)
-    clock_key: str | None = None            # publish a synthesised Clock here (None: do not)
-    latched: set[str] = field(default_factory=set)   # output keys to publish latched
+    clock_key: str | None = None  # publish a synthesised Clock here (None: do not)
+    latched: set[str] = field(default_factory=set)  # output keys to publish latched
     progress: bool = False
-    max_loops: int | None = None            # with loop: stop after this many passes
+    max_loops: int | None = None  # with loop: stop after this many passes
 
 
 @dataclass
@@ -443,7 +497,7 @@ class ReplayStats:
     wall_s: float = 0.0
     recorded_s: float = 0.0
     max_lag_s: float = 0.0
-    truncated: str = ""             # why reading stopped before the end (a recorder that was killed)
+    truncated: str = ""  # why reading stopped before the end (a recorder that was killed)
 
     @property
     def total(self) -> int:
@@ -451,9 +505,11 @@ class ReplayStats:
 
     def line(self) -> str:
         lag = f", max lag {self.max_lag_s * 1e3:.0f} ms" if self.max_lag_s > 0.001 else ""
-        return (f"replayed {self.total} messages on {len(self.published)} topics "
-                f"({self.recorded_s:.1f} s recorded) in {self.wall_s:.1f} s"
-                f"{f', {self.clock_samples} clock samples' if self.clock_samples else ''}{lag}")
+        return (
+            f"replayed {self.total} messages on {len(self.published)} topics "
+            f"({self.recorded_s:.1f} s recorded) in {self.wall_s:.1f} s"
+            f"{f', {self.clock_samples} clock samples' if self.clock_samples else ''}{lag}"
+        )
 
 
 class _Progress:
@@ -487,8 +543,9 @@ class Player:
     ``node/output`` of any recorded graph; ``_diag``/``_ack`` only when named), remapped, in
     file order (= the order the recorder received them)."""
 
-    def __init__(self, session: Any, path: str, opts: ReplayOptions | None = None, *,
-                 lockstep: Lockstep | None = None) -> None:
+    def __init__(
+        self, session: Any, path: str, opts: ReplayOptions | None = None, *, lockstep: Lockstep | None = None
+    ) -> None:
         self.session = session
         self.path = path
         self.opts = opts or ReplayOptions()
@@ -507,9 +564,14 @@ class Player:
         if pub is None:
             if key in self.opts.latched:
                 import zenoh.ext as zext
+
                 pub = zext.declare_advanced_publisher(
-                    self.session, key, cache=zext.CacheConfig(max_samples=1), publisher_detection=True,
-                    congestion_control=zenoh.CongestionControl.BLOCK)
+                    self.session,
+                    key,
+                    cache=zext.CacheConfig(max_samples=1),
+                    publisher_detection=True,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                )
             else:
                 pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._pubs[key] = pub
@@ -622,6 +684,7 @@ class Player:
 
 # ---------------------------------------------------------------- replaying into a graph
 
+
 @dataclass
 class GraphReplayPlan:
     """What :func:`replay_into_graph` will do; built by :func:`plan_graph_replay`."""
@@ -632,28 +695,31 @@ class GraphReplayPlan:
     topics: list[str]
     remap: list[tuple[str, str]]
     clock_key: str | None
-    clock_override: str | None          # set the launched graph's clock to sim from this source
-    consumers: dict[str, list[tuple[str, str]]]   # runner -> (input, key) it receives
-    optional: set[str]                  # command nodes: in lockstep only if they speak it
+    clock_override: str | None  # set the launched graph's clock to sim from this source
+    consumers: dict[str, list[tuple[str, str]]]  # runner -> (input, key) it receives
+    optional: set[str]  # command nodes: in lockstep only if they speak it
     latched: set[str]
     warnings: list[str] = field(default_factory=list)
-    schedule: TraceSchedule | None = None   # deterministic: each node's recorded input order
+    schedule: TraceSchedule | None = None  # deterministic: each node's recorded input order
     seeds: dict[str, int] = field(default_factory=dict)
-    not_launched: list[str] = field(default_factory=list)   # nodes that did not run in the recorded run
+    not_launched: list[str] = field(default_factory=list)  # nodes that did not run in the recorded run
 
 
 def load_traces(path: str, graph: str | None = None) -> dict[str, NodeTrace]:
     """The recorded input traces (``*/_trace``) of a recording, per node."""
     reader = McapReader(path)
-    keys = {c.topic for c in reader.channels() if c.topic.endswith("/" + TRACE_OUTPUT)
-            and (graph is None or c.topic.split("/")[1] == graph)}
+    keys = {
+        c.topic
+        for c in reader.channels()
+        if c.topic.endswith("/" + TRACE_OUTPUT) and (graph is None or c.topic.split("/")[1] == graph)
+    }
     if not keys:
         return {}
     batches = []
     for m in reader.messages(topics=keys):
         try:
             b = decode(InputTrace, m.data)
-        except Exception:   # another type on a _trace key, or a damaged one
+        except Exception:  # another type on a _trace key, or a damaged one
             continue
         batches.append((m.topic.split("/")[2], b))
     return collect_traces(batches)
@@ -674,8 +740,11 @@ def _expected_types(spec: Any) -> dict[str, tuple[str, str]]:
 
 
 def _channel_types(channels: Iterable[Any]) -> dict[str, tuple[str, str]]:
-    return {"/".join(c.topic.split("/")[2:]): (c.type_name, c.metadata.get("atlas.schema_hash", ""))
-            for c in channels if not c.topic.endswith("/" + TRACE_OUTPUT)}
+    return {
+        "/".join(c.topic.split("/")[2:]): (c.type_name, c.metadata.get("atlas.schema_hash", ""))
+        for c in channels
+        if not c.topic.endswith("/" + TRACE_OUTPUT)
+    }
 
 
 def _recorded_headers(path: str, keys: set[str]) -> dict[str, list[tuple[int, int]]]:
@@ -689,9 +758,17 @@ def _recorded_headers(path: str, keys: set[str]) -> dict[str, list[tuple[int, in
     return out
 
 
-def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topics: list[str] | None = None,
-                      remap: Iterable[str] = (), clock: bool = True, deterministic: bool = False,
-                      recorded_params: bool = False) -> GraphReplayPlan:
+def plan_graph_replay(
+    path: str,
+    spec: Any,
+    replace: Iterable[str] = (),
+    *,
+    topics: list[str] | None = None,
+    remap: Iterable[str] = (),
+    clock: bool = True,
+    deterministic: bool = False,
+    recorded_params: bool = False,
+) -> GraphReplayPlan:
     from .replay_check import GraphShape, missing_outputs, recorded_patterns
     from .transport import topic_key
 
@@ -699,11 +776,12 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
     ids = {n.id for n in spec.nodes}
     unknown = [r for r in replaced if r not in ids]
     if unknown:
-        raise ReplayError(f"--replace: no node {', '.join(map(repr, unknown))} in {spec.path} "
-                          f"(nodes: {', '.join(sorted(ids))})")
+        raise ReplayError(
+            f"--replace: no node {', '.join(map(repr, unknown))} in {spec.path} (nodes: {', '.join(sorted(ids))})"
+        )
     reader = McapReader(path)
     try:
-        reader.time_range()            # loads the metadata records
+        reader.time_range()  # loads the metadata records
         channels = reader.channels()
     except Exception as e:
         raise ReplayError(f"{path}: cannot read: {e}") from None
@@ -716,16 +794,26 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
     selected = [c for c in channels if flt(c.topic)]
     warnings: list[str] = []
     if not selected:
-        warnings.append(f"no recorded topic matches {' '.join(pats)} "
-                        f"(recorded: {', '.join(sorted({c.topic for c in channels})) or 'none'})")
+        warnings.append(
+            f"no recorded topic matches {' '.join(pats)} "
+            f"(recorded: {', '.join(sorted({c.topic for c in channels})) or 'none'})"
+        )
     out_keys = {remap_key(c.topic, maps): c for c in selected}
     # recorded messages of another type or schema than this version's would all be dropped
     from .replay_check import graph_mismatches as _mismatch
-    errors, _ = _mismatch(GraphShape.of_spec(spec), recorded_operators={}, recorded_params={},
-                          channel_types=_channel_types(selected), expected_types=_expected_types(spec))
+
+    errors, _ = _mismatch(
+        GraphShape.of_spec(spec),
+        recorded_operators={},
+        recorded_params={},
+        channel_types=_channel_types(selected),
+        expected_types=_expected_types(spec),
+    )
     if errors:
-        raise ReplayError(f"{path} does not fit {spec.path}: {errors[0]}"
-                          + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""))
+        raise ReplayError(
+            f"{path} does not fit {spec.path}: {errors[0]}"
+            + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else "")
+        )
 
     # a replaced node stands in only with what the others read of it (the clock can be derived)
     shape = GraphShape.of_spec(spec)
@@ -735,10 +823,12 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
         if clock and spec.clock_source in miss:
             miss.pop(spec.clock_source)
         if miss:
-            raise ReplayError(f"the recording lacks {', '.join(sorted(miss))} (outputs of {r} read by "
-                              f"{', '.join(sorted({x for v in miss.values() for x in v}))}): it cannot stand in "
-                              f"for {r} (record them: the graph's full record profile; `atlas-flow info` lists what a "
-                              "recording can replace)")
+            raise ReplayError(
+                f"the recording lacks {', '.join(sorted(miss))} (outputs of {r} read by "
+                f"{', '.join(sorted({x for v in miss.values() for x in v}))}): it cannot stand in "
+                f"for {r} (record them: the graph's full record profile; `atlas-flow info` lists what a "
+                "recording can replace)"
+            )
 
     clock_key = override = None
     if spec.clock_mode == "sim" and spec.clock_source:
@@ -746,39 +836,53 @@ def plan_graph_replay(path: str, spec: Any, replace: Iterable[str] = (), *, topi
         ck = topic_key(spec.name, *spec.clock_source.split("/", 1))
         if src_node in replaced or src_node not in ids:
             if not (ck in out_keys and out_keys[ck].type_name == CLOCK_TYPE) and clock:
-                clock_key = ck   # its recording is missing: derive the clock from the stamps
+                clock_key = ck  # its recording is missing: derive the clock from the stamps
                 warnings.append(f"{spec.clock_source} is not in the recording: the clock follows the recorded stamps")
         else:
-            warnings.append(f"the graph clock comes from {spec.clock_source}, which is not replaced: "
-                            "operators follow that live clock, not the recording")
+            warnings.append(
+                f"the graph clock comes from {spec.clock_source}, which is not replaced: "
+                "operators follow that live clock, not the recording"
+            )
     elif clock:
         override = REPLAY_CLOCK
         clock_key = topic_key(spec.name, *REPLAY_CLOCK.split("/", 1))
 
-    clock_in = clock_key or (topic_key(spec.name, *spec.clock_source.split("/", 1))
-                             if spec.clock_mode == "sim" and spec.clock_source else None)
+    clock_in = clock_key or (
+        topic_key(spec.name, *spec.clock_source.split("/", 1))
+        if spec.clock_mode == "sim" and spec.clock_source
+        else None
+    )
     consumers: dict[str, list[tuple[str, str]]] = {}
     latched: set[str] = set()
     for n in spec.nodes:
         if n.id in replaced:
             latched.update(topic_key(spec.name, n.id, o) for o in n.latched_outputs)
             continue
-        ins = [(i.name, topic_key(spec.name, *i.node_output)) for i in n.inputs.values()
-               if i.timer_period_ns is None]
+        ins = [(i.name, topic_key(spec.name, *i.node_output)) for i in n.inputs.values() if i.timer_period_ns is None]
         if clock_in:
             ins.append((CLOCK_INPUT, clock_in))
         consumers[n.id] = ins
-    plan = GraphReplayPlan(graph=spec.name, recorded_graph=rec_graph, replaced=replaced, topics=pats,
-                           remap=maps, clock_key=clock_key, clock_override=override,
-                           consumers=consumers, optional={n.id for n in spec.nodes if n.operator is None},
-                           latched=latched, warnings=warnings)
+    plan = GraphReplayPlan(
+        graph=spec.name,
+        recorded_graph=rec_graph,
+        replaced=replaced,
+        topics=pats,
+        remap=maps,
+        clock_key=clock_key,
+        clock_override=override,
+        consumers=consumers,
+        optional={n.id for n in spec.nodes if n.operator is None},
+        latched=latched,
+        warnings=warnings,
+    )
     if deterministic:
         _plan_traces(path, spec, plan, channels, reader, recorded_params)
     return plan
 
 
-def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, reader: McapReader,
-                 recorded_params: bool = False) -> None:
+def _plan_traces(
+    path: str, spec: Any, plan: GraphReplayPlan, channels: list, reader: McapReader, recorded_params: bool = False
+) -> None:
     """Deterministic replay of a recording with input traces: replay each node's recorded order."""
     from .replay_check import GraphShape, graph_mismatches
 
@@ -787,15 +891,19 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
     except TraceError as e:
         raise ReplayError(f"{path}: {e}") from None
     if not traces:
-        plan.warnings.append("the recording has no input traces (*/_trace): the replay is repeatable but feeds "
-                             "inputs in recorded arrival order, not in the order each node handled them live")
+        plan.warnings.append(
+            "the recording has no input traces (*/_trace): the replay is repeatable but feeds "
+            "inputs in recorded arrival order, not in the order each node handled them live"
+        )
         return
     runners = [n for n in plan.consumers if n not in plan.optional]
     plan.not_launched = sorted(n for n in runners if n not in traces)
     if plan.not_launched:
-        plan.warnings.append(f"not launching {', '.join(plan.not_launched)}: no input trace of "
-                             f"{'it' if len(plan.not_launched) == 1 else 'them'} in the recording "
-                             "(they did not run, or handled nothing, in the recorded run)")
+        plan.warnings.append(
+            f"not launching {', '.join(plan.not_launched)}: no input trace of "
+            f"{'it' if len(plan.not_launched) == 1 else 'them'} in the recording "
+            "(they did not run, or handled nothing, in the recorded run)"
+        )
     gaps = [f"{n} ({t.gap})" for n, t in sorted(traces.items()) if t.gap and n in plan.consumers]
     if gaps:
         raise ReplayError(f"{path}: input traces with lost batches: {', '.join(gaps)}")
@@ -804,15 +912,21 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
     expected = _expected_types(spec)
     rec = _channel_types(channels)
     run = reader.metadata(META_RUN) or {}
-    errors, warns = graph_mismatches(GraphShape.of_spec(spec), recorded_operators=ops,
-                                     recorded_params={n: t.params for n, t in traces.items()
-                                                      if n in plan.consumers and t.operator},
-                                     channel_types=rec, expected_types=expected,
-                                     recorded_version=run.get("version", ""), version=package_version())
+    errors, warns = graph_mismatches(
+        GraphShape.of_spec(spec),
+        recorded_operators=ops,
+        recorded_params={n: t.params for n, t in traces.items() if n in plan.consumers and t.operator},
+        channel_types=rec,
+        expected_types=expected,
+        recorded_version=run.get("version", ""),
+        version=package_version(),
+    )
     if errors:
-        raise ReplayError(f"{path} does not fit {spec.path}: {errors[0]}"
-                          + (f" (and {len(errors) - 1} more: {'; '.join(errors[1:3])})" if len(errors) > 1 else ""))
-    if recorded_params:   # run every traced node with the parameters it had in the recorded run
+        raise ReplayError(
+            f"{path} does not fit {spec.path}: {errors[0]}"
+            + (f" (and {len(errors) - 1} more: {'; '.join(errors[1:3])})" if len(errors) > 1 else "")
+        )
+    if recorded_params:  # run every traced node with the parameters it had in the recorded run
         used = []
         for n in spec.nodes:
             t = traces.get(n.id)
@@ -829,7 +943,7 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
     flt = TopicFilter("atlas/*", plan.topics)
     replayed = {remap_key(c.topic, plan.remap): c.topic for c in channels if flt(c.topic)}
     if plan.clock_key:
-        replayed.pop(plan.clock_key, None)   # a synthesised clock: counted, not looked up
+        replayed.pop(plan.clock_key, None)  # a synthesised clock: counted, not looked up
     heads = _recorded_headers(path, {replayed[k] for ins in sources.values() for k in ins.values() if k in replayed})
     traced: dict[str, list[tuple[str, int]]] = {}
     skipped: list[str] = []
@@ -841,8 +955,10 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
         if left_out:
             skipped.append(f"{n} {left_out}")
     if skipped:
-        plan.warnings.append("inputs handled live that the recording does not hold (the recorder joined after "
-                             f"them) are skipped: {', '.join(skipped)}")
+        plan.warnings.append(
+            "inputs handled live that the recording does not hold (the recorder joined after "
+            f"them) are skipped: {', '.join(skipped)}"
+        )
     try:
         plan.schedule = TraceSchedule(traced, sources)
     except TraceError as e:
@@ -850,11 +966,21 @@ def _plan_traces(path: str, spec: Any, plan: GraphReplayPlan, channels: list, re
     plan.seeds = {n: traces[n].seed for n in traced}
 
 
-def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphReplayPlan, *,
-                      deterministic: bool = False, record_path: str | None = None,
-                      ready_timeout_s: float = 30.0, step_timeout_s: float = 300.0, linger_s: float = 1.0,
-                      run_dir: str | None = None, console: Any = None,
-                      record_topics: list[str] | None = None) -> tuple[ReplayStats, Any]:
+def replay_into_graph(
+    path: str,
+    spec: Any,
+    opts: ReplayOptions,
+    plan: GraphReplayPlan,
+    *,
+    deterministic: bool = False,
+    record_path: str | None = None,
+    ready_timeout_s: float = 30.0,
+    step_timeout_s: float = 300.0,
+    linger_s: float = 1.0,
+    run_dir: str | None = None,
+    console: Any = None,
+    record_topics: list[str] | None = None,
+) -> tuple[ReplayStats, Any]:
     """Launch ``spec`` without the replaced nodes, replay the recording into it, stop it.
     Returns (replay stats, recorder summary or None). Raises :class:`ReplayError` when the
     lockstep stalls or the graph produced nothing."""
@@ -880,8 +1006,14 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
     env["ATLAS_FLOW_REPLAY"] = path
     if plan.seeds:
         env[SEEDS_ENV] = json.dumps(plan.seeds)
-    launcher = Launcher(spec, exclude=frozenset(plan.replaced) | set(plan.not_launched), extra_env=env,
-                        run_dir=run_dir, console=console, record=False)
+    launcher = Launcher(
+        spec,
+        exclude=frozenset(plan.replaced) | set(plan.not_launched),
+        extra_env=env,
+        run_dir=run_dir,
+        console=console,
+        record=False,
+    )
     session = open_session(eager(endpoints_for(spec, role="tool")))
     recorder = None
     lockstep = None
@@ -892,40 +1024,61 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
         record_topics = rec.profile_topics("full") if rec is not None else ["*", "*/" + TRACE_OUTPUT]
     try:
         if record_path:
-            recorder = Recorder(session, record_path, prefix=f"atlas/{spec.name}", patterns=record_topics,
-                                metadata=run_metadata(graph_name=spec.name, graph_path=spec.path,
-                                                      graph_text=spec.source_text, prefix=f"atlas/{spec.name}",
-                                                      patterns=record_topics, compression="zstd"))
+            recorder = Recorder(
+                session,
+                record_path,
+                prefix=f"atlas/{spec.name}",
+                patterns=record_topics,
+                metadata=run_metadata(
+                    graph_name=spec.name,
+                    graph_path=spec.path,
+                    graph_text=spec.source_text,
+                    prefix=f"atlas/{spec.name}",
+                    patterns=record_topics,
+                    compression="zstd",
+                ),
+            )
             recorder.start()
-        lockstep = Lockstep(session, spec.name, plan.consumers,
-                            watchers=[(recorder.filter, recorder.counts)] if (recorder and deterministic) else None,
-                            timeout_s=step_timeout_s, optional=plan.optional,
-                            schedule=plan.schedule if deterministic else None,
-                            exited=lambda: {c.node.id: (c.exit_codes[-1] if c.exit_codes else -1)
-                                            for c in list(launcher.children) if c.state in ("done", "failed")})
+        lockstep = Lockstep(
+            session,
+            spec.name,
+            plan.consumers,
+            watchers=[(recorder.filter, recorder.counts)] if (recorder and deterministic) else None,
+            timeout_s=step_timeout_s,
+            optional=plan.optional,
+            schedule=plan.schedule if deterministic else None,
+            exited=lambda: {
+                c.node.id: (c.exit_codes[-1] if c.exit_codes else -1)
+                for c in list(launcher.children)
+                if c.state in ("done", "failed")
+            },
+        )
         player = Player(session, path, opts, lockstep=lockstep if deterministic else None)
         launcher.start()
         supervisor = threading.Thread(target=launcher.wait, daemon=True, name="launcher")
         supervisor.start()
         lockstep.wait_ready(ready_timeout_s, lockstep=deterministic)
         fed = {k for ins in plan.consumers.values() for _, k in ins}
-        waiting = player.matched(sorted(fed & _replayed_keys(path, plan)) + ([plan.clock_key] if plan.clock_key else []))
+        waiting = player.matched(
+            sorted(fed & _replayed_keys(path, plan)) + ([plan.clock_key] if plan.clock_key else [])
+        )
         if waiting:
             log.warning("no subscriber yet on %s", ", ".join(waiting))
-        time.sleep(0.2)   # subscriber declarations travel to every peer, not only to us
+        time.sleep(0.2)  # subscriber declarations travel to every peer, not only to us
 
         def watch() -> None:
             while supervisor.is_alive() and not player._stop.is_set():
                 time.sleep(0.1)
             if launcher.exit_code is not None:
                 player.stop()
+
         threading.Thread(target=watch, daemon=True, name="graph-watch").start()
         stats = player.run()
         if deterministic:
             lockstep.drain()
             lockstep.finish()
         else:
-            time.sleep(linger_s)   # let the graph work through what it has received
+            time.sleep(linger_s)  # let the graph work through what it has received
         summary = recorder.stop() if recorder else None
         produced = lockstep.sent_total()
         if summary is not None:
@@ -934,16 +1087,18 @@ def replay_into_graph(path: str, spec: Any, opts: ReplayOptions, plan: GraphRepl
         if stats.total == 0:
             raise ReplayError(f"nothing was replayed from {path} (topics {' '.join(plan.topics)})")
         if produced == 0 and plan.consumers:
-            raise ReplayError(f"the replay produced nothing: {stats.total} recorded messages went in, no node of "
-                              f"{spec.name} sent a message ({', '.join(sorted(plan.consumers))}; see their logs "
-                              f"in {launcher.run_dir}/logs)")
+            raise ReplayError(
+                f"the replay produced nothing: {stats.total} recorded messages went in, no node of "
+                f"{spec.name} sent a message ({', '.join(sorted(plan.consumers))}; see their logs "
+                f"in {launcher.run_dir}/logs)"
+            )
         return stats, summary
     finally:
         if supervisor is not None and supervisor.is_alive():
             launcher.stop()
             supervisor.join(timeout=spec.file.stop_grace_s + 10)
         else:
-            launcher.__exit__(None, None, None)   # never supervised: shut its children down here
+            launcher.__exit__(None, None, None)  # never supervised: shut its children down here
         if recorder is not None:
             recorder.stop()
         if lockstep is not None:

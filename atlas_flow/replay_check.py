@@ -7,6 +7,7 @@
 - :func:`graph_mismatches`: a recording of another graph or another version: operators,
   message schemas, parameters that differ from the graph being replayed.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,7 +25,7 @@ class GraphShape:
     clock_source: str | None
     operators: dict[str, str | None] = field(default_factory=dict)
     params: dict[str, dict] = field(default_factory=dict)
-    sources: dict[str, dict[str, str]] = field(default_factory=dict)   # node -> input -> "node/output"
+    sources: dict[str, dict[str, str]] = field(default_factory=dict)  # node -> input -> "node/output"
 
     @classmethod
     def of_spec(cls, spec: Any) -> "GraphShape":
@@ -92,13 +93,17 @@ def recorded_patterns(run: dict | None) -> Callable[[str], bool] | None:
     return lambda topic: flt(f"atlas/_g/{topic}")
 
 
-def missing_outputs(graph: GraphShape, node: str, recorded_keys: Iterable[str],
-                    covered: Callable[[str], bool] | None = None) -> dict[str, list[str]]:
+def missing_outputs(
+    graph: GraphShape, node: str, recorded_keys: Iterable[str], covered: Callable[[str], bool] | None = None
+) -> dict[str, list[str]]:
     """Consumed outputs of ``node`` the recording lacks (not counting those it was told to
     record, per ``covered``: they were never sent)."""
     have = _topics(recorded_keys)
-    return {t: r for t, r in graph.consumed_outputs(node).items()
-            if t not in have and not (covered is not None and covered(t))}
+    return {
+        t: r
+        for t, r in graph.consumed_outputs(node).items()
+        if t not in have and not (covered is not None and covered(t))
+    }
 
 
 @dataclass
@@ -112,8 +117,9 @@ class Candidate:
         return bool(self.consumed) and not self.missing
 
 
-def replace_candidates(graph: GraphShape, recorded_keys: Iterable[str],
-                       covered: Callable[[str], bool] | None = None) -> list[Candidate]:
+def replace_candidates(
+    graph: GraphShape, recorded_keys: Iterable[str], covered: Callable[[str], bool] | None = None
+) -> list[Candidate]:
     """Every node that has consumed outputs, with those the recording lacks."""
     keys = list(recorded_keys)
     out = []
@@ -145,9 +151,16 @@ def param_differences(recorded: dict, now: dict, limit: int = 8) -> list[str]:
     return diffs[:limit] + ([f"... {len(diffs) - limit} more"] if len(diffs) > limit else [])
 
 
-def graph_mismatches(graph: GraphShape, *, recorded_operators: dict[str, str], recorded_params: dict[str, dict],
-                     channel_types: dict[str, tuple[str, str]], expected_types: dict[str, tuple[str, str]],
-                     recorded_version: str = "", version: str = "") -> tuple[list[str], list[str]]:
+def graph_mismatches(
+    graph: GraphShape,
+    *,
+    recorded_operators: dict[str, str],
+    recorded_params: dict[str, dict],
+    channel_types: dict[str, tuple[str, str]],
+    expected_types: dict[str, tuple[str, str]],
+    recorded_version: str = "",
+    version: str = "",
+) -> tuple[list[str], list[str]]:
     """(errors, warnings). ``recorded_operators``/``recorded_params``: per node, as the recorded
     run had them (from its traces). ``channel_types``/``expected_types``: ``node/output`` ->
     (type name, schema hash) in the recording and in this graph's operators."""
@@ -167,8 +180,10 @@ def graph_mismatches(graph: GraphShape, *, recorded_operators: dict[str, str], r
         if n in graph.params:
             d = param_differences(p, graph.params[n])
             if d:
-                warnings.append(f"node {n} runs with other params than recorded ({'; '.join(d)}); "
-                                f"pass --set {n}.PARAM=VALUE to replay what was recorded")
+                warnings.append(
+                    f"node {n} runs with other params than recorded ({'; '.join(d)}); "
+                    f"pass --set {n}.PARAM=VALUE to replay what was recorded"
+                )
     if recorded_version and version and recorded_version != version:
         warnings.append(f"recorded by atlas-flow {recorded_version}, replaying with {version}")
     return errors, warnings

@@ -17,11 +17,11 @@ arrives as soon as a hook returns, three times in a row) goes back to the queue 
 that its policy (``latest`` drops the stale ones) decides what a burst leaves, not zenoh. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs and nodes
 with latched outputs (whose puts may block) never use it.
 """
+
 from __future__ import annotations
 
 import ctypes
 import gc
-import heapq
 import json
 import logging
 import os
@@ -32,7 +32,7 @@ import threading
 import time
 import traceback
 from collections import deque
-from typing import Any
+from typing import Any, Callable
 
 from .lockstep import Received, Tracer, recording_lossless
 from .messages import Ack, Clock, Diagnostics, Message, NodeStats, Step, Tick, type_name
@@ -41,8 +41,8 @@ from .stats import HookMeter, startup_mark
 from .transport import DropCounter, Endpoints, TypedPublisher, open_session, rx_started, subscribe_typed, topic_key
 
 CLOCK_INPUT = "__clock__"
-INLINE_WARMUP = 5      # calls of an input on the main thread before its hook may run inline
-READY = "__ready__"   # Ack.last_input of a lockstep runner that is subscribed and waiting for steps
+INLINE_WARMUP = 5  # calls of an input on the main thread before its hook may run inline
+READY = "__ready__"  # Ack.last_input of a lockstep runner that is subscribed and waiting for steps
 
 
 def set_parent_death_signal(sig: int = signal.SIGKILL) -> None:
@@ -202,7 +202,8 @@ class Runner:
         self._sim_now = 0
         # the node that publishes the graph clock keeps wall-clock timers (it cannot wait for
         # its own clock) and its ctx.now() is the last clock value it published
-        src_node, _, self.clock_output = (self.clock_source or "").partition("/")
+        src_node, _, clock_output = (self.clock_source or "").partition("/")
+        self.clock_output: str = clock_output
         self.is_clock_source = self.clock_mode == "sim" and src_node == node["id"]
         self.inbox = Inbox()
         self.sent: dict[str, int] = {}
@@ -214,23 +215,25 @@ class Runner:
         self.log = logging.getLogger(self.node_id)
         self.meter = HookMeter()
         self._hook_lock = threading.Lock()
-        self._inline: dict[str, bool] = {}       # input -> its hook may run in the zenoh callback
-        self._calls: dict[str, int] = {}         # input -> calls so far (-1: too slow ever to run inline)
-        self._avg_s: dict[str, float] = {}       # input -> moving average of its hook's wall time
+        self._inline: dict[str, bool] = {}  # input -> its hook may run in the zenoh callback
+        self._calls: dict[str, int] = {}  # input -> calls so far (-1: too slow ever to run inline)
+        self._avg_s: dict[str, float] = {}  # input -> moving average of its hook's wall time
         self._inline_end: dict[str, float] = {}  # input -> when its last inline hook returned
         self._back_to_back: dict[str, int] = {}  # input -> arrivals right after an inline hook, in a row
         self._inline_max_s = float(os.environ.get("ATLAS_FLOW_INLINE_MAX_MS", "5")) / 1e3
         self._inline_failure: str | None = None
 
         from .graph import _import_operator
+
         self.op_cls: type[Operator] = _import_operator(node["operator"])
         self.params = self.op_cls.parse_params(node.get("params") or {})
         self.inputs: dict[str, dict] = node.get("inputs", {})
         self.latched_outputs = set(node.get("latched_outputs", []))
         # a hook run from zenoh's callback must not block in a put: latched outputs (and
         # lockstep runs) publish with congestion control BLOCK, so those nodes always queue
-        self._inline_ok = (os.environ.get("ATLAS_FLOW_INLINE", "1") != "0" and not self.lockstep
-                           and not self.latched_outputs)
+        self._inline_ok = (
+            os.environ.get("ATLAS_FLOW_INLINE", "1") != "0" and not self.lockstep and not self.latched_outputs
+        )
         periods = {}
         for name, inp in self.inputs.items():
             if inp["source"].startswith("timer/"):
@@ -259,17 +262,29 @@ class Runner:
         ep = Endpoints.from_json(json.dumps(self.cfg["endpoints"]))
         self.session = open_session(ep)
         for out, typ in self.op_cls.outputs.items():
-            self.pubs[out] = TypedPublisher(self.session, topic_key(self.graph, self.node_id, out), typ,
-                                            latched=out in self.latched_outputs,
-                                            block=self.lockstep or recording_lossless())
+            self.pubs[out] = TypedPublisher(
+                self.session,
+                topic_key(self.graph, self.node_id, out),
+                typ,
+                latched=out in self.latched_outputs,
+                block=self.lockstep or recording_lossless(),
+            )
             self.sent[out] = 0
         self._diag_pub = TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_diag"), Diagnostics)
         self._stats_pub = TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_stats"), NodeStats)
-        self.trace = Tracer(self.session, self.graph, self.node_id, operator=self.cfg["node"]["operator"],
-                            params=self.cfg["node"].get("params"))   # input order + RNG seed, for replay
+        self.trace = Tracer(
+            self.session,
+            self.graph,
+            self.node_id,
+            operator=self.cfg["node"]["operator"],
+            params=self.cfg["node"].get("params"),
+        )  # input order + RNG seed, for replay
         self.trace.seed_rngs()
-        self._ack_pub = (TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_ack"), Ack, block=True)
-                         if self.lockstep else None)
+        self._ack_pub = (
+            TypedPublisher(self.session, topic_key(self.graph, self.node_id, "_ack"), Ack, block=True)
+            if self.lockstep
+            else None
+        )
         for name, inp in self.inputs.items():
             policy, size = inp.get("policy", "latest"), inp.get("size", 1)
             if self.lockstep:  # deterministic replay: nothing may be dropped or reordered
@@ -277,7 +292,7 @@ class Runner:
             self.inbox.add_input(name, policy, size)
             self._inline[name] = False
             if self._inline_ok and policy in ("latest", "fifo"):
-                self._calls[name] = 0   # eligible, once its hook has shown to be short
+                self._calls[name] = 0  # eligible, once its hook has shown to be short
             if name in self.timers.periods:
                 continue
             typ = self.op_cls.inputs.get(name)
@@ -285,31 +300,65 @@ class Runner:
                 raise KeyError(f"{self.op_cls.__name__} has no input {name!r}")
             node, _, out = inp["source"].partition("/")
             drops = self.drops[name] = DropCounter(f"{self.node_id}.{name}", self.log)
-            self._subs.append(subscribe_typed(
-                self.session, topic_key(self.graph, node, out), None if typ is Message else typ,
-                lambda msg, _s, n=name: self._arrive(n, self.trace.arrived(n, msg)), drops, latched=inp.get("latched", False)))
+            self._subs.append(
+                subscribe_typed(
+                    self.session,
+                    topic_key(self.graph, node, out),
+                    None if typ is Message else typ,
+                    self._receiver(name),
+                    drops,
+                    latched=inp.get("latched", False),
+                )
+            )
         if self.lockstep:
             self.steps: queue.Queue = queue.Queue()
             self._stepped = threading.Event()
-            self._subs.append(subscribe_typed(self.session, topic_key(self.graph, self.node_id, "_step"), Step,
-                                              lambda m, _s: self.steps.put(m), DropCounter(f"{self.node_id}.step")))
+            self._subs.append(
+                subscribe_typed(
+                    self.session,
+                    topic_key(self.graph, self.node_id, "_step"),
+                    Step,
+                    lambda m, _s: self.steps.put(m),
+                    DropCounter(f"{self.node_id}.step"),
+                )
+            )
         if self.clock_mode == "sim" and self.clock_source and not self.is_clock_source:
             node, _, out = self.clock_source.partition("/")
             self.inbox.add_input(CLOCK_INPUT, "block" if self.lockstep else "latest", 1 << 20 if self.lockstep else 1)
             self.drops[CLOCK_INPUT] = DropCounter(f"{self.node_id}.clock", self.log)
-            self._subs.append(subscribe_typed(self.session, topic_key(self.graph, node, out), Clock,
-                                              lambda msg, _s: self.inbox.put(CLOCK_INPUT, self.trace.arrived(CLOCK_INPUT, msg)),
-                                              self.drops[CLOCK_INPUT]))
+            self._subs.append(
+                subscribe_typed(
+                    self.session,
+                    topic_key(self.graph, node, out),
+                    Clock,
+                    lambda msg, _s: self.inbox.put(CLOCK_INPUT, self.trace.arrived(CLOCK_INPUT, msg)),
+                    self.drops[CLOCK_INPUT],
+                )
+            )
+
+    def _receiver(self, name: str) -> Callable[[Any, Any], None]:
+        """What subscribe_typed calls for each decoded sample of input ``name``."""
+
+        def receive(msg: Any, _sample: Any) -> None:
+            self._arrive(name, self.trace.arrived(name, msg))
+
+        return receive
 
     def diagnostics(self) -> Diagnostics:
         dropped = {n: c for n, c in self.inbox.dropped.items() if c}
         for n, d in self.drops.items():
             for reason, c in d.counts.items():
                 dropped[f"{n}.{reason}"] = c
-        d = Diagnostics(node=self.node_id, pid=os.getpid(), received=dict(self.inbox.received),
-                        dropped=dropped, sent=dict(self.sent), errors=self.errors)
-        d.header.stamp = self.now()
-        return d
+        diag = Diagnostics(
+            node=self.node_id,
+            pid=os.getpid(),
+            received=dict(self.inbox.received),
+            dropped=dropped,
+            sent=dict(self.sent),
+            errors=self.errors,
+        )
+        diag.header.stamp = self.now()
+        return diag
 
     def node_stats(self) -> NodeStats:
         dropped = dict(self.inbox.dropped)
@@ -349,7 +398,7 @@ class Runner:
         when that keeps the order and the one-hook-at-a-time rule, else queue it."""
         if self._inline[name]:
             end = self._inline_end.get(name)
-            if end is not None and (rx_started() or time.perf_counter()) - end < 50e-6:   # queued in zenoh
+            if end is not None and (rx_started() or time.perf_counter()) - end < 50e-6:  # queued in zenoh
                 k = self._back_to_back[name] = self._back_to_back.get(name, 0) + 1
                 if k >= 3:
                     self._inline[name] = False
@@ -390,7 +439,7 @@ class Runner:
             if n is not None and n >= 0:
                 avg = self._avg_s[name] = dt if n == 0 else 0.8 * self._avg_s[name] + 0.2 * dt
                 if dt > 20 * self._inline_max_s:
-                    self._calls[name] = -1         # a long hook: always through the queue
+                    self._calls[name] = -1  # a long hook: always through the queue
                     self._inline[name] = False
                 else:
                     self._calls[name] = n + 1
@@ -474,6 +523,7 @@ class Runner:
 
 # ---------------------------------------------------------------- zygote
 
+
 def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozenset()) -> int:
     """Fork operator processes on request from one interpreter that has already imported the
     runtime and the graph's operator modules: a node then starts in milliseconds instead of
@@ -496,6 +546,7 @@ def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozens
 
     set_parent_death_signal()
     from .stats import startup_mark
+
     startup_mark("zygote: interpreter up")
     before = _own_threads()
     for m in ["atlas_flow.graph", *_expand_modules(modules)]:
@@ -507,8 +558,18 @@ def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozens
             pass
         if _own_threads() != before:
             os.set_inheritable(fd, True)
-            os.execv(sys.executable, [sys.executable, "-m", "atlas_flow.runner", "--zygote", str(fd),
-                                      ",".join(sorted(excluded | {m})), *modules])
+            os.execv(
+                sys.executable,
+                [
+                    sys.executable,
+                    "-m",
+                    "atlas_flow.runner",
+                    "--zygote",
+                    str(fd),
+                    ",".join(sorted(excluded | {m})),
+                    *modules,
+                ],
+            )
     startup_mark("zygote: modules imported")
     gc.freeze()  # keep the collector of each node off these pages: fewer copy-on-write faults
     sock = socket.socket(fileno=fd)
@@ -530,7 +591,7 @@ def _expand_modules(modules: list[str]) -> list[str]:
         try:
             import yaml
 
-            with open(m[len("@graph="):], encoding="utf-8") as f:
+            with open(m[len("@graph=") :], encoding="utf-8") as f:
                 doc = yaml.safe_load(f)
             for n in (doc.get("nodes") or []) if isinstance(doc, dict) else []:
                 if isinstance(n, dict) and n.get("operator") and not n.get("command") and not n.get("env"):
@@ -542,12 +603,14 @@ def _expand_modules(modules: list[str]) -> list[str]:
 
 def _own_threads() -> list[str]:
     """Names of this process's threads other than unnamed native ones (see serve_zygote)."""
+
     def comm(path: str) -> str:
         try:
             with open(path) as f:
                 return f.read().strip()
         except OSError:  # a thread that has just ended
             return ""
+
     main_name = comm("/proc/self/comm")
     names = [comm(f"/proc/self/task/{t}/comm") for t in os.listdir("/proc/self/task")]
     return sorted(n for n in names if n and n != main_name) + [t.name for t in threading.enumerate()]
@@ -622,8 +685,9 @@ def _become_node(zygote: int, sock: Any, inherited: list[int], req: dict, fds: l
 def main() -> int:
     set_parent_death_signal()
     cfg = json.loads(os.environ["ATLAS_FLOW_NODE"])
-    logging.basicConfig(level=os.environ.get("ATLAS_FLOW_LOG", "INFO"), stream=sys.stderr,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=os.environ.get("ATLAS_FLOW_LOG", "INFO"), stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s"
+    )
     runner = Runner(cfg)
     signal.signal(signal.SIGINT, lambda *_: runner.stop())
     signal.signal(signal.SIGTERM, lambda *_: runner.stop())

@@ -3,6 +3,7 @@ age of each message when its hook starts (graph clock minus ``header.stamp``: fo
 frame and what is stamped with its stamp downstream, the end-to-end latency to that use),
 and per process CPU and resident memory. Plain code, no zenoh: the runner publishes
 :meth:`HookMeter.report` as a :class:`~atlas_flow.messages.NodeStats` once a second."""
+
 from __future__ import annotations
 
 import os
@@ -65,8 +66,7 @@ class HookMeter:
             if age_ns is not None:
                 a.ages.append(age_ns)
 
-    def report(self, node: str, received: dict[str, int], dropped: dict[str, int],
-               sent: dict[str, int]) -> NodeStats:
+    def report(self, node: str, received: dict[str, int], dropped: dict[str, int], sent: dict[str, int]) -> NodeStats:
         """Stats since the last report; starts the next period."""
         now, cpu = time.monotonic(), time.process_time()
         with self._lock:
@@ -78,18 +78,31 @@ class HookMeter:
         inputs: dict[str, InputStats] = {}
         for name in sorted(set(received) | set(acc)):
             a = acc.get(name) or _Acc()
-            st = InputStats(received=received.get(name, 0), dropped=dropped.get(name, 0),
-                            rate_hz=(received.get(name, 0) - rx0.get(name, 0)) / period,
-                            handled=a.handled, inline=a.inline,
-                            hook_ms_mean=1e3 * a.total_s / a.handled if a.handled else 0.0,
-                            hook_ms_max=1e3 * a.max_s, busy=a.total_s / period)
+            st = InputStats(
+                received=received.get(name, 0),
+                dropped=dropped.get(name, 0),
+                rate_hz=(received.get(name, 0) - rx0.get(name, 0)) / period,
+                handled=a.handled,
+                inline=a.inline,
+                hook_ms_mean=1e3 * a.total_s / a.handled if a.handled else 0.0,
+                hook_ms_max=1e3 * a.max_s,
+                busy=a.total_s / period,
+            )
             if a.ages:
                 ages = sorted(a.ages)
                 st.age_ms_p50 = ages[len(ages) // 2] / 1e6
                 st.age_ms_max = ages[-1] / 1e6
             inputs[name] = st
-        return NodeStats(node=node, pid=os.getpid(), period_s=period, cpu_percent=cpu_pct, rss_bytes=rss_bytes(),
-                         threads=thread_count(), inputs=inputs, sent=dict(sent))
+        return NodeStats(
+            node=node,
+            pid=os.getpid(),
+            period_s=period,
+            cpu_percent=cpu_pct,
+            rss_bytes=rss_bytes(),
+            threads=thread_count(),
+            inputs=inputs,
+            sent=dict(sent),
+        )
 
 
 def startup_mark(label: str) -> None:

@@ -16,6 +16,7 @@ From a recording it shows the same table averaged over the run when the recordin
 per topic: count, rate, size, and the age of its messages when recorded (the recorded graph
 clock minus ``header.stamp``; without a recorded clock, receive time minus stamp).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,6 +34,7 @@ STATS_OUTPUT = "_stats"
 
 # ---------------------------------------------------------------- the table (plain code)
 
+
 def _ms(v: float) -> str:
     return "-" if v < 0 else (f"{v:.0f}" if v >= 100 else f"{v:.1f}")
 
@@ -42,9 +44,11 @@ def render(stats: Iterable[NodeStats], now_s: float | None = None, seen_s: dict[
     rows = sorted(stats, key=lambda s: -s.cpu_percent)
     total_cpu = sum(s.cpu_percent for s in rows)
     total_rss = sum(s.rss_bytes for s in rows)
-    out = [f"{len(rows)} nodes   CPU {total_cpu:.0f} %   RSS {total_rss / 2**20:.0f} MB",
-           f"{'node':<16} {'pid':>7} {'cpu%':>6} {'rss MB':>7} {'thr':>4}  {'input':<16} {'rate Hz':>8} "
-           f"{'drops':>6} {'busy%':>6} {'hook ms':>8} {'max':>7} {'age ms':>8} {'max':>7}"]
+    out = [
+        f"{len(rows)} nodes   CPU {total_cpu:.0f} %   RSS {total_rss / 2**20:.0f} MB",
+        f"{'node':<16} {'pid':>7} {'cpu%':>6} {'rss MB':>7} {'thr':>4}  {'input':<16} {'rate Hz':>8} "
+        f"{'drops':>6} {'busy%':>6} {'hook ms':>8} {'max':>7} {'age ms':>8} {'max':>7}",
+    ]
     for s in rows:
         stale = ""
         if now_s is not None and seen_s is not None and now_s - seen_s.get(s.node, now_s) > 3.0:
@@ -55,9 +59,11 @@ def render(stats: Iterable[NodeStats], now_s: float | None = None, seen_s: dict[
             out.append(head + "  (no inputs)" + stale)
         for i, (name, st) in enumerate(inputs):
             pre = head if i == 0 else " " * len(head)
-            out.append(f"{pre}  {name[:16]:<16} {st.rate_hz:>8.1f} {st.dropped:>6} {100 * st.busy:>6.1f} "
-                       f"{_ms(st.hook_ms_mean):>8} {_ms(st.hook_ms_max):>7} {_ms(st.age_ms_p50):>8} "
-                       f"{_ms(st.age_ms_max):>7}" + (stale if i == 0 else ""))
+            out.append(
+                f"{pre}  {name[:16]:<16} {st.rate_hz:>8.1f} {st.dropped:>6} {100 * st.busy:>6.1f} "
+                f"{_ms(st.hook_ms_mean):>8} {_ms(st.hook_ms_max):>7} {_ms(st.age_ms_p50):>8} "
+                f"{_ms(st.age_ms_max):>7}" + (stale if i == 0 else "")
+            )
     return "\n".join(out)
 
 
@@ -66,22 +72,32 @@ def average(reports: list[NodeStats]) -> NodeStats:
     peak RSS, cumulative counters from the last report, worst hook and age maxima."""
     last = reports[-1]
     span = sum(r.period_s for r in reports) or 1e-9
-    avg = NodeStats(node=last.node, pid=last.pid, period_s=span, threads=max(r.threads for r in reports),
-                    cpu_percent=sum(r.cpu_percent * r.period_s for r in reports) / span,
-                    rss_bytes=max(r.rss_bytes for r in reports), sent=dict(last.sent))
+    avg = NodeStats(
+        node=last.node,
+        pid=last.pid,
+        period_s=span,
+        threads=max(r.threads for r in reports),
+        cpu_percent=sum(r.cpu_percent * r.period_s for r in reports) / span,
+        rss_bytes=max(r.rss_bytes for r in reports),
+        sent=dict(last.sent),
+    )
     names = sorted({n for r in reports for n in r.inputs})
     for n in names:
         per = [(r.period_s, r.inputs[n]) for r in reports if n in r.inputs]
         handled = sum(st.handled for _, st in per)
         ages = [st.age_ms_p50 for _, st in per if st.age_ms_p50 >= 0]
         avg.inputs[n] = InputStats(
-            received=per[-1][1].received, dropped=per[-1][1].dropped,
-            rate_hz=sum(st.rate_hz * p for p, st in per) / span, handled=handled,
+            received=per[-1][1].received,
+            dropped=per[-1][1].dropped,
+            rate_hz=sum(st.rate_hz * p for p, st in per) / span,
+            handled=handled,
             inline=sum(st.inline for _, st in per),
             hook_ms_mean=sum(st.hook_ms_mean * st.handled for _, st in per) / handled if handled else 0.0,
-            hook_ms_max=max(st.hook_ms_max for _, st in per), busy=sum(st.busy * p for p, st in per) / span,
+            hook_ms_max=max(st.hook_ms_max for _, st in per),
+            busy=sum(st.busy * p for p, st in per) / span,
             age_ms_p50=sorted(ages)[len(ages) // 2] if ages else -1.0,
-            age_ms_max=max((st.age_ms_max for _, st in per), default=-1.0))
+            age_ms_max=max((st.age_ms_max for _, st in per), default=-1.0),
+        )
     return avg
 
 
@@ -94,6 +110,7 @@ def cpu_shares(stats: Iterable[NodeStats]) -> dict[str, float]:
 
 # ---------------------------------------------------------------- live
 
+
 class LiveStats:
     """The latest NodeStats of every node of a running graph (and all of them, for averages)."""
 
@@ -104,8 +121,9 @@ class LiveStats:
         self.history: dict[str, list[NodeStats]] = defaultdict(list)
         self.seen_s: dict[str, float] = {}
         self._lock = threading.Lock()
-        self._sub = subscribe_typed(session, topic_key(graph, "*", STATS_OUTPUT), NodeStats, self._on,
-                                    DropCounter("top"))
+        self._sub = subscribe_typed(
+            session, topic_key(graph, "*", STATS_OUTPUT), NodeStats, self._on, DropCounter("top")
+        )
 
     def _on(self, st: NodeStats, _sample: Any) -> None:
         with self._lock:
@@ -144,8 +162,10 @@ def cmd_top_live(args: argparse.Namespace) -> int:
             time.sleep(min(1.2, max(0.0, deadline - time.monotonic())))  # one period: every node
             stats, seen = live.snapshot()
             if not stats:
-                print(f"no node stats from graph {graph!r} (is it running, and are --graph/--connect right?)",
-                      file=sys.stderr)
+                print(
+                    f"no node stats from graph {graph!r} (is it running, and are --graph/--connect right?)",
+                    file=sys.stderr,
+                )
                 return 1
             print(render(stats, time.monotonic(), seen))
             return 0
@@ -170,6 +190,7 @@ def cmd_top_live(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- from a recording
 
+
 @dataclass
 class TopicLine:
     topic: str
@@ -178,8 +199,8 @@ class TopicLine:
     bytes: int = 0
     first_ns: int = 0
     last_ns: int = 0
-    delays_ms: list[float] = field(default_factory=list)   # receive time - stamp
-    ages_ms: list[float] = field(default_factory=list)     # recorded graph clock - stamp
+    delays_ms: list[float] = field(default_factory=list)  # receive time - stamp
+    ages_ms: list[float] = field(default_factory=list)  # recorded graph clock - stamp
 
 
 def recording_report(path: str) -> tuple[list[NodeStats], list[TopicLine], bool]:
@@ -230,8 +251,9 @@ def render_topics(lines: list[TopicLine], on_clock: bool = False) -> str:
         d = sorted(t.delays_ms)
         p50 = f"{d[len(d) // 2]:.1f}" if d else "-"
         mx = f"{d[-1]:.1f}" if d else "-"
-        out.append(f"{t.topic[-44:]:<44} {t.count:>7} {rate:>8.2f} {t.bytes / max(t.count, 1) / 1024:>8.1f} "
-                   f"{p50:>17} {mx:>9}")
+        out.append(
+            f"{t.topic[-44:]:<44} {t.count:>7} {rate:>8.2f} {t.bytes / max(t.count, 1) / 1024:>8.1f} {p50:>17} {mx:>9}"
+        )
     return "\n".join(out)
 
 
@@ -250,11 +272,15 @@ def cmd_top_recording(args: argparse.Namespace) -> int:
         print("per node, averaged over the recording:")
         print(render(nodes))
         shares = cpu_shares(nodes)
-        print("CPU shares: " + ", ".join(f"{n} {100 * v:.0f} %" for n, v in sorted(shares.items(), key=lambda kv: -kv[1])))
+        print(
+            "CPU shares: " + ", ".join(f"{n} {100 * v:.0f} %" for n, v in sorted(shares.items(), key=lambda kv: -kv[1]))
+        )
         print()
     else:
-        print("(no */_stats topics in this recording: per node CPU needs them; record with --private or "
-              "the pattern '*/_stats')\n")
+        print(
+            "(no */_stats topics in this recording: per node CPU needs them; record with --private or "
+            "the pattern '*/_stats')\n"
+        )
     print(render_topics(lines, on_clock))
     if on_clock:
         print("(age: the recorded graph clock when the message was recorded, minus its header.stamp)")
@@ -265,8 +291,10 @@ def cmd_top(args: argparse.Namespace) -> int:
     if args.recording:
         return cmd_top_recording(args)
     if not (args.graph or args.connect):
-        print("atlas-flow top: give a graph (-g GRAPH.yaml), --connect ENDPOINT, or a recording (RUN.mcap)",
-              file=sys.stderr)
+        print(
+            "atlas-flow top: give a graph (-g GRAPH.yaml), --connect ENDPOINT, or a recording (RUN.mcap)",
+            file=sys.stderr,
+        )
         return 2
     return cmd_top_live(args)
 

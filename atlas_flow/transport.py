@@ -8,6 +8,7 @@ Wire format (versioned, see docs/transport.md; recorder, replay and outside tool
   attachment, a NUL byte and a frame with the rest of the message (``messages.pack``)
 Recordings always hold v1 documents (:func:`sample_document`).
 """
+
 from __future__ import annotations
 
 import json
@@ -24,8 +25,18 @@ import msgspec
 import zenoh
 import zenoh.ext as zext
 
-from .messages import (WireError, attachment_for, from_document, pack, resolve_type, schema_hash,
-                       split_attachment, to_document, type_name, unpack)
+from .messages import (
+    WireError,
+    attachment_for,
+    from_document,
+    pack,
+    resolve_type,
+    schema_hash,
+    split_attachment,
+    to_document,
+    type_name,
+    unpack,
+)
 
 log = logging.getLogger("atlas.transport")
 
@@ -53,9 +64,9 @@ class Endpoints:
     connect: list[str] = field(default_factory=list)
     multicast: bool = False
     gossip: bool = True
-    tls: dict | None = None              # {root_ca_certificate, listen_certificate, listen_private_key,
-                                         #  connect_certificate, connect_private_key, enable_mtls}
-    access_control: dict | None = None   # zenoh ACL section, passed through
+    tls: dict | None = None  # {root_ca_certificate, listen_certificate, listen_private_key,
+    #  connect_certificate, connect_private_key, enable_mtls}
+    access_control: dict | None = None  # zenoh ACL section, passed through
     extra: dict = field(default_factory=dict)  # raw zenoh config keys ("a/b/c": value)
 
     def to_json(self) -> str:
@@ -143,17 +154,19 @@ class TypedPublisher:
     """Publishes messages of one type on one key; ``latched`` keeps the last sample for late
     or restarted subscribers (zenoh.ext publisher cache)."""
 
-    def __init__(self, session: zenoh.Session, key: str, msg_type: type, *, latched: bool = False,
-                 block: bool = False) -> None:
+    def __init__(
+        self, session: zenoh.Session, key: str, msg_type: type, *, latched: bool = False, block: bool = False
+    ) -> None:
         self.key = key
         self.msg_type = msg_type
         self.latched = latched
         self._att = attachment_for(msg_type)
         cc = zenoh.CongestionControl.BLOCK if block or latched else zenoh.CongestionControl.DROP
+        self._pub: Any
         if latched:
             self._pub = zext.declare_advanced_publisher(
-                session, key, cache=zext.CacheConfig(max_samples=1), publisher_detection=True,
-                congestion_control=cc)
+                session, key, cache=zext.CacheConfig(max_samples=1), publisher_detection=True, congestion_control=cc
+            )
         else:
             self._pub = session.declare_publisher(key, congestion_control=cc)
         self.count = 0
@@ -200,8 +213,13 @@ class DropCounter:
             now = time.monotonic()
             if now - self._last >= self._every:
                 self._last = now
-                self._log.warning("%s: dropped a sample (%s%s); dropped so far: %s",
-                                  self.what, reason, f": {detail}" if detail else "", self.counts)
+                self._log.warning(
+                    "%s: dropped a sample (%s%s); dropped so far: %s",
+                    self.what,
+                    reason,
+                    f": {detail}" if detail else "",
+                    self.counts,
+                )
 
 
 def sample_bytes(sample: zenoh.Sample) -> tuple[bytes, bytes | None]:
@@ -270,13 +288,20 @@ def rx_started() -> float:
     return getattr(_rx, "t", 0.0)
 
 
-def subscribe_typed(session: zenoh.Session, key: str, msg_type: type | None,
-                    on_msg: Callable[[Any, zenoh.Sample], None], drops: DropCounter, *,
-                    latched: bool = False) -> Any:
+def subscribe_typed(
+    session: zenoh.Session,
+    key: str,
+    msg_type: type | None,
+    on_msg: Callable[[Any, zenoh.Sample], None],
+    drops: DropCounter,
+    *,
+    latched: bool = False,
+) -> Any:
     """Subscribe to ``key``; decode each sample as ``msg_type`` and call ``on_msg(msg, sample)``.
     Samples of another type, with a stale schema, or that fail to decode are dropped and counted.
     ``msg_type=None`` accepts any type: decoded as the type the sample names when importable,
     else passed on as raw payload bytes."""
+
     def cb(sample: zenoh.Sample) -> None:
         _rx.t = time.perf_counter()
         try:
@@ -295,6 +320,10 @@ def subscribe_typed(session: zenoh.Session, key: str, msg_type: type | None,
 
     if latched:
         return zext.declare_advanced_subscriber(
-            session, key, cb, history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
-            subscriber_detection=True)
+            session,
+            key,
+            cb,
+            history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+            subscriber_detection=True,
+        )
     return session.declare_subscriber(key, cb)

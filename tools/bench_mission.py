@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     total_cpu_s = sum(cpu_s.values())
     print()
     print(render(nodes) if nodes else "(no node stats heard)")
-    print(f"\nCPU time per node (share of the graph's CPU time, recorder included):")
+    print("\nCPU time per node (share of the graph's CPU time, recorder included):")
     for n, v in sorted(cpu_s.items(), key=lambda kv: -kv[1]):
         print(f"  {n:<16} {v:8.1f} s   {100 * v / total_cpu_s if total_cpu_s else 0:5.1f} %")
     print(f"  {'total':<16} {total_cpu_s:8.1f} s over {span_s:.1f} s of mission wall time "

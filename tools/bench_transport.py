@@ -574,7 +574,7 @@ def main(argv: list[str] | None = None) -> int:
     k_med = min(range(len(starts)), key=lambda i: abs(starts[i] - med))
     phases = startup_phases(start_traces[k_med])
     if phases:
-        print(f"  where the time went (the median run, seconds after the command; first .. last node):")
+        print("  where the time went (the median run, seconds after the command; first .. last node):")
         for what, t_first, t_last in phases:
             span = f"{t_first:6.3f}" + (f" .. {t_last:6.3f}" if t_last - t_first > 1e-3 else "")
             print(f"    {span:<16} {what}")
