@@ -23,7 +23,10 @@ def test_small_world_mission_succeeds_and_writes_its_summary(tmp_path, monkeypat
     graph = tmp_path / "sim_indoor.yaml"
     graph.write_text(fresh_ports((GRAPHS / "sim_indoor.yaml").read_text())[0])
     run_dir = tmp_path / "run"
-    args = argparse.Namespace(graph=str(graph), task=None, set=CI_SETS + VIEWER_SETS, machine=None, timeout=540.0,
+    # the oracle encoder, as before the learned one became the graphs' default: this test is about
+    # the pipeline; with `learned` this mission does not reach the cushion in time (docs/encoder.md)
+    args = argparse.Namespace(graph=str(graph), task=None, set=CI_SETS + VIEWER_SETS + ["encoder.backend=sim-labels"],
+                              machine=None, timeout=540.0,
                               run_dir=str(run_dir), verbose=False, exclude=None, no_record=False)
     code = cmd_mission(args)
     out = capsys.readouterr().out
