@@ -97,7 +97,6 @@ def main(argv: list[str] | None = None) -> int:
         print(row("learned: 160×120 frame (resized to 320×240)", ms, med))
         n_params = sum(p.numel() for p in b.net.parameters())
         print(f"{'learned: parameters':<44}{n_params:10d}  weights file {b.weights_path.stat().st_size / 1e6:.1f} MB")
-        del b
 
     if "sim-labels" in names:
         basis = PCABasis.load(SIM_LABELS_PCA).truncate(24)

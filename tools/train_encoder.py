@@ -65,7 +65,6 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, AssertionError):
         ap.error(f"--crop must be HxW with multiples of 16, got {a.crop!r}")
 
-    import numpy as np
     import torch
     torch.set_num_threads(a.threads)
     torch.set_flush_denormal(True)
