@@ -131,7 +131,6 @@ def main(argv: list[str] | None = None) -> int:
             del b2
         ms = timed(lambda: (b._text_cache.clear(), b.encode_text(["find the white minivan"])), args.frames)
         print(row(f"{name}: task text (uncached)", ms))
-        del b
 
     # PCA compression of a dense map, and relevance of a local map's worth of Gaussians
     for full_dim, shape in ((512, (15, 20)), (384, (60, 80))):
