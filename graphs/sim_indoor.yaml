@@ -17,7 +17,9 @@ record:
 nodes:
   - id: mission
     operator: operators.mission.operator:MissionMonitor
-    params: &world {world: indoor, seed: 0, scale: 0.4}
+    params:
+      <<: &world {world: indoor, seed: 0, scale: 0.4}
+      timeout_s: 180.0             # sim seconds: the cushions are a few metres from the start
     inputs:
       odom: sim/odom
       collisions: sim/collisions

@@ -57,7 +57,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from operators.mission.bench import METHODS, aggregate, run_graph, slug, summary_row  # noqa: E402
+from operators.mission.bench import METHODS, aggregate, run_graph, summary_row  # noqa: E402
 
 ROBOT_RADIUS = 0.3
 START_CLEARANCE_M = 0.5      # a start keeps this much room beyond the robot's radius

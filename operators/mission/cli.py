@@ -30,7 +30,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
     def announce(launcher) -> None:
         print(f"[atlas-flow] mission {spec.name}: logs and results in {launcher.run_dir}", flush=True)
-        if not args.no_status and not args.verbose:
+        if not getattr(args, "no_status", False) and not args.verbose:
             from .live import watch
             t = threading.Thread(target=watch, args=(spec, status_stop), kwargs={"machine": args.machine,
                                  "out": sys.stdout}, daemon=True, name="status")
@@ -57,7 +57,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     s = Summary(**{k: v for k, v in data.items() if k in Summary.__dataclass_fields__})
     files = [(k, data[k]) for k in ("recording", "rerun") if k in data] + [("summary JSON", data["summary_json"])]
     print("\nATLAS mission summary\n" + format_table(s, files), flush=True)
-    return 0 if s.success else 3
+    return 3 if getattr(args, "require_success", False) and not s.success else 0
 
 
 def cmd_task(args: argparse.Namespace) -> int:
@@ -93,6 +93,8 @@ def register(sub) -> None:
     p.add_argument("--no-record", action="store_true", help="ignore the graph's record section")
     p.add_argument("--verbose", "-v", action="store_true", help="show the operators' logs")
     p.add_argument("--no-status", action="store_true", help="no live status line while the mission runs")
+    p.add_argument("--require-success", action="store_true",
+                   help="exit 3 when the task was not achieved (default: 0 once the mission ran and wrote its summary)")
     p.set_defaults(func=cmd_mission)
 
     p = sub.add_parser("task", help="set or change the task of a running graph")

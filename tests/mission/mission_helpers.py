@@ -1,7 +1,11 @@
 """Shared set-up of the mission integration tests: real graphs, real operators, small worlds.
 
 CI size: the graphs' indoor world at scale 0.4, a 160×120 camera, 3 mapper iterations, one torch
-thread per operator, the viewer thinned out. Everything else is the shipped graph. Each test
+thread per operator, the viewer thinned out, and the ``oracle`` sensing preset (ground-truth
+poses, clean depth, the simulator's labels): these tests check the pipeline — processes,
+restarts, re-tasking, the split across machines, the summary — and must succeed on a loaded CI
+machine; what the robot achieves with honest sensing and the learned encoder is measured by
+``tools/eval_paper.py``, not asserted here. Everything else is the shipped graph. Each test
 runs its graph on zenoh ports of its own (``own_ports``), so tests and other people's missions
 on the same machine never meet.
 """
@@ -14,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+from operators.mission.graphs import preset_overrides
+
 REPO = Path(__file__).resolve().parents[2]
 GRAPHS = REPO / "graphs"
 
@@ -21,7 +27,7 @@ CI_SETS = [
     "sim.width=160", "sim.height=120", "sim.real_time_factor=1.0",
     "mapper.iterations=3", "encoder.threads=1",
     "mission.timeout_s=300",
-]
+] + preset_overrides("oracle")
 VIEWER_SETS = ["viewer.image_every=10", "viewer.max_points=2000"]
 
 

@@ -23,9 +23,8 @@ def test_small_world_mission_succeeds_and_writes_its_summary(tmp_path, monkeypat
     graph = tmp_path / "sim_indoor.yaml"
     graph.write_text(fresh_ports((GRAPHS / "sim_indoor.yaml").read_text())[0])
     run_dir = tmp_path / "run"
-    # the oracle encoder, as before the learned one became the graphs' default: this test is about
-    # the pipeline; with `learned` this mission does not reach the cushion in time (docs/encoder.md)
-    args = argparse.Namespace(graph=str(graph), task=None, set=CI_SETS + VIEWER_SETS + ["encoder.backend=sim-labels"],
+    # CI_SETS carry the oracle sensing preset: this test is about the pipeline (mission_helpers)
+    args = argparse.Namespace(graph=str(graph), task=None, set=CI_SETS + VIEWER_SETS, preset=None, no_status=False,
                               machine=None, timeout=540.0,
                               run_dir=str(run_dir), verbose=False, exclude=None, no_record=False)
     code = cmd_mission(args)
