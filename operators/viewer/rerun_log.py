@@ -129,14 +129,16 @@ class RerunLogger:
         if log_time_ns is not None:
             self.rec.set_time("log_time", timestamp=np.datetime64(int(log_time_ns), "ns"))
         self._stamp_ns = max(self._stamp_ns, int(stamp_ns))
-        self._track_clock(int(stamp_ns), int(log_time_ns) if log_time_ns is not None else time.time_ns())
+        # the newest stamp, not this message's: inputs arrive with older stamps (a feature map
+        # carries its frame's), which would restart the window and skew the ratio
+        self._track_clock(self._stamp_ns, int(log_time_ns) if log_time_ns is not None else time.time_ns())
 
     def _track_clock(self, stamp_ns: int, wall_ns: int) -> None:
         """Real-time factor = graph time / wall time over windows of >= 2 s of wall time (sim
         clocks only: on a wall clock it is 1 by definition)."""
         if self._wall:
             return
-        if self._clock is None or stamp_ns < self._clock[0]:
+        if self._clock is None:
             self._clock = (stamp_ns, wall_ns)
             return
         d_wall = wall_ns - self._clock[1]
