@@ -80,6 +80,8 @@ class Sim(Operator):
         drive: str = "wall"                   # wall (self-paced) | tick (one round per tick input)
         pace_lead_s: float = 0.0              # never more than this many sim s ahead of `pace` (0: off)
         pace_timeout_s: float = 300.0         # ... unless `pace` has been silent this long (wall s)
+        pace_resend_s: float = 10.0           # `pace` silent this long (wall s): send the newest camera frame again
+                                              # (a restarted mapper lost the frames it was owed; 0: never)
 
     inputs = {"cmd_vel": Twist, "tick": Tick, "pace": Message}
     outputs = {"rgbd": RGBD, "odom": Odometry, "clock": Clock, "collisions": Collisions,
@@ -126,6 +128,8 @@ class Sim(Operator):
         self._pace_wall = time.monotonic()
         self._pace_lost = False                   # timed out: run free until `pace` speaks again
         self.pace_waits_s = 0.0                   # wall time spent waiting for `pace`
+        self._last_rgbd: RGBD | None = None
+        self.frames_resent = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.core: SimCore | None = None
@@ -171,6 +175,7 @@ class Sim(Operator):
             return
         lead_ns = int(p.pace_lead_s * 1e9)
         t0 = time.monotonic()
+        last_resend = 0.0
         with self._paced:
             while not self._stop.is_set() and not self.ctx.stopping():
                 ahead = self.core.t_ns - (self._pace_ns if self._pace_ns is not None else 0)
@@ -180,6 +185,14 @@ class Sim(Operator):
                     self.log.warning("pace input silent for %.0f s: running on without it", p.pace_timeout_s)
                     self._pace_lost = True
                     break
+                silent = time.monotonic() - max(self._pace_wall, last_resend)
+                if p.pace_resend_s > 0 and self._last_rgbd is not None and silent > p.pace_resend_s:
+                    # the pace source (the mapper) may have restarted and lost the frames it was to
+                    # map: without a frame it never speaks, and sim time never goes on
+                    last_resend = time.monotonic()
+                    self.frames_resent += 1
+                    self.log.info("pace input silent for %.0f s: sending the newest camera frame again", silent)
+                    self.send("rgbd", self._last_rgbd)
                 self._paced.wait(0.05)
         self.pace_waits_s += time.monotonic() - t0
 
@@ -245,13 +258,14 @@ class Sim(Operator):
         labels = self.params.labels
         for f in out.frames:
             fr = f.frame
-            self.send("rgbd", RGBD(
+            self._last_rgbd = RGBD(
                 header=self.ctx.header("camera", f.stamp_ns),
                 rgb=NDArray.of(fr.rgb), depth=NDArray.of(fr.depth), intrinsics=self._intr,
                 pose=Pose(t=[float(v) for v in f.t_wc], q=matrix_to_quat(f.R_wc)),
                 labels=NDArray.of(fr.labels) if labels else None,
                 instances=NDArray.of(fr.instances) if labels else None,
-                classes=self._classes if labels else []))
+                classes=self._classes if labels else [])
+            self.send("rgbd", self._last_rgbd)
         self.send("clock", Clock(header=self.ctx.header("sim", now_ns)))
 
     def teardown(self) -> None:
