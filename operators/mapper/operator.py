@@ -150,7 +150,9 @@ class Mapper(Operator):
         self.last_stamp: int | None = None
         self.last_cam: Camera | None = None
         self.updates = 0
-        self._owed = False          # a tick found nothing new: update as soon as a frame pairs up
+        # a tick found nothing new: update as soon as a frame pairs up. A new process starts owing
+        # one: restarted mid-run, it must not wait for a tick of a sim clock that waits for it
+        self._owed = True
         # a loaded map's submaps reach the clusterer at the first tick: without their summaries the
         # region graph stays empty and the planner explores a map it already has
         self._unsent = sorted(store.submaps) if p.load_map or restored else []
