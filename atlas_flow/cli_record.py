@@ -79,6 +79,28 @@ def _install_stop(stop: threading.Event) -> None:
 # ---------------------------------------------------------------- record
 
 
+def _unfinished_mcap(path: str) -> bool:
+    """A non-empty file without MCAP's closing magic: a recorder was killed while writing it."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell() == 0:
+                return False
+            f.seek(max(0, f.tell() - 8))
+            return f.read() != b"\x89MCAP0\r\n"
+    except OSError:
+        return False
+
+
+def continuation_path(path: str) -> str:
+    """The next free name of a recording series: run.mcap -> run.1.mcap, run.2.mcap, ..."""
+    stem, ext = os.path.splitext(path)
+    n = 1
+    while os.path.exists(f"{stem}.{n}{ext}"):
+        n += 1
+    return f"{stem}.{n}{ext}"
+
+
 def cmd_record(args: argparse.Namespace) -> int:
     from .record import Recorder, run_metadata
 
@@ -102,6 +124,12 @@ def cmd_record(args: argparse.Namespace) -> int:
             run="",
             machine=args.machine or "all",
         )
+    if _unfinished_mcap(out):
+        # a recorder restarted after a crash (the launcher's restart policy): keep what the killed
+        # one wrote, readable to its last chunk, and go on in the next file of the series
+        nxt = continuation_path(out)
+        print(f"record: {out} was left unfinished by an earlier recorder; continuing in {nxt}", file=sys.stderr)
+        out = nxt
     meta = run_metadata(
         graph_name=spec.name if spec else (prefix.split("/")[1] if "*" not in prefix else ""),
         graph_path=os.path.abspath(spec.path) if spec else "",
