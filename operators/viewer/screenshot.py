@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 import socket
+import sys
 import time
 
 
@@ -29,9 +30,9 @@ def screenshot(rrd_path: str, png_path: str, *, size: str = "1600x1000", settle_
     """Open ``rrd_path`` in a spawned viewer, move the time cursor to the newest data, save a PNG."""
     import rerun as rr
 
-    if shutil.which("rerun") is None and not os.path.exists(os.path.join(os.path.dirname(os.sys.executable), "rerun")):
+    env_path = os.path.dirname(sys.executable)     # the environment's own viewer, beside its python
+    if shutil.which("rerun") is None and not os.path.exists(os.path.join(env_path, "rerun")):
         raise RuntimeError("the `rerun` viewer executable is not on PATH")
-    env_path = os.path.dirname(os.sys.executable)
     if env_path not in os.environ.get("PATH", "").split(os.pathsep):
         os.environ["PATH"] = env_path + os.pathsep + os.environ.get("PATH", "")
     viewer = rr.Viewer.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
