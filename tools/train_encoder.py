@@ -2,7 +2,7 @@
 """Train the ``learned`` encoder: render a cached dataset from training seeds, then train.
 
     python tools/train_encoder.py                       # render (once) and train, ~25 min on 2 cores
-    python tools/train_encoder.py --worlds 4 --frames 4 --steps 20 --out /tmp/w.npz   # a smoke run
+    python tools/train_encoder.py --worlds 4 --frames 4 --steps 20 --out runs/w.npz   # a smoke run
 
 Training seeds are ``--seed-start`` .. ``--seed-start + --worlds - 1`` and must lie in 1000–1999
 (evaluation uses other seeds). The cache (``--cache``) is re-used when it exists and was
