@@ -251,6 +251,11 @@ class Launcher:
         env["PYTHONUNBUFFERED"] = "1"
         if self.record and self.spec.file.record is not None:  # nodes wait until the recorder hears them
             env["ATLAS_FLOW_RECORDING"] = "1"
+            # ... and publish losslessly, but only when the whole graph is on this machine: a
+            # blocking put towards another machine would stall the robot's own loop for as long
+            # as a radio link is down (zenoh blocks, then closes the link after 5 s).
+            if len({n.machine for n in self.spec.nodes}) <= 1:
+                env["ATLAS_FLOW_LOSSLESS"] = "1"
         return env
 
     def _build(self) -> None:

@@ -37,6 +37,7 @@ from .messages import Message
 TRACE_OUTPUT = "_trace"
 SEEDS_ENV = "ATLAS_FLOW_SEEDS"  # JSON {node id: seed}: replay gives each node its recorded seed
 SEED_ENV = "ATLAS_FLOW_SEED"  # one integer: every node's seed derives from it (reproducible live runs)
+LOSSLESS_ENV = "ATLAS_FLOW_LOSSLESS"  # "1" (set by the launcher): publish with congestion control BLOCK
 RECORDING_ENV = "ATLAS_FLOW_RECORDING"  # "1" (set by the launcher): a recorder runs; wait until it hears us
 
 
@@ -91,11 +92,13 @@ def node_seed(node: str) -> int:
 
 
 def recording_lossless() -> bool:
-    """Publish with blocking congestion control: a recorder runs beside the graph (the launcher
-    sets ``ATLAS_FLOW_RECORDING``). Dropping a sample on a congested link to the recorder (a
-    loaded machine) would leave a hole in the recording that no replay can fill: a node that
-    handled that frame live could not be replayed. Blocking slows the publisher instead."""
-    return os.environ.get(RECORDING_ENV) == "1"
+    """Publish with blocking congestion control: a recorder runs beside a graph that is all on
+    one machine (the launcher sets ``ATLAS_FLOW_LOSSLESS``). Dropping a sample on a congested
+    link to the recorder (a loaded machine) would leave a hole in the recording that no replay
+    can fill: a node that handled that frame live could not be replayed. Blocking slows the
+    publisher instead. A graph split over machines keeps dropping: there a blocked put would
+    wait on the radio link."""
+    return os.environ.get(LOSSLESS_ENV) == "1"
 
 
 def wait_for_recorder(session: Any, key: str, timeout_s: float = 10.0) -> bool:
@@ -170,7 +173,7 @@ class Tracer:
             from .transport import TypedPublisher, topic_key
 
             key = topic_key(graph, node, TRACE_OUTPUT)
-            pub = TypedPublisher(session, key, InputTrace, block=True)
+            pub = TypedPublisher(session, key, InputTrace, block=recording_lossless())
             publish = pub.put
             if os.environ.get(RECORDING_ENV) == "1":
                 wait_for_recorder(session, key)

@@ -1004,6 +1004,7 @@ def replay_into_graph(
     opts.latched = set(opts.latched) | plan.latched
     env = {"ATLAS_FLOW_LOCKSTEP": "1"} if deterministic else {}
     env["ATLAS_FLOW_REPLAY"] = path
+    env["ATLAS_FLOW_LOSSLESS"] = "1"  # a replay runs on this machine only: record it without holes
     if plan.seeds:
         env[SEEDS_ENV] = json.dumps(plan.seeds)
     launcher = Launcher(

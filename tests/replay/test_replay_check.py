@@ -115,6 +115,7 @@ def test_the_launcher_records_the_chosen_profile(tmp_path, monkeypatch):
         argv = next(c.argv for c in launcher.children if c.node.id == "_recorder")
         nodes = [c for c in launcher.children if c.node.id != "_recorder"]
         assert all(c.env.get("ATLAS_FLOW_RECORDING") == "1" for c in nodes)   # nodes wait for the recorder
+        assert all(c.env.get("ATLAS_FLOW_LOSSLESS") == "1" for c in nodes)    # one machine: no drops
         return argv[argv.index("--compression") + 2:]
     assert recorder_topics(None) == ["enc/*"]                     # the graph says light
     assert recorder_topics("full") == ["sim/*", "*/_trace"]      # atlas-flow run --record-profile full

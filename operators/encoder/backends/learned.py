@@ -12,8 +12,9 @@ the training size (320×240), so the grid is always 80×60.
 """
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -28,6 +29,18 @@ DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "learned_encode
 
 class FrameError(ValueError):
     """A frame this backend cannot encode (dropped and counted by the node)."""
+
+
+@contextlib.contextmanager
+def _denormals_flushed() -> Iterator[None]:
+    """Flush denormals only while the net runs: black frames otherwise run 10x slower through
+    BatchNorm, and the flag is process-wide floating-point state that other code (numpy, hypothesis)
+    must not inherit."""
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 class LearnedBackend(Backend):
@@ -52,7 +65,6 @@ class LearnedBackend(Backend):
         self._cmu = self._C @ self._mu
         self._mu2 = float(self._mu @ self._mu)
         self._text_cache = minilm.text_cache(model_path, device)
-        torch.set_flush_denormal(True)   # black frames otherwise run 10x slower through BatchNorm
 
     # ------------------------------------------------------------------ text
     def encode_text(self, texts: Sequence[str]) -> TextFeatures:
@@ -96,7 +108,8 @@ class LearnedBackend(Backend):
         """h×w×d network codes (coordinates in the weights' PCA basis)."""
         rgb, depth = self.check_frame(frame)
         x = netmod.prepare(rgb, depth, self.cfg.use_depth).to(self.device)
-        return self.net(x)[0].permute(1, 2, 0).float()
+        with _denormals_flushed():
+            return self.net(x)[0].permute(1, 2, 0).float()
 
     @torch.inference_mode()
     def encode_image(self, frame: Frame) -> DenseFeatures:
