@@ -1,4 +1,5 @@
-"""MCAP files of atlas-flow topics: a writer sink and a scanning reader.
+"""MCAP files of atlas-flow topics: a writer sink and a scanning reader, both on the official
+``mcap`` package (its ``Writer``, its ``StreamReader`` and record parsers).
 
 Layout of a recording (readable by any MCAP tool):
 - one channel per zenoh key (``atlas/<graph>/<node>/<output>``), message encoding ``msgpack``;
@@ -10,21 +11,25 @@ Layout of a recording (readable by any MCAP tool):
 - chunked, compressed; chunks are closed at least once a second so that a killed recorder
   loses at most the last second.
 
-The reader does not need the summary section: it scans records in file order and stops at
-the first incomplete or corrupt one, so it also reads files whose writer was killed.
+The reader does not need the summary section: it streams records in file order and stops at
+the first incomplete or corrupt one, so it also reads files whose writer was killed (up to
+their last complete chunk).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import struct
 import time
-import zlib
 from dataclasses import dataclass, field
-from typing import IO, Any, Iterable, Iterator
+from typing import IO, Any, Generator, Iterable, Iterator, cast
 
 import msgspec
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, DataEnd, Footer, McapRecord, Message, Metadata, Schema
+from mcap.records import Header as McapHeader
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.summary import Summary
 
 from .messages import Header, inline_schema, parse_attachment, resolve_type, schema_hash
 
@@ -34,10 +39,6 @@ META_RUN = "atlas-flow"
 META_STATS = "atlas-flow.stats"
 MAGIC = b"\x89MCAP0\r\n"
 COMPRESSIONS = ("zstd", "lz4", "none")
-
-# record opcodes (MCAP spec)
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x09, 0x0C, 0x0F
 
 
 def package_version() -> str:
@@ -202,6 +203,18 @@ class ChannelInfo:
         h = self.metadata.get("atlas.schema_hash", "")
         return f"{self.type_name}#{h}".encode() if self.type_name else b""
 
+    @classmethod
+    def of(cls, channel: Channel, schema: Schema | None) -> ChannelInfo:
+        return cls(
+            channel.id,
+            channel.topic,
+            channel.message_encoding,
+            dict(channel.metadata),
+            schema.name if schema else "",
+            schema.encoding if schema else "",
+            schema.data if schema else b"",
+        )
+
 
 @dataclass(slots=True)
 class RecordedMessage:
@@ -235,38 +248,33 @@ class McapFormatError(ValueError):
     pass
 
 
-def _str(b: memoryview, o: int) -> tuple[str, int]:
-    (n,) = struct.unpack_from("<I", b, o)
-    o += 4
-    if o + n > len(b):
-        raise McapFormatError("string runs past its record")
-    return str(b[o : o + n], "utf-8"), o + n
+class _Cut(EOFError):
+    pass
 
 
-def _map(b: memoryview, o: int) -> tuple[dict[str, str], int]:
-    (n,) = struct.unpack_from("<I", b, o)
-    o += 4
-    end = o + n
-    out: dict[str, str] = {}
-    while o < end:
-        k, o = _str(b, o)
-        v, o = _str(b, o)
-        out[k] = v
-    return out, end
+class _WholeReads:
+    """A file whose reads return all the bytes asked for or raise :class:`_Cut`, for the
+    official stream reader: a cut file ends the scan as "truncated" (not as a corrupt record),
+    and a damaged length never makes it ask for more bytes than the file holds."""
+
+    def __init__(self, f: IO[bytes]) -> None:
+        self._f = f
+        self.size = os.fstat(f.fileno()).st_size
+
+    def read(self, n: int = -1) -> bytes:
+        left = self.size - self._f.tell()
+        if n < 0 or n > left:
+            raise _Cut(f"{left} bytes left, {n} needed")
+        return self._f.read(n)
+
+    def tell(self) -> int:
+        return self._f.tell()
 
 
-def _decompress(compression: str, data: memoryview, size: int) -> bytes:
-    if compression == "":
-        return bytes(data)
-    if compression == "zstd":
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(bytes(data))
-    raise McapFormatError(f"unsupported chunk compression {compression!r}")
+def _check_magic(f: IO[bytes], path: str) -> None:
+    if f.read(8) != MAGIC:
+        raise McapFormatError(f"{path}: not an MCAP file (bad magic)")
+    f.seek(0)
 
 
 class McapReader:
@@ -276,121 +284,87 @@ class McapReader:
     for m in r.messages(topics={"atlas/g/sim/rgbd"}):
         ...
     r.state.complete, r.state.stop_reason
+
+    Records come from the official reader (:class:`mcap.stream_reader.StreamReader`) in file
+    order; the scan stops at the first cut, corrupt (chunk CRC) or unreadable record and says
+    where and why in ``state``, so a file whose writer was killed reads to its last chunk.
     """
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = os.fspath(path)
         self.state = ScanState()
 
-    def _records(self, f: IO[bytes]) -> Iterator[tuple[int, memoryview, int]]:
+    def _scan(self) -> Generator[tuple[int, McapRecord], None, None]:
+        """(offset, record) of the top-level records (chunks whole) in file order, until the
+        footer, the end of the data or the first record that cannot be read."""
         st = self.state
-        st.file_size = os.fstat(f.fileno()).st_size
-        if f.read(8) != MAGIC:
-            raise McapFormatError(f"{self.path}: not an MCAP file (bad magic)")
-        while True:
-            off = f.tell()
-            head = f.read(9)
-            if len(head) == 0:
-                st.stopped_at, st.stop_reason = off, "end of file without footer"
-                return
-            if len(head) < 9:
-                st.stopped_at, st.stop_reason = off, "truncated record header"
-                return
-            op, length = struct.unpack("<BQ", head)
-            if length > st.file_size - off - 9:
-                st.stopped_at, st.stop_reason = off, f"truncated record (opcode 0x{op:02x}, {length} bytes)"
-                return
-            body = memoryview(f.read(length))
-            if len(body) < length:
-                st.stopped_at, st.stop_reason = off, "truncated record"
-                return
-            yield op, body, off
-            if op == OP_FOOTER:
-                st.complete = f.read(8) == MAGIC
-                if not st.complete:
+        with open(self.path, "rb") as f:
+            _check_magic(f, self.path)
+            src = _WholeReads(f)
+            st.file_size = src.size
+            off, last = 8, None  # where the record being read starts; the one before it
+            try:
+                for rec in StreamReader(cast(IO[bytes], src), emit_chunks=True).records:
+                    end = src.tell()
+                    yield off, rec
+                    off, last = end, rec
+                st.complete = True  # the footer and the closing magic
+            except _Cut:
+                st.stopped_at = off
+                if isinstance(last, Footer):
                     st.stop_reason = "footer without closing magic"
-                return
-
-    def _on_schema(self, b: memoryview, schemas: dict[int, tuple[str, str, bytes]]) -> None:
-        (sid,) = struct.unpack_from("<H", b, 0)
-        name, o = _str(b, 2)
-        enc, o = _str(b, o)
-        (n,) = struct.unpack_from("<I", b, o)
-        schemas[sid] = (name, enc, bytes(b[o + 4 : o + 4 + n]))
-
-    def _on_channel(self, b: memoryview, schemas: dict[int, tuple[str, str, bytes]]) -> None:
-        cid, sid = struct.unpack_from("<HH", b, 0)
-        topic, o = _str(b, 4)
-        enc, o = _str(b, o)
-        meta, o = _map(b, o)
-        sname, senc, sdata = schemas.get(sid, ("", "", b""))
-        if cid not in self.state.channels:
-            self.state.channels[cid] = ChannelInfo(cid, topic, enc, meta, sname, senc, sdata)
+                elif off == src.size:
+                    st.stop_reason = "end of file without footer"
+                else:
+                    st.stop_reason = f"truncated record at offset {off}"
+            except Exception as e:  # corrupt bytes (bad lengths, strings): stop here
+                st.stopped_at, st.stop_reason = off, f"corrupt record at offset {off}: {e}"
 
     def records(self, *, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[RecordedMessage]:
         """Every readable message in file order (within ``[start_ns, end_ns)`` of log time)."""
-        schemas: dict[int, tuple[str, str, bytes]] = {}
         st = self.state
-        with open(self.path, "rb") as f:
-            for op, b, off in self._records(f):
-                try:
-                    if op == OP_CHUNK:
-                        t0, t1, usize, crc = struct.unpack_from("<QQQI", b, 0)
-                        comp, o = _str(b, 28)
-                        (n,) = struct.unpack_from("<Q", b, o)
-                        raw = _decompress(comp, b[o + 8 : o + 8 + n], usize)
-                        if crc and zlib.crc32(raw) != crc:
-                            raise McapFormatError("chunk CRC mismatch")
-                        st.chunks += 1
-                        # chunks carry the schema/channel records they introduce, so they are
-                        # parsed even when their messages are outside the time window
-                        skip = (start_ns is not None and t1 < start_ns) or (end_ns is not None and t0 >= end_ns)
-                        yield from self._inner(memoryview(raw), schemas, start_ns, end_ns, skip)
-                    elif op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
-                        yield from self._inner_one(op, b, schemas, start_ns, end_ns, False)
-                    elif op == OP_METADATA:
-                        name, o = _str(b, 0)
-                        meta, _ = _map(b, o)
-                        st.metadata.append((name, meta))
-                    elif op == OP_HEADER:
-                        profile, o = _str(b, 0)
-                        library, _ = _str(b, o)
-                        st.header = (profile, library)
-                    elif op == OP_DATA_END:
-                        st.data_end = True
-                except Exception as e:  # corrupt bytes (bad lengths, CRC, compression): stop here
-                    st.stopped_at, st.stop_reason = off, f"corrupt record at offset {off}: {e}"
+        schemas: dict[int, Schema] = {}
+
+        def inner(rec: McapRecord, skip: bool) -> Iterator[RecordedMessage]:
+            if isinstance(rec, Message):
+                lt = rec.log_time
+                if skip or (start_ns is not None and lt < start_ns) or (end_ns is not None and lt >= end_ns):
                     return
+                ch = st.channels.get(rec.channel_id)
+                if ch is None:
+                    raise McapFormatError(f"message on unknown channel {rec.channel_id}")
+                yield RecordedMessage(ch, lt, rec.publish_time, rec.sequence, rec.data)
+            elif isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel) and rec.id not in st.channels:
+                st.channels[rec.id] = ChannelInfo.of(rec, schemas.get(rec.schema_id))
 
-    def _inner(
-        self, b: memoryview, schemas: dict, start_ns: int | None, end_ns: int | None, skip: bool
-    ) -> Iterator[RecordedMessage]:
-        o, n = 0, len(b)
-        while o + 9 <= n:
-            op, length = struct.unpack_from("<BQ", b, o)
-            body = b[o + 9 : o + 9 + length]
-            if len(body) < length:
-                raise McapFormatError("record runs past its chunk")
-            o += 9 + length
-            yield from self._inner_one(op, body, schemas, start_ns, end_ns, skip)
-
-    def _inner_one(
-        self, op: int, b: memoryview, schemas: dict, start_ns: int | None, end_ns: int | None, skip: bool
-    ) -> Iterator[RecordedMessage]:
-        if op == OP_MESSAGE:
-            if skip:
+        scan = self._scan()
+        for off, rec in scan:
+            try:
+                if isinstance(rec, Chunk):
+                    inside = breakup_chunk(rec, validate_crc=True)
+                    st.chunks += 1
+                    # chunks carry the schema/channel records they introduce, so they are
+                    # parsed even when their messages are outside the time window
+                    skip = (start_ns is not None and rec.message_end_time < start_ns) or (
+                        end_ns is not None and rec.message_start_time >= end_ns
+                    )
+                    for r in inside:
+                        yield from inner(r, skip)
+                elif isinstance(rec, Metadata):
+                    st.metadata.append((rec.name, dict(rec.metadata)))
+                elif isinstance(rec, McapHeader):
+                    st.header = (rec.profile, rec.library)
+                elif isinstance(rec, DataEnd):
+                    st.data_end = True
+                else:
+                    yield from inner(rec, False)
+            except Exception as e:  # a chunk that fails its CRC or does not decompress: stop here
+                scan.close()
+                st.complete = False
+                st.stopped_at, st.stop_reason = off, f"corrupt record at offset {off}: {e}"
                 return
-            cid, seq, lt, pt = struct.unpack_from("<HIQQ", b, 0)
-            if (start_ns is not None and lt < start_ns) or (end_ns is not None and lt >= end_ns):
-                return
-            ch = self.state.channels.get(cid)
-            if ch is None:
-                raise McapFormatError(f"message on unknown channel {cid}")
-            yield RecordedMessage(ch, lt, pt, seq, bytes(b[22:]))
-        elif op == OP_SCHEMA:
-            self._on_schema(b, schemas)
-        elif op == OP_CHANNEL:
-            self._on_channel(b, schemas)
 
     def messages(
         self, topics: Iterable[str] | None = None, *, start_ns: int | None = None, end_ns: int | None = None
@@ -406,72 +380,57 @@ class McapReader:
                 return d
         return None
 
+    def _summary(self) -> tuple[Summary, list[tuple[str, dict[str, str]]]] | None:
+        """The summary section and the metadata records it indexes; None when the file has
+        none (a writer that was killed) or it does not read."""
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(-8, os.SEEK_END)
+                if f.read(8) != MAGIC:
+                    return None
+                f.seek(0)
+                reader = make_reader(f)
+                summary = reader.get_summary()
+                if summary is None:
+                    return None
+                return summary, [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
+        except Exception:  # short file, damaged summary: the caller scans
+            return None
+
     def channels(self) -> list[ChannelInfo]:
         """All channels: from the summary section when the file has one, else by a full scan."""
-        try:
-            from mcap.reader import make_reader
-
-            with open(self.path, "rb") as f:
-                summary = make_reader(f).get_summary()
-            if summary is not None and summary.channels:
-                out = []
-                for c in summary.channels.values():
-                    s = summary.schemas.get(c.schema_id)
-                    out.append(
-                        ChannelInfo(
-                            c.id,
-                            c.topic,
-                            c.message_encoding,
-                            dict(c.metadata),
-                            s.name if s else "",
-                            s.encoding if s else "",
-                            s.data if s else b"",
-                        )
-                    )
-                return sorted(out, key=lambda c: c.id)
-        except Exception:  # no or damaged summary: fall back to scanning
-            pass
+        got = self._summary()
+        if got is not None and got[0].channels:
+            summary = got[0]
+            out = [ChannelInfo.of(c, summary.schemas.get(c.schema_id)) for c in summary.channels.values()]
+            return sorted(out, key=lambda c: c.id)
         scan = McapReader(self.path)
         for _ in scan.records():
             pass
         return sorted(scan.state.channels.values(), key=lambda c: c.id)
 
     def time_range(self) -> tuple[int, int] | None:
-        """(first, last) message log time from chunk headers, without decompressing; loads
-        metadata records too. None when the file has no readable message."""
+        """(first, last) message log time, from the summary's statistics when the file has them,
+        else from the chunk headers (without decompressing); loads the metadata records too.
+        None when the file has no readable message."""
+        got = self._summary()
+        if got is not None and got[0].statistics is not None:
+            stats = got[0].statistics
+            self.state.metadata.extend(got[1])
+            return (stats.message_start_time, stats.message_end_time) if stats.message_count else None
         lo: int | None = None
         hi = 0
-        with open(self.path, "rb") as f:
-            size = os.fstat(f.fileno()).st_size
-            if f.read(8) != MAGIC:
-                raise McapFormatError(f"{self.path}: not an MCAP file (bad magic)")
-            while True:
-                off = f.tell()
-                head = f.read(9)
-                if len(head) < 9:
-                    break
-                op, length = struct.unpack("<BQ", head)
-                if length > size - off - 9 or op == OP_FOOTER:
-                    break
-                if op == OP_CHUNK and length >= 16:
-                    t0, t1 = struct.unpack("<QQ", f.read(16))
-                    f.seek(length - 16, os.SEEK_CUR)
-                elif op == OP_MESSAGE and length >= 22:
-                    t0 = t1 = struct.unpack("<HIQ", f.read(14))[2]
-                    f.seek(length - 14, os.SEEK_CUR)
-                elif op == OP_METADATA:
-                    b = memoryview(f.read(length))
-                    try:
-                        name, o = _str(b, 0)
-                        self.state.metadata.append((name, _map(b, o)[0]))
-                    except (struct.error, McapFormatError, UnicodeDecodeError):
-                        break
-                    continue
-                else:
-                    f.seek(length, os.SEEK_CUR)
-                    continue
-                lo = t0 if lo is None else min(lo, t0)
-                hi = max(hi, t1)
+        for _, rec in McapReader(self.path)._scan():
+            if isinstance(rec, Chunk):
+                t0, t1 = rec.message_start_time, rec.message_end_time
+            elif isinstance(rec, Message):
+                t0 = t1 = rec.log_time
+            else:
+                if isinstance(rec, Metadata):
+                    self.state.metadata.append((rec.name, dict(rec.metadata)))
+                continue
+            lo = t0 if lo is None else min(lo, t0)
+            hi = max(hi, t1)
         return None if lo is None else (lo, hi)
 
 
@@ -480,12 +439,22 @@ class McapReader:
 
 @dataclass
 class TopicStats:
+    """Count, bytes and log-time span of one topic of a recording (``info``, ``top``)."""
+
     topic: str
     type_name: str
     count: int = 0
     bytes: int = 0
     first_ns: int = 0
     last_ns: int = 0
+
+    def add(self, m: RecordedMessage) -> None:
+        if self.count == 0:
+            self.first_ns = m.log_time
+        self.count += 1
+        self.bytes += len(m.data)
+        self.first_ns = min(self.first_ns, m.log_time)
+        self.last_ns = max(self.last_ns, m.log_time)
 
     @property
     def rate_hz(self) -> float:
@@ -542,11 +511,8 @@ def read_info(path: str | os.PathLike) -> RecordingInfo:
     for m in r.records():
         s = topics.get(m.channel.topic)
         if s is None:
-            s = topics[m.channel.topic] = TopicStats(m.channel.topic, m.channel.type_name, first_ns=m.log_time)
-        s.count += 1
-        s.bytes += len(m.data)
-        s.first_ns = min(s.first_ns, m.log_time)
-        s.last_ns = max(s.last_ns, m.log_time)
+            s = topics[m.channel.topic] = TopicStats(m.channel.topic, m.channel.type_name)
+        s.add(m)
         t0 = m.log_time if n == 0 else min(t0, m.log_time)
         t1 = max(t1, m.log_time)
         p0 = m.publish_time if n == 0 else min(p0, m.publish_time)

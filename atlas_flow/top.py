@@ -27,6 +27,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
+from .mcapio import TopicStats
 from .messages import InputStats, NodeStats
 
 STATS_OUTPUT = "_stats"
@@ -192,13 +193,9 @@ def cmd_top_live(args: argparse.Namespace) -> int:
 
 
 @dataclass
-class TopicLine:
-    topic: str
-    type_name: str
-    count: int = 0
-    bytes: int = 0
-    first_ns: int = 0
-    last_ns: int = 0
+class TopicLine(TopicStats):
+    """A recording's topic with the delays of its messages."""
+
     delays_ms: list[float] = field(default_factory=list)  # receive time - stamp
     ages_ms: list[float] = field(default_factory=list)  # recorded graph clock - stamp
 
@@ -227,10 +224,8 @@ def recording_report(path: str) -> tuple[list[NodeStats], list[TopicLine], bool]
             clock_now = max(clock_now or 0, h.stamp)
         t = topics.get(m.topic)
         if t is None:
-            t = topics[m.topic] = TopicLine(m.topic, m.channel.type_name, first_ns=m.log_time)
-        t.count += 1
-        t.bytes += len(m.data)
-        t.last_ns = max(t.last_ns, m.log_time)
+            t = topics[m.topic] = TopicLine(m.topic, m.channel.type_name)
+        t.add(m)
         if h is not None and h.stamp > 0 and len(t.delays_ms) < 100_000 and m.channel.type_name != clock_type:
             t.delays_ms.append((m.log_time - h.stamp) / 1e6)
             if clock_now is not None:
@@ -246,13 +241,11 @@ def render_topics(lines: list[TopicLine], on_clock: bool = False) -> str:
     what = "age ms p50" if on_clock else "stamp->rx ms p50"
     out = [f"{'topic':<44} {'count':>7} {'rate Hz':>8} {'KB/msg':>8} {what:>17} {'max':>9}"]
     for t in lines:
-        span = (t.last_ns - t.first_ns) / 1e9
-        rate = (t.count - 1) / span if t.count > 1 and span > 0 else 0.0
         d = sorted(t.delays_ms)
         p50 = f"{d[len(d) // 2]:.1f}" if d else "-"
         mx = f"{d[-1]:.1f}" if d else "-"
         out.append(
-            f"{t.topic[-44:]:<44} {t.count:>7} {rate:>8.2f} {t.bytes / max(t.count, 1) / 1024:>8.1f} {p50:>17} {mx:>9}"
+            f"{t.topic[-44:]:<44} {t.count:>7} {t.rate_hz:>8.2f} {t.bytes / max(t.count, 1) / 1024:>8.1f} {p50:>17} {mx:>9}"
         )
     return "\n".join(out)
 

@@ -93,6 +93,48 @@ def test_truncated_file_yields_a_prefix(tmp_path, keep):
     assert info.messages == len(got) and not info.complete and info.stop_reason
 
 
+@pytest.mark.parametrize("compression", ["none", "lz4"])
+def test_cut_inside_a_chunk_yields_a_prefix_for_every_compression(tmp_path, compression):
+    path = str(tmp_path / "a.mcap")
+    sent = _write(path, n=300, compression=compression, chunk_size=2048)
+    data = open(path, "rb").read()
+    bad = str(tmp_path / "cut.mcap")
+    for keep in (0.3, 0.6, 0.9):
+        open(bad, "wb").write(data[: int(len(data) * keep)])
+        r = McapReader(bad)
+        got = [(m.topic, m.data) for m in r.records()]
+        assert 0 < len(got) < len(sent) and got == sent[: len(got)]
+        assert not r.state.complete and r.state.stop_reason.startswith("truncated record at offset")
+
+
+def test_unchunked_file_cut_mid_message_never_yields_a_short_message(tmp_path):
+    """Messages outside chunks (another writer's file), cut anywhere: a message whose tail is
+    missing is never read as a shorter message."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "u.mcap"
+    sent = [encode(_odom(i)) for i in range(40)]
+    with open(path, "wb") as f:
+        w = Writer(f, use_chunking=False)
+        w.start()
+        cid = w.register_channel("atlas/g/sim/odom", "msgpack", 0)
+        for i, d in enumerate(sent):
+            w.add_message(cid, log_time=i, data=d, publish_time=i)
+        w.finish()
+    data = path.read_bytes()
+    assert [m.data for m in McapReader(path).records()] == sent
+    bad = tmp_path / "cut.mcap"
+    lengths = set()
+    for end in range(8, len(data), 5):
+        bad.write_bytes(data[:end])
+        r = McapReader(bad)
+        got = [m.data for m in r.records()]
+        assert got == sent[: len(got)], end
+        assert not r.state.complete and r.state.stop_reason
+        lengths.add(len(got))
+    assert len(lengths) > 30                   # the cuts went through the messages, one by one
+
+
 def test_corrupt_chunk_stops_at_that_chunk(tmp_path):
     path = str(tmp_path / "a.mcap")
     sent = _write(path, n=200, compression="none", chunk_size=2048)
