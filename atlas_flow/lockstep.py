@@ -11,7 +11,7 @@ private topic the mission graphs record). It also seeds the process's random gen
 a seed it publishes with the trace, so an operator that draws numbers draws the same ones
 when replayed.
 
-Replay (:class:`TraceSchedule`, driven by :class:`atlas_flow.replay.Lockstep`) steps every
+Replay (:class:`TraceSchedule`, driven by :class:`atlas_flow.replay_lockstep.Lockstep`) steps every
 node through exactly its recorded list: node N handles sample k of input I as soon as the
 producer of I has sent k samples (the recording for replaced nodes, the other replayed nodes
 otherwise), discarding the samples N skipped live. A node's outputs are a function of its
