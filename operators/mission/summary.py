@@ -115,3 +115,85 @@ def format_table(s: Summary, extra: list[tuple[str, str]] | None = None) -> str:
     ] + list(extra or [])
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+
+
+# ---------------------------------------------------------------- evaluation only: ground truth
+# Nothing below reaches an operator the robot runs: the viewer's converter (``atlas-flow view
+# RUN/mission.mcap``) calls it to plot how far the robot was from its goal, as scoring does.
+
+SIM_OPERATOR = "operators.sim.operator:Sim"
+
+
+def sim_world_from_log(text: str) -> dict | None:
+    """The world a sim process generated, from its own log line ``sim world {...}`` (the
+    parameters it really ran with, ``--set`` overrides included); None without one."""
+    import re
+
+    pat = re.compile(r"sim world \{.*?'kind': '(\w+)', 'seed': (-?\d+), 'scale': ([-+.\deE]+)")
+    for line in text.splitlines():
+        m = pat.search(line)
+        if m:
+            return {"kind": m.group(1), "seed": int(m.group(2)), "scale": float(m.group(3))}
+    return None
+
+
+def sim_world_from_graph(graph_text: str) -> dict | None:
+    """The world of the graph file's sim node (its ``world``/``seed``/``scale`` params, defaults
+    where unset); None when the graph has no sim node. ``--set`` overrides are not in the file."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(graph_text) or {}
+    except yaml.YAMLError:
+        return None
+    for node in (doc.get("nodes") or []) if isinstance(doc, dict) else []:
+        if isinstance(node, dict) and node.get("operator") == SIM_OPERATOR:
+            p = node.get("params") or {}
+            return {"kind": str(p.get("world", "indoor")), "seed": int(p.get("seed", 0)),
+                    "scale": float(p.get("scale", 1.0))}
+    return None
+
+
+class TargetDistance:
+    """Evaluation only: the distance from the robot's TRUE position (the simulator's
+    ``Odometry.true_x/true_y``) to the nearest target of the current task in the simulator's
+    ground-truth world. Scoring code, like the mission node's; never fed to the robot."""
+
+    def __init__(self, world_kind: str, seed: int, scale: float) -> None:
+        from operators.sim.world import generate
+
+        self.world = generate(world_kind, seed, scale=scale)
+        self.label = f"{world_kind} seed {seed} scale {scale:g}"
+        self.targets: tuple[str, ...] = ()
+
+    def set_task(self, prompt: str) -> bool:
+        """Targets of ``prompt`` (or of its first part, for ``a -> b``); False when none is known."""
+        from operators.sim.groundtruth import targets_for
+
+        try:
+            self.targets = tuple(targets_for(prompt.split(" -> ")[0]))
+        except (KeyError, ValueError):
+            self.targets = ()
+        return bool(self.targets)
+
+    def __call__(self, x: float, y: float) -> float:
+        from operators.sim.groundtruth import distance_to_target
+
+        return distance_to_target(self.world, (x, y), self.targets) if self.targets else float("nan")
+
+    def fits(self, path_xy: list[tuple[float, float]], max_blocked: float = 0.1) -> bool:
+        """Whether a recorded true path fits this world: inside its grid and (nearly) never in an
+        occupied cell. A wrong world (another seed) fails this, so its distances are not shown."""
+        import numpy as np
+
+        if not path_xy:
+            return False
+        spec = self.world.grid
+        occ = np.asarray(self.world.occupancy)
+        blocked = 0
+        for x, y in path_xy:
+            r, c = spec.cell_of(float(x), float(y))
+            if not spec.inside(r, c):
+                return False
+            blocked += bool(occ[r, c] > 0.5)
+        return blocked <= max_blocked * len(path_xy)

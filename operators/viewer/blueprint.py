@@ -17,7 +17,12 @@ Entity paths (all under ``world`` are in the world frame, z up, metres)::
     world/plan/{reference_path,local_trajectory,local_relevance}
     map2d/{coverage,path,robot,plan}           top-down map (pixels; north up), frontiers orange
     task, status, verdict, verdict/evidence    text panels and the judge's evidence image
-    plots/*                                    distance travelled, real-time factor, relevance, ...
+    plots/cpu/<node>                           per node CPU % (100 = one core), from <node>/_stats
+    plots/real_time_factor, plots/relevance_in_view
+    plots/distance_travelled_m                 odometry (what the robot believes)
+    plots/eval/distance_to_target              EVALUATION ONLY: true distance to the task's nearest
+                                               target, from the simulator's ground truth (offline
+                                               conversion of a sim recording; never seen by the robot)
 
 A recording opens at its first frame (rerun 0.46's blueprint cannot place the time cursor);
 ``atlas-flow view FILE --screenshot OUT.png`` moves it to the newest data first.
@@ -52,8 +57,12 @@ def mission_blueprint() -> rrb.Blueprint:
         rrb.TextDocumentView(name="task and status", origin="status"),
         rrb.TextDocumentView(name="judge verdict (judge/verdict)", origin="verdict", contents="$origin"),
         rrb.Spatial2DView(name="verdict evidence", origin="verdict/evidence"),
-        rrb.TimeSeriesView(name="progress", origin="plots"),
-        row_shares=[3, 2, 3, 3],
+        rrb.TimeSeriesView(name="CPU per node, % of a core (<node>/_stats)", origin="plots/cpu"),
+        rrb.TimeSeriesView(name="real-time factor; relevance in view", origin="plots",
+                           contents=["$origin/real_time_factor", "$origin/relevance_in_view"]),
+        rrb.TimeSeriesView(name="distance (m); to target: evaluation only", origin="plots",
+                           contents=["$origin/distance_travelled_m", "$origin/eval/**"]),
+        row_shares=[3, 2, 2, 2, 2, 2],
     )
     return rrb.Blueprint(
         rrb.Horizontal(sees, knows, decides, column_shares=[1, 2, 1]),

@@ -19,15 +19,18 @@ def cmd_view(args: argparse.Namespace) -> int:
     if args.file.endswith(".rrd"):
         return _show_rrd(args.file, args.screenshot)
     out = args.output or os.path.splitext(args.file)[0] + ".rrd"
+    notes: list[str] = []
     try:
         counts = convert_mcap(args.file, out, topics=args.topics, max_points=args.max_points,
-                              image_every=args.image_every, spawn=args.spawn)
+                              image_every=args.image_every, spawn=args.spawn, notes=notes)
     except (OSError, McapFormatError) as e:
         print(f"view: {e}", file=sys.stderr)
         return 2
     drawn = {k: v for k, v in counts.items() if k != "skipped"}
     print(f"wrote {out}: " + (", ".join(f"{k} {v}" for k, v in sorted(drawn.items())) or "nothing drawable")
           + f"; {counts['skipped']} messages not drawn")
+    for n in notes:
+        print(n)
     if drawn and args.screenshot:
         return _show_rrd(out, args.screenshot)
     return 0 if drawn else 1

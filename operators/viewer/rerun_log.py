@@ -14,9 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from operators.common.geometry import yaw_quat
 import rerun as rr
 
+from atlas_flow.messages import NodeStats
+from operators.common.geometry import yaw_quat
 from operators.common.images import resize_nearest_centred
 from operators.common.relevance import TaskSpace, relevance
 from operators.msgs import (COVERAGE_FREE, COVERAGE_UNKNOWN, RGBD, Coverage, FeatureMap, LocalMap, LocalRelevance, MissionSummary, Odometry, Path,
@@ -115,7 +116,15 @@ class RerunLogger:
         self._clock: tuple[int, int] | None = None            # (stamp, wall) at the start of the RTF window
         self.real_time_factor: float | None = None
         self.missing: list[str] = []
+        self.notes: list[str] = []
+        self._cpu_nodes: set[str] = set()
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        # series names a user reads in the plots' legends (the entity paths stay short)
+        for path, label in (("plots/distance_travelled_m", "travelled (odometry)"),
+                            ("plots/eval/distance_to_target", "to nearest target (EVALUATION ONLY: ground truth)"),
+                            ("plots/real_time_factor", "real-time factor (graph time / wall time)"),
+                            ("plots/relevance_in_view", "relevance in view (98th percentile)")):
+            rec.log(path, rr.SeriesLines(names=label), static=True)
         self._log_status()
 
     # ---- time
@@ -159,6 +168,8 @@ class RerunLogger:
             lines += ["", f"**mission:** {self.summary}"]
         if self.missing:
             lines += ["", "*not in this recording (their views stay empty):* " + ", ".join(self.missing)]
+        for n in self.notes:
+            lines += ["", f"*{n}*"]
         self.rec.log("status", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN))
 
     def _count(self, what: str) -> None:
@@ -336,9 +347,32 @@ class RerunLogger:
         self._log_status()
         self._count("verdict")
 
+    # ---- runtime
+    def node_stats(self, msg: NodeStats) -> None:
+        """Per node CPU (% of one core, all threads) from its runner's ``<node>/_stats`` report."""
+        node = msg.node or "unknown"
+        if node not in self._cpu_nodes:
+            self._cpu_nodes.add(node)
+            self.rec.log(f"plots/cpu/{node}", rr.SeriesLines(names=node), static=True)
+        self.rec.log(f"plots/cpu/{node}", rr.Scalars(float(msg.cpu_percent)))
+        self._count("node_stats")
+
+    def eval_distance(self, metres: float) -> None:
+        """Distance from the robot's true position to the task's nearest target. Evaluation only:
+        computed by scoring code from the simulator's ground truth (:mod:`operators.mission.summary`),
+        never by, or for, the robot."""
+        if math.isfinite(metres):
+            self.rec.log("plots/eval/distance_to_target", rr.Scalars(float(metres)))
+            self._count("eval_distance")
+
     def note_missing(self, what: list[str]) -> None:
         """Say in the status panel which inputs a recording lacks (its views stay empty)."""
         self.missing = list(what)
+        self._log_status()
+
+    def note(self, text: str) -> None:
+        """A one-line remark in the status panel (e.g. where an evaluation-only plot comes from)."""
+        self.notes.append(text)
         self._log_status()
 
     def mission_summary(self, msg: MissionSummary) -> None:
@@ -358,7 +392,8 @@ class RerunLogger:
         for typ, fn in ((LocalMap, self.local_map), (SubmapSummary, self.submap), (RegionGraph, self.region_graph),
                         (Path, self.path), (Trajectory, self.trajectory), (LocalRelevance, self.local_relevance),
                         (Verdict, self.verdict), (TaskEmbedding, self.task_embedding), (FeatureMap, self.features),
-                        (Coverage, self.coverage), (MissionSummary, self.mission_summary)):
+                        (Coverage, self.coverage), (MissionSummary, self.mission_summary),
+                        (NodeStats, self.node_stats)):
             if isinstance(msg, typ):
                 fn(msg)
                 return True

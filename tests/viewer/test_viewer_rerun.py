@@ -203,3 +203,166 @@ def test_view_names_an_rrd_from_another_rerun_version(tmp_path, capsys):
     (tmp_path / "junk.rrd").write_bytes(b"not a recording")
     assert main(["view", str(tmp_path / "junk.rrd")]) == 2
     assert "not a Rerun recording" in capsys.readouterr().err
+
+
+# ---- runtime plots, evaluation-only distance, progress
+
+def _write_sim_recording(path, xy, *, graph_text: str, prompt: str = "find cushions", stats: bool = True) -> None:
+    """A small recording of a 'sim run': true positions along ``xy``, the task, node stats."""
+    from atlas_flow.mcapio import META_RUN, McapSink
+    from atlas_flow.messages import NodeStats, attachment_for, encode
+    from operators.msgs import TaskPrompt
+
+    sink = McapSink(path)
+    sink.add_metadata(META_RUN, {"graph_name": "g", "graph_text": graph_text})
+    sink.write("atlas/g/mission/task", encode(TaskPrompt(header=Header(stamp=1), text=prompt)),
+               attachment_for(TaskPrompt), log_time=1)
+    for i, (x, y) in enumerate(xy):
+        stamp = (i + 1) * 500_000_000
+        odom = Odometry(header=Header(stamp=stamp), pose=Pose(), x=x + 0.3, y=y, true_x=x, true_y=y)   # drifted estimate
+        sink.write("atlas/g/sim/odom", encode(odom), attachment_for(Odometry), log_time=stamp + 1)
+        if stats:
+            st = NodeStats(header=Header(stamp=stamp), node="mapper", cpu_percent=50.0 + i, period_s=1.0)
+            sink.write("atlas/g/mapper/_stats", encode(st), attachment_for(NodeStats), log_time=stamp + 2)
+    sink.close()
+
+
+SIM_GRAPH = """name: g
+nodes:
+  - id: sim
+    operator: operators.sim.operator:Sim
+    params: {world: indoor, seed: 0, scale: 0.4}
+"""
+
+
+def test_view_plots_node_cpu_and_the_evaluation_only_distance_to_target(tmp_path):
+    from operators.mission.summary import TargetDistance
+    from operators.sim import groundtruth as gt
+
+    gtd = TargetDistance("indoor", 0, 0.4)
+    world = gtd.world
+    path = gt.shortest_path(world, world.start[:2], gt.targets_for("find cushions"))
+    pts = np.asarray(path.points)[:, :2]
+    xy = [(float(p[0]), float(p[1])) for p in pts[np.linspace(0, len(pts) - 1, 8).astype(int)]]
+    rec = tmp_path / "run" / "mission.mcap"
+    rec.parent.mkdir()
+    _write_sim_recording(str(rec), xy, graph_text=SIM_GRAPH)
+    notes: list[str] = []
+    counts = convert_mcap(str(rec), str(tmp_path / "run.rrd"), notes=notes)
+    assert counts["node_stats"] == 8 and counts["odom"] == 8
+    assert counts["eval_distance"] == 8                         # one per 0.5 s of sim time (>= 0.25 s apart)
+    assert notes == ["distance to target: evaluation only (ground truth of the indoor seed 0 scale 0.4 world "
+                     "from the recorded graph)"]
+    gtd.set_task("find cushions")
+    d = [gtd(x, y) for x, y in xy]
+    assert d[-1] < d[0] and d[-1] < 2.0                        # the ground-truth path ends near a cushion
+    stats = _verify_rrd(str(tmp_path / "run.rrd"))
+    if stats:
+        assert "plots/cpu/mapper" in stats and "plots/eval/distance_to_target" in stats
+
+    # the sim's own log line (what it really ran with, --set overrides included) wins over the graph file
+    other = tmp_path / "other" / "mission.mcap"
+    (other.parent / "logs").mkdir(parents=True)
+    (other.parent / "logs" / "sim.log").write_text(
+        "INFO sim: sim world {'kind': 'indoor', 'seed': 0, 'scale': 0.4, 'geoms': 10}\n")
+    _write_sim_recording(str(other), xy, graph_text=SIM_GRAPH.replace("world: indoor", "world: outdoor"))
+    notes = []
+    assert convert_mcap(str(other), str(tmp_path / "other.rrd"), notes=notes)["eval_distance"] == 8
+    assert notes[0].endswith("indoor seed 0 scale 0.4 world from logs/sim.log)")
+
+    # a world the true path does not fit (it runs through occupied cells) is not plotted
+    rr_, cc_ = np.nonzero(world.occupancy)
+    spec = world.grid
+    walls = [(float(spec.origin[0] + (c + 0.5) * spec.resolution), float(spec.origin[1] + (r + 0.5) * spec.resolution))
+             for r, c in zip(rr_[::max(1, len(rr_) // 8)][:8], cc_[::max(1, len(cc_) // 8)][:8])]
+    bad = tmp_path / "bad.mcap"
+    _write_sim_recording(str(bad), walls, graph_text=SIM_GRAPH)
+    notes = []
+    assert "eval_distance" not in convert_mcap(str(bad), str(tmp_path / "bad.rrd"), notes=notes)
+    assert len(notes) == 1 and notes[0].startswith("distance to target: not shown (the true path does not fit the "
+                                                   "indoor seed 0 scale 0.4 world from the recorded graph")
+
+
+def test_view_without_ground_truth_still_opens_with_a_note(tmp_path, capsys):
+    from operators.viewer.cli import main
+
+    out = tmp_path / "m.rrd"
+    assert main(["view", MISSION, "-o", str(out)]) == 0        # the CI recording: no true positions, no _stats
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-1] == "distance to target: not shown (no ground-truth positions in this recording)"
+    _verify_rrd(str(out))
+    rec = tmp_path / "nograph.mcap"
+    _write_sim_recording(str(rec), [(1.0, 1.0), (1.5, 1.0)], graph_text="", stats=False)
+    notes: list[str] = []
+    counts = convert_mcap(str(rec), str(tmp_path / "n.rrd"), notes=notes)
+    assert "eval_distance" not in counts and counts["odom"] == 2
+    assert notes == ["distance to target: not shown (no simulator world in this recording or beside it)"]
+
+
+def test_sim_world_from_log_and_graph():
+    from operators.mission.summary import sim_world_from_graph, sim_world_from_log
+
+    line = ("INFO sim: sim world {'kind': 'indoor', 'seed': 6, 'scale': 1.0, 'geoms': 963, "
+            "'building_m': (49.1, 20.2)}")
+    assert sim_world_from_log("INFO other: hi\n" + line) == {"kind": "indoor", "seed": 6, "scale": 1.0}
+    assert sim_world_from_log("INFO sim: no world here") is None
+    g = "name: g\nx: &w {world: outdoor, seed: 4}\nnodes:\n  - id: s\n    operator: operators.sim.operator:Sim\n" \
+        "    params: {<<: *w, scale: 0.5}\n"
+    assert sim_world_from_graph(g) == {"kind": "outdoor", "seed": 4, "scale": 0.5}
+    assert sim_world_from_graph("nodes: [{id: a, operator: x:Y}]") is None
+    assert sim_world_from_graph(":\n  - [") is None
+
+
+def test_progress_bar_on_a_terminal_and_lines_in_a_log():
+    import io
+
+    from operators.common.progress import Progress, progress
+
+    tty = io.StringIO()
+    with Progress(4, "fit PCA", unit="frames", stream=tty, tty=True) as bar:
+        bar.update(note="a")
+        bar.set(2)
+    out = tty.getvalue()
+    assert out.startswith("\r\x1b[2Kfit PCA  [" + "#" * 6 + "-" * 18 + "]   25%  1/4 frames  ")
+    assert out.endswith("\n") and "]   50%  2/4 frames" in out.rsplit("\r", 1)[-1]
+
+    log = io.StringIO()
+    assert list(progress(range(5), "eval", stream=log, every_s=3600)) == [0, 1, 2, 3, 4]
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("[eval] 1/5 ") and lines[1].startswith("[eval] 5/5 (100%), 0:00 elapsed, ")
+    assert "\r" not in log.getvalue()
+    unknown = io.StringIO()
+    Progress(None, "scan", stream=unknown).close()
+    assert unknown.getvalue().startswith("[scan] 0, ")
+
+
+def test_live_viewer_plots_every_nodes_cpu_from_its_stats(tmp_path):
+    """A real graph (launcher, runners, zenoh): the viewer hears every runner's _stats itself."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    rrd = tmp_path / "live.rrd"
+    graph = tmp_path / "g.yaml"
+    graph.write_text(f"""name: viewer-stats-{port}
+network: {{mode: peer, listen: [tcp/127.0.0.1:{port}]}}
+stop_grace_s: 3.0
+nodes:
+  - id: counter
+    operator: atlas_flow.examples:Counter
+    params: {{limit: 50}}
+    inputs: {{tick: timer/hz/10}}
+    ends_graph: true
+  - id: viewer
+    operator: operators.viewer.operator:Viewer
+    params: {{save: "{rrd}"}}
+    inputs:
+      odom: external/odom
+""")
+    p = subprocess.run([sys.executable, "-m", "atlas_flow.cli", "run", str(graph), "--run-dir", str(tmp_path / "run")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    stats = _verify_rrd(str(rrd))
+    if stats:
+        assert "plots/cpu/counter" in stats and "plots/cpu/viewer" in stats, stats
