@@ -33,7 +33,9 @@ default (drifting odometry with loop closures, stereo-like depth, the graph's en
 only scoring: SP = shortest path from the start into the task's target region, success = the
 judge said yes while the robot was inside that region; ``map_sp_m`` is the paper's SP (the
 robot's final planning graph). Writes a table beside the paper's rows, a PNG per run (the
-trajectory over the ground-truth floor plan) and JSON (``--json``; also results.json in --out).
+trajectory over the ground-truth floor plan), ``plots/experiments.png`` (per experiment our PL
+and SP/PL beside the paper's; ``--plots-from RESULTS.json`` draws it again from a JSON without
+running anything) and JSON (``--json``; also results.json in --out).
 
 Bad input (an unknown experiment id, a task whose targets are not in the world, a seed with no
 start in range) is reported in one line naming it; the other experiments still run, and the
@@ -57,6 +59,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from operators.common.progress import Progress  # noqa: E402
 from operators.mission.bench import METHODS, aggregate, run_graph, summary_row  # noqa: E402
 
 ROBOT_RADIUS = 0.3
@@ -362,6 +365,66 @@ def plot_run(world, plan: Plan, method: str, traj: list, row: dict, out_dir: Pat
     return str(path)
 
 
+def plot_bars(result: dict, out_dir: Path) -> str:
+    """PNG: per experiment, our path lengths and SP/PL beside the paper's (means over seeds;
+    a failed run counts SP/PL 0, as in the table). Drawn from results JSON alone."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    rows = result.get("experiments") or []
+    ids = [i for i in dict.fromkeys(r["id"] for r in rows)]
+    if not ids:
+        raise ValueError("no experiments in the results")
+    methods = [m for m in dict.fromkeys(r["method"] for r in rows)]
+    paper = result.get("paper") or {}
+    colours = {"paper": "#7f7f7f", "atlas": "#d62728", "frontier": "#1f77b4"}
+    fig, (ax_pl, ax_r) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
+    groups = ["paper"] + methods
+    w = 0.8 / len(groups)
+    x = np.arange(len(ids))
+    for j, g in enumerate(groups):
+        xs = x + (j - (len(groups) - 1) / 2) * w
+        if g == "paper":
+            pl = [paper.get(i, {}).get("pl", np.nan) for i in ids]
+            sp = [paper.get(i, {}).get("gt", np.nan) for i in ids]
+            ratio = [paper.get(i, {}).get("gt_pl", np.nan) for i in ids]
+            ok = ["" for _ in ids]
+        else:
+            mine = [[r for r in rows if r["id"] == i and r["method"] == g] for i in ids]
+            pl = [np.mean([r["pl_m"] for r in m]) if m else np.nan for m in mine]
+            sp = [np.mean([r["sp_m"] for r in m]) if m else np.nan for m in mine]
+            ratio = [np.mean([r["sp_pl"] for r in m]) if m else np.nan for m in mine]
+            ok = [f"{sum(bool(r['success']) for r in m)}/{len(m)}" if m else "" for m in mine]
+        label = "paper (real robot)" if g == "paper" else g
+        ax_pl.bar(xs, pl, w, color=colours.get(g, None), label=f"{label}: PL")
+        ax_pl.plot(xs, sp, "_", color="k", ms=14, mew=2, label="SP (ground truth)" if j == 0 else None)
+        bars = ax_r.bar(xs, ratio, w, color=colours.get(g, None), label=label)
+        for b, t in zip(bars, ok):
+            if t:
+                ax_r.annotate(f"{t} ok", (b.get_x() + b.get_width() / 2, b.get_height()), ha="center", va="bottom",
+                              fontsize=7, xytext=(0, 2), textcoords="offset points")
+    for ax in (ax_pl, ax_r):
+        ax.set_xticks(x, ids)
+    ax_pl.set_ylabel("path length (m)")
+    ax_pl.set_title("path length PL (bars); shortest path SP (black ticks)", fontsize=10)
+    ax_pl.legend(fontsize=7)
+    ax_r.set_ylabel("SP/PL (failed run = 0)")
+    ax_r.set_ylim(0, 1.05)
+    ax_r.set_title("efficiency SP/PL; successes per method", fontsize=10)
+    ax_r.legend(fontsize=7)
+    fig.suptitle(f"eval_paper vs the paper: {result.get('sensing', '?')} sensing, seeds "
+                 f"{','.join(str(s) for s in result.get('seeds', []))}, commit {result.get('commit', '?')} "
+                 f"({result.get('date', '')[:10]})", fontsize=10)
+    fig.tight_layout()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "experiments.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return str(path)
+
+
 def _f(v, fmt: str, width: int) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-".rjust(width)
@@ -427,8 +490,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wall-factor", type=float, default=2.0,
                     help="wall-clock limit per mission = FACTOR × its sim-time limit at half speed + 600 s")
     ap.add_argument("--dry-run", action="store_true", help="print the plan (start SPs) and stop")
+    ap.add_argument("--plots-from", metavar="JSON", help="only draw experiments.png (bars against the paper) from "
+                    "a results JSON, into --out (default: a folder named like the JSON, beside it); runs nothing")
     ap.add_argument("--verbose", "-v", action="store_true")
     args = ap.parse_args(argv)
+    if args.plots_from:
+        try:
+            result = json.loads(Path(args.plots_from).read_text())
+            png = plot_bars(result, Path(args.out) if args.out else Path(args.plots_from).with_suffix(""))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            print(f"eval_paper: {args.plots_from}: cannot draw its results: {type(e).__name__}: {e}", file=sys.stderr)
+            return 2
+        print(f"wrote {png}")
+        return 0
 
     from operators.mission.graphs import preset_overrides
 
@@ -490,11 +564,29 @@ def main(argv: list[str] | None = None) -> int:
         with lock:
             done[(k, m)] = r
             write()
+            bar.update(note=f"last: {m} {p.exp.id} s{p.seed} {'success' if r['success'] else 'failed'}")
 
-    with cf.ThreadPoolExecutor(max(1, args.jobs)) as pool:
-        for f in [pool.submit(one, j) for j in jobs]:
-            f.result()
+    bar = Progress(len(jobs), "eval_paper", unit="missions", every_s=300.0)
+    ticking = threading.Event()
+
+    def tick() -> None:      # missions take minutes to hours: keep the elapsed time moving
+        while not ticking.wait(1.0):
+            with lock:
+                bar.set(bar.done)
+
+    threading.Thread(target=tick, daemon=True).start()
+    try:
+        with cf.ThreadPoolExecutor(max(1, args.jobs)) as pool:
+            for f in [pool.submit(one, j) for j in jobs]:
+                f.result()
+    finally:
+        ticking.set()
+        bar.close()
     result = write()
+    try:
+        print(f"bars against the paper: {plot_bars(result, out / 'plots')}")
+    except (ValueError, KeyError) as e:
+        print(f"eval_paper: no experiments.png: {e}", file=sys.stderr)
     print("\n" + table(result["experiments"], ids))
     print()
     for m, s in result["summary"].items():

@@ -45,6 +45,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
 
+from operators.common.progress import Progress  # noqa: E402
+
 
 def parse_seeds(s: str) -> list[int]:
     out: list[int] = []
@@ -170,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
 
     t_start = time.perf_counter()
     timing = {n: [] for n in names}
+    map_kfs = 0 if a.no_map else 8 * a.spots
+    per_world = sum(a.frames + (map_kfs if n in compressed else 0) for n in names)
+    bar = Progress(per_world * len(seeds) * len(kinds), "eval_segmentation", unit="frames encoded")
     for seed in seeds:
         for kind in kinds:
             world = world_for(seed, kind)
@@ -182,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             for n in names:
                 sc = scorers[(n, kind)]
                 for f in views:
+                    bar.update(note=f"seed {seed} {kind} {n}")
                     gt = label_map[f.labels]
                     t0 = time.perf_counter()
                     _, feats = features_of(n, f)
@@ -198,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
                 mapper = GaussianMapper(MapperConfig(width=160, height=120, iterations=a.iterations))
                 kfs = []
                 for i, ((R, t), f) in enumerate(zip(seq_poses, seq)):
+                    bar.update(note=f"seed {seed} {kind} {n} map")
                     z, _ = features_of(n, f)
                     T = np.eye(4)
                     T[:3, :3], T[:3, 3] = R, t
@@ -216,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
                     for which in QUERIES:
                         sc.c[f"3d_{which}"].add(gt, label(n, dec, which, gt.shape), mask)
             log(f"  done ({time.perf_counter() - t_start:.0f} s so far)")
+    bar.close()
 
     results: dict = {}
     for n in names:

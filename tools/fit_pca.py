@@ -30,6 +30,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from operators.encoder.backends import Frame, make_backend  # noqa: E402
+from operators.common.progress import Progress  # noqa: E402
 from operators.encoder.fitting import FitReport, fit_frames, fit_sim_labels  # noqa: E402
 
 IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp")
@@ -45,15 +46,19 @@ def _read_image(path: Path, size: tuple[int, int] | None) -> np.ndarray:
     return np.ascontiguousarray(bgr[:, :, ::-1])
 
 
-def image_frames(folder: Path, size, limit: int) -> Iterator[Frame]:
+def image_files(folder: Path, limit: int) -> list[Path]:
     files = sorted(p for p in folder.rglob("*") if p.suffix.lower() in IMAGE_EXT)
     if not files:
         raise SystemExit(f"no images under {folder}")
-    for i, p in enumerate(files[:limit or None]):
+    return files[:limit or None]
+
+
+def image_frames(files: list[Path], size) -> Iterator[Frame]:
+    for i, p in enumerate(files):
         yield Frame(rgb=_read_image(p, size), stamp=i)
 
 
-def dataset_frames(folder: Path, size, limit: int) -> Iterator[Frame]:
+def dataset_files(folder: Path, limit: int) -> list[Path]:
     """A TUM-format RGB-D sequence (``rgb.txt``), else an ICL/plain ``rgb/`` folder."""
     listing = folder / "rgb.txt"
     if listing.is_file():
@@ -63,8 +68,7 @@ def dataset_frames(folder: Path, size, limit: int) -> Iterator[Frame]:
         files = sorted(p for p in (folder / "rgb").iterdir() if p.suffix.lower() in IMAGE_EXT)
     else:
         raise SystemExit(f"{folder}: neither rgb.txt (TUM) nor an rgb/ folder")
-    for i, p in enumerate(files[:limit or None]):
-        yield Frame(rgb=_read_image(p, size), stamp=i)
+    return files[:limit or None]
 
 
 def mcap_frames(path: Path, topic: str, limit: int) -> Iterator[Frame]:
@@ -178,18 +182,19 @@ def main(argv: list[str] | None = None) -> int:
                                 holdout=args.holdout, seed=args.seed)
     else:
         size = parse_size(args.size)
-        if args.images:
-            frames, source = image_frames(args.images, size, args.max_frames), f"images:{args.images}"
-        elif args.dataset:
-            frames, source = dataset_frames(args.dataset, size, args.max_frames), f"dataset:{args.dataset}"
+        total: int | None = args.max_frames or None
+        if args.images or args.dataset:
+            files = image_files(args.images, args.max_frames) if args.images else dataset_files(args.dataset,
+                                                                                                 args.max_frames)
+            frames, total = image_frames(files, size), len(files)
+            source = f"images:{args.images}" if args.images else f"dataset:{args.dataset}"
         else:
             frames, source = mcap_frames(args.mcap, args.topic, args.max_frames), f"mcap:{args.mcap}"
         meta = dict(source=source, weights=args.weights or ("random-init" if args.random_init else ""),
                     heads=args.heads, size=args.size)
-        report = fit_frames(backend, frames, n_components=args.components, holdout_every=args.holdout_every,
-                            rows_per_frame=args.rows_per_frame, seed=args.seed, meta=meta,
-                            progress=lambda i: print(f"\r{i} frames", end="", file=sys.stderr))
-        print(file=sys.stderr)
+        with Progress(total, f"fit PCA ({args.backend})", unit="frames") as bar:
+            report = fit_frames(backend, frames, n_components=args.components, holdout_every=args.holdout_every,
+                                rows_per_frame=args.rows_per_frame, seed=args.seed, meta=meta, progress=bar.set)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     report.basis.save(args.out)
     if args.json:

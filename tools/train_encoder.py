@@ -14,12 +14,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from operators.common.progress import Progress  # noqa: E402
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -81,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
             data = None
     if data is None:
         t0 = time.perf_counter()
-        data = dataset.render_frames(seeds, a.frames, log=log)
+        with Progress(len(seeds), "render training frames", unit="worlds") as bar:
+            data = dataset.render_frames(seeds, a.frames, log=lambda m: _progress_from(m, "rendered", bar, log))
+            bar.set(len(seeds))
         dataset.save(cache, data)
         log(f"rendered {len(data['rgb'])} frames from {len(seeds)} worlds in {time.perf_counter() - t0:.0f} s -> {cache}")
     if a.render_only:
@@ -123,8 +127,9 @@ def main(argv: list[str] | None = None) -> int:
         log(f"checkpoint at step {step} -> {out.with_suffix('.partial.npz')}")
 
     t0 = time.perf_counter()
-    net, history = train(data, tg, ncfg, cfg, log=lambda m: log(m), checkpoint=checkpoint, checkpoint_every=100,
-                         init=init)
+    with Progress(a.steps, "train encoder", unit="steps") as bar:   # the time budget may end it early
+        net, history = train(data, tg, ncfg, cfg, log=lambda m: _progress_from(m, "step", bar, log),
+                             checkpoint=checkpoint, checkpoint_every=100, init=init)
     hist_ref[:] = history
     took = time.perf_counter() - t0
     steps_done = history[-1]["step"] if history else 0
@@ -146,6 +151,15 @@ def main(argv: list[str] | None = None) -> int:
     log_path.write_text(json.dumps({**m, "history": history}, indent=1))
     log(f"trained {steps_done} steps in {took:.0f} s -> {out} ({out.stat().st_size / 1e6:.1f} MB); log {log_path}")
     return 0
+
+
+def _progress_from(msg: str, word: str, bar: Progress, log) -> None:
+    """The training and rendering loops report ``<word> N/M ...`` through their log hook: move
+    the bar to N (the message itself still goes to the log)."""
+    m = re.match(rf"{word} (\d+)/", msg)
+    if m:
+        bar.set(int(m.group(1)), msg.split(" ", 2)[-1][:60])
+    log(msg)
 
 
 if __name__ == "__main__":
