@@ -12,9 +12,9 @@ stop_grace_s: 5.0
 record:
   path: runs/{run}/mission.mcap
   profile: full      # full: what `atlas-flow replay --replace sim --deterministic` needs; light: decisions only
-  topics: [sim/*, external/*, "*/_trace", encoder/task_embedding, mission/*, judge/verdict, global_planner/*,
+  topics: [sim/*, external/*, "*/_trace", "*/_stats", encoder/task_embedding, mission/*, judge/verdict, global_planner/*,
            local_planner/trajectory, local_planner/cmd_vel, driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
-  light: [sim/odom, sim/collisions, mission/*, judge/verdict, global_planner/*, local_planner/trajectory,
+  light: ["*/_stats", sim/odom, sim/collisions, mission/*, judge/verdict, global_planner/*, local_planner/trajectory,
           driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
 
 nodes:
