@@ -40,6 +40,11 @@ from .operator import Context, Operator
 from .stats import HookMeter, startup_mark
 from .transport import DropCounter, Endpoints, TypedPublisher, open_session, rx_started, subscribe_typed, topic_key
 
+# A graph runs many processes on few cores: idle OpenMP workers (torch's intra-op pool) must sleep,
+# not spin for milliseconds after every parallel region. libgomp reads this when torch loads it,
+# which is after this module (and in the zygote before it imports the operators).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 CLOCK_INPUT = "__clock__"
 INLINE_WARMUP = 5  # calls of an input on the main thread before its hook may run inline
 READY = "__ready__"  # Ack.last_input of a lockstep runner that is subscribed and waiting for steps

@@ -58,7 +58,7 @@ class FeatureEncoder(Operator):
         task: str = ""               # emit this task's embedding at start-up
         output_stride: int = 4       # sim-labels grid: 320×240 -> 80×60
         device: str = "cpu"
-        threads: int = 0             # torch threads (0: leave torch's default)
+        threads: int = 1             # torch threads (0: torch's default); operators share the cores
         pca: PCAParams = msgspec.field(default_factory=PCAParams)
         sim: SimParams = msgspec.field(default_factory=SimParams)
         learned: LearnedParams = msgspec.field(default_factory=LearnedParams)
