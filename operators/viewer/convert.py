@@ -3,23 +3,26 @@
 Besides what the robot saw and did, a recording of a simulated run gets one evaluation-only
 series, ``plots/eval/distance_to_target``: the distance from the robot's true position to the
 task's nearest target, computed here by scoring code (:class:`operators.mission.summary.TargetDistance`)
-from the simulator's ground-truth world. The world is the one the sim process reported in its
-log beside the recording (``logs/<sim>.log``: ``--set`` overrides included), else the recorded
-graph file's sim params; either way it is checked against the recorded true path, and left out
+from the simulator's ground-truth world. The world is the one the sim process ran with: its
+effective params in its recorded input trace (``--set`` overrides included), else its log line
+beside the recording (``logs/<sim>.log``), else the recorded graph file's sim params; either way it is checked against the recorded true path, and left out
 (with a one-line note) when it does not fit or is not there.
 """
 from __future__ import annotations
 
 import fnmatch
+import json
 import os
 from collections import Counter
 from typing import Any, Iterable
 
 import msgspec
 
+from atlas_flow.lockstep import InputTrace
 from atlas_flow.mcapio import META_RUN, McapReader
 from atlas_flow.messages import decode, parse_attachment, resolve_type, schema_hash
 
+from operators.mission.summary import SIM_OPERATOR
 from operators.msgs import Odometry, TaskPrompt
 
 from .operator import open_stream
@@ -42,6 +45,7 @@ def convert_mcap(mcap_path: str, rrd_path: str, *, topics: Iterable[str] | None 
     skipped = 0
     true_path: list[tuple[int, int, float, float]] = []      # (stamp, log time, true x, true y)
     prompts: list[tuple[int, str]] = []                       # (stamp, task prompt)
+    sim_params: dict | None = None                            # the sim's effective params (its _trace)
     scan = McapReader(mcap_path)
     for m in scan.records():
         rel = "/".join(m.channel.topic.split("/")[2:])
@@ -69,6 +73,8 @@ def convert_mcap(mcap_path: str, rrd_path: str, *, topics: Iterable[str] | None 
             true_path.append((m.publish_time, m.log_time, msg.true_x, msg.true_y))
         elif isinstance(msg, TaskPrompt) and msg.text:
             prompts.append((m.publish_time, msg.text))
+        elif isinstance(msg, InputTrace) and msg.params and msg.operator == SIM_OPERATOR:
+            sim_params = json.loads(msg.params)
         # two channels of one type (two cameras): keep them apart by their node name
         node = m.channel.topic.split("/")[2] if m.channel.topic.count("/") >= 3 else None
         if not logger.log(msg, name=node if by_type[m.channel.type_name] > 1 else None):
@@ -77,7 +83,7 @@ def convert_mcap(mcap_path: str, rrd_path: str, *, topics: Iterable[str] | None 
              "local_map": "map (local_map)", "coverage": "top-down map (coverage)", "verdict": "verdict",
              "region_graph": "regions (region_graph)", "path": "global plan (reference_path)",
              "node_stats": "per-node CPU (*/_stats)"}
-    note = _log_target_distance(logger, mcap_path, scan.metadata(META_RUN) or {}, true_path, prompts)
+    note = _log_target_distance(logger, mcap_path, scan.metadata(META_RUN) or {}, true_path, prompts, sim_params)
     logger.note(note)
     if notes is not None:
         notes.append(note)
@@ -93,7 +99,7 @@ def convert_mcap(mcap_path: str, rrd_path: str, *, topics: Iterable[str] | None 
 
 def _log_target_distance(logger: RerunLogger, mcap_path: str, run: dict[str, Any],
                          true_path: list[tuple[int, int, float, float]], prompts: list[tuple[int, str]],
-                         every_ns: int = 250_000_000) -> str:
+                         sim_params: dict | None = None, every_ns: int = 250_000_000) -> str:
     """Evaluation only: log ``plots/eval/distance_to_target`` from the simulator's ground truth
     (never part of what the robot sees). Returns the one-line note for the status panel."""
     from operators.mission.summary import TargetDistance, sim_world_from_graph, sim_world_from_log
@@ -104,9 +110,13 @@ def _log_target_distance(logger: RerunLogger, mcap_path: str, run: dict[str, Any
         return "distance to target: not shown (no task prompt in this recording)"
     graph_text = run.get("graph_text") or ""
     world, source = None, ""
+    if sim_params is not None:   # what the sim ran with, --set overrides included (its recorded trace)
+        world = {"kind": str(sim_params.get("world", "indoor")), "seed": int(sim_params.get("seed", 0)),
+                 "scale": float(sim_params.get("scale", 1.0))}
+        source = "the sim's recorded parameters"
     sim_id = _sim_node_id(graph_text)
     log_path = os.path.join(os.path.dirname(os.path.abspath(mcap_path)), "logs", f"{sim_id}.log")
-    if os.path.isfile(log_path):
+    if world is None and os.path.isfile(log_path):
         with open(log_path, errors="replace") as f:
             world, source = sim_world_from_log(f.read()), f"logs/{sim_id}.log"
     if world is None and graph_text:
