@@ -77,7 +77,7 @@ nodes:
       local_map: mapper/local_map
 
   - id: global_planner
-    operator: operators.planner.operator:GlobalPlanner
+    operator: operators.planner.global_operator:GlobalPlanner
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}
@@ -88,7 +88,7 @@ nodes:
       tick: timer/ms/5000
 
   - id: local_planner
-    operator: operators.planner.operator:LocalPlanner
+    operator: operators.planner.local_operator:LocalPlanner
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: latest, size: 1}}   # depth guard: what the map misses

@@ -86,7 +86,7 @@ nodes:
       local_map: mapper/local_map
 
   - id: global_planner
-    operator: operators.planner.operator:GlobalPlanner
+    operator: operators.planner.global_operator:GlobalPlanner
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {adjacency_m: 10.0, budget_m: 120.0, distance_scale_m: 40.0}
     inputs:
@@ -98,7 +98,7 @@ nodes:
       tick: timer/ms/5000
 
   - id: local_planner
-    operator: operators.planner.operator:LocalPlanner
+    operator: operators.planner.local_operator:LocalPlanner
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     # outdoors no passage is as narrow as a door: r0 = 0.15 keeps Gaussians 0.64 m from the
     # robot's centre (0.34 m beyond its footprint), so a gap in a hedge is not taken for a way

@@ -62,7 +62,7 @@ nodes:
 
   - id: local_planner
     machine: robot
-    operator: operators.planner.operator:LocalPlanner
+    operator: operators.planner.local_operator:LocalPlanner
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: latest, size: 1}}   # depth guard: what the map misses
@@ -127,7 +127,7 @@ nodes:
 
   - id: global_planner
     machine: gpu
-    operator: operators.planner.operator:GlobalPlanner
+    operator: operators.planner.global_operator:GlobalPlanner
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}

@@ -39,7 +39,7 @@ from operators.clusterer.grid import bin_features, score_grid
 from operators.clusterer.micro import unit_rows
 from operators.clusterer.regiongraph import NodeCache, build_region_graph
 from operators.clusterer.scoring import Forest, compact_task_space
-from operators.clusterer.synth import SynthWorld, synthetic_submap
+from operators.testing.submaps import SynthWorld, synthetic_submap
 from operators.clusterer.tree import Tree, TreeParams, build_tree, dendrogram, sample_indices
 
 

@@ -33,7 +33,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from operators.planner.collision import (CollisionModel, GaussianIndex, brute_force_risk,  # noqa: E402
                                          check_radius, safe_distance)
-from operators.planner.scenes import scatter_gaussians  # noqa: E402
+from operators.testing.floorplans import scatter_gaussians  # noqa: E402
 
 PRESETS = {
     # the planner's defaults for the simulated indoor robot (docs/planning.md)

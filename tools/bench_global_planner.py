@@ -23,11 +23,13 @@ import sys
 import time
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from operators.msgs import RegionGraph, RegionNode, SubmapNode  # noqa: E402
-from operators.planner.global_operator import GlobalConfig, GlobalPlannerCore  # noqa: E402
+from operators.planner.global_core import GlobalConfig, GlobalPlannerCore  # noqa: E402
+from operators.planner.global_operator import GlobalPlanner  # noqa: E402
 from operators.planner.global_planner import (budgeted_search, build_submap_graph, exhaustive_search,  # noqa: E402
                                               exhaustive_walks, walk_utility)
 
@@ -123,6 +125,15 @@ def timing(n_submaps: int, repeats: int, rng: np.random.Generator, dense: bool, 
             "waypoints": int(len(last.path)) if last else 0, "note": note}
 
 
+def graph_config(path: str, node: str) -> GlobalConfig:
+    """The global planner's settings as the graph file runs them."""
+    with open(path) as f:
+        nodes = {n.get("id"): n for n in (yaml.safe_load(f) or {}).get("nodes", [])}
+    if node not in nodes:
+        raise SystemExit(f"{path}: no node {node!r} (nodes: {', '.join(sorted(map(str, nodes)))})")
+    return GlobalPlanner.parse_params(nodes[node].get("params") or {})
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--instances", type=int, default=300)
@@ -130,7 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default="")
+    ap.add_argument("--graph", default=os.path.join(os.path.dirname(__file__), "..", "graphs", "sim_indoor.yaml"),
+                    help="the settings are the global planner's in this graph (its params over the defaults)")
+    ap.add_argument("--node", default="global_planner")
     args = ap.parse_args(argv)
+    cfg = graph_config(args.graph, args.node)
     rng = np.random.default_rng(args.seed)
     opt = optimality(args.instances, rng)
     print(f"optimality on {opt['instances']} random instances of 4-12 submaps:")
@@ -139,7 +154,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  gap vs brute force over walks ({opt['walk_instances']} instances <= 7 submaps): "
           f"worst {opt['walk_worst_gap']:.2e}")
     print(f"  mean time: planner {opt['planner_ms_mean']:.2f} ms, exhaustive {opt['exhaustive_ms_mean']:.2f} ms")
-    cfg = GlobalConfig()
     out = {"optimality": opt, "timing": {}}
     for name, dense in (("realistic", False), ("dense", True)):
         t = timing(args.submaps, args.repeats, rng, dense, cfg)
@@ -149,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
               f"median {t['median_ms']:.1f} ms (CPU {t['cpu_median_ms']:.1f} ms), max {t['max_ms']:.1f} ms [{ok}]; "
               f"same graph again "
               f"{t['cached_table_median_ms']:.1f} ms  ({t['note']})")
-    out["settings"] = {"budget_m": cfg.budget_m, "adjacency_m": cfg.adjacency_m, "distance_scale_m": cfg.distance_scale_m,
+    out["settings"] = {"graph": os.path.relpath(args.graph), "relevance_threshold": cfg.relevance_threshold,
+                       "budget_m": cfg.budget_m, "adjacency_m": cfg.adjacency_m, "distance_scale_m": cfg.distance_scale_m,
                        "max_expansions": cfg.max_expansions, "max_targets": cfg.max_targets,
                        "cpu": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
     if args.json:

@@ -282,7 +282,7 @@ def explain(run_dir: str, window: tuple[float, float], params: dict) -> int:
     from atlas_flow.mcapio import McapReader
     from atlas_flow.messages import NDArray, Tick, decode, resolve_type
     from operators.msgs import TaskEmbedding
-    from operators.planner.operator import GlobalPlanner
+    from operators.planner.global_operator import GlobalPlanner
 
     mc = os.path.join(run_dir, "mission.mcap")
     names = {"sim/odom": "odom", "mapper/coverage": "coverage", "clusterer/local_relevance": "local_relevance",

@@ -28,6 +28,7 @@ import heapq
 import math
 from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
 
 from .collision import GaussianIndex
@@ -35,8 +36,10 @@ from .primitives import PrimitiveSet, wrap_angle
 from .safety_grid import SafetyGrid
 
 
-@dataclass(frozen=True)
-class LocalPlannerConfig:
+class LocalPlannerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The A* search's settings, defined once: the local planner operator's Params extend this
+    struct (``operators.planner.local_operator``); the defaults are what the graphs run."""
+
     v_max: float = 0.5
     w_max: float = 1.0
     v_min: float = 0.0
@@ -119,7 +122,9 @@ class Checker:
         return self.index.risk(xy)
 
 
-class LocalPlanner:
+class LocalPlannerCore:
+    """A* over motion primitives (the local planner operator's core, no messages)."""
+
     def __init__(self, config: LocalPlannerConfig | None = None) -> None:
         self.cfg = config or LocalPlannerConfig()
         self.prims = self.cfg.primitives()

@@ -8,7 +8,7 @@ import msgspec
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
-from operators.clusterer.synth import SynthWorld, synthetic_submap
+from operators.testing.submaps import SynthWorld, synthetic_submap
 from operators.msgs import Pose, RegionGraph, SubmapSummary, TaskEmbedding
 
 WORLD = SynthWorld.make(classes=8, seed=2)

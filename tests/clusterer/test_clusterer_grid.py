@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from operators.clusterer.grid import bin_features, score_grid
-from operators.clusterer.synth import SynthWorld
+from operators.testing.submaps import SynthWorld
 from operators.common.relevance import relevance
 
 WORLD = SynthWorld.make(classes=6, seed=5)

@@ -5,7 +5,7 @@ import pytest
 from atlas_flow.harness import Harness
 from atlas_flow.messages import Header, NDArray
 from operators.clusterer.operator import Clusterer
-from operators.clusterer.synth import SynthWorld, synthetic_submap
+from operators.testing.submaps import SynthWorld, synthetic_submap
 from operators.msgs import LocalMap, Pose, SubmapSummary
 
 WORLD = SynthWorld.make(classes=8, seed=2)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from operators.clusterer.scoring import Forest, compact_task_space
-from operators.clusterer.synth import SynthWorld
+from operators.testing.submaps import SynthWorld
 from operators.clusterer.tree import TreeParams, build_tree
 from operators.common.relevance import TaskSpace, relevance
 

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from operators.clusterer.synth import SynthWorld, synthetic_submap
+from operators.testing.submaps import SynthWorld, synthetic_submap
 from operators.clusterer.tree import Tree, TreeParams, build_tree
 
 WORLD = SynthWorld.make(classes=8, seed=3)

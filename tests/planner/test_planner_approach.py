@@ -9,10 +9,10 @@ import pytest
 from atlas_flow.harness import Harness
 from atlas_flow.messages import NDArray
 from operators.msgs import Coverage, LocalRelevance
-from operators.planner.exploration import (FREE, OCCUPIED, UNKNOWN, ExplorationConfig, GridInfo, approach_path,
-                                           choose_frontier, visible_gain)
+from operators.planner.exploration import ExplorationConfig, approach_path, choose_frontier, visible_gain
+from operators.planner.grid import FREE, OCCUPIED, UNKNOWN, GridInfo
 from planner_msgs import odom, task as _task
-from operators.planner.operator import GlobalPlanner
+from operators.planner.global_operator import GlobalPlanner
 
 NS = 1_000_000_000
 
@@ -81,7 +81,7 @@ def test_a_door_the_inflated_grid_closes_still_leads_out():
     # ... near walls only dearer, it is the way out
     ch = choose_frontier(info, np.array([3.5, 3.5]), ExplorationConfig(min_cells=1))
     assert ch is not None and ch.target[1] > 5.0
-    h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "explore_min_cells": 1})
+    h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "explore": {"min_cells": 1}})
     h.feed("task", task())
     h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(g)))
     h.feed("odom", odom(3.5, 3.5))

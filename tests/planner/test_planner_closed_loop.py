@@ -1,10 +1,10 @@
-"""Closed loop in a kinematic 2-D world (operators.planner.sim2d): global + local planner
+"""Closed loop in a kinematic 2-D world (operators.testing.planner_loop): global + local planner
 operators, a unicycle base with a 0.5 s watchdog, 0.3 m footprint, 1.2 m doors."""
 import numpy as np
 import torch
 
-from operators.planner.scenes import three_rooms, two_rooms
-from operators.planner.sim2d import PlannerSim, Relevant, SimConfig
+from operators.testing.floorplans import three_rooms, two_rooms
+from operators.testing.planner_loop import PlannerSim, Relevant, PlannerSimConfig
 
 torch.set_num_threads(1)
 
@@ -12,7 +12,7 @@ torch.set_num_threads(1)
 def test_prebuilt_map_robot_follows_the_reference_path_to_the_relevant_region():
     world = two_rooms(1.2)
     anchors = [(x, y) for x in np.arange(1.0, 12.0, 2.0) for y in (1.2, 3.8)]
-    cfg = SimConfig(start=(1.5, 1.5, 0.0), duration_s=60, known_map=True, prebuilt_graph=True, anchors=anchors)
+    cfg = PlannerSimConfig(start=(1.5, 1.5, 0.0), duration_s=60, known_map=True, prebuilt_graph=True, anchors=anchors)
     table = (9.0, 3.5, 10.0, 4.2)
     res = PlannerSim(world, [Relevant(table, 0.9)], cfg).run()
     assert res.collisions == 0 and res.min_clearance > 0.0
@@ -27,7 +27,7 @@ def test_prebuilt_map_robot_follows_the_reference_path_to_the_relevant_region():
 def test_exploring_room_by_room_then_approaching_what_it_sees():
     world = three_rooms(1.2)
     table = (12.5, 1.0, 13.5, 1.8)                           # in the third room
-    cfg = SimConfig(start=(1.0, 1.0, 0.0), duration_s=90)
+    cfg = PlannerSimConfig(start=(1.0, 1.0, 0.0), duration_s=90)
     res = PlannerSim(world, [Relevant(table, 0.9)], cfg).run()
     assert res.collisions == 0 and res.min_clearance > 0.0
     assert "explore" in res.path_status                      # no region graph to begin with
@@ -43,7 +43,7 @@ def test_exploring_room_by_room_then_approaching_what_it_sees():
 
 def test_start_facing_a_wall_in_a_corner_still_explores_through_narrow_doors():
     world = three_rooms(1.0)                                 # 1.0 m doors
-    cfg = SimConfig(start=(14.0, 0.5, -1.0), duration_s=70, seed=3)
+    cfg = PlannerSimConfig(start=(14.0, 0.5, -1.0), duration_s=70, seed=3)
     res = PlannerSim(world, [], cfg).run()
     assert res.collisions == 0 and res.min_clearance > 0.0
     assert "explore" in res.path_status

@@ -12,7 +12,7 @@ from operators.common.geometry import matrix_to_quat
 from operators.msgs import RGBD, Intrinsics, LocalGoal, LocalMap, Pose
 from operators.planner.collision import CollisionModel, GaussianIndex
 from operators.planner.depth_guard import DepthGuardConfig, DepthObstacles
-from operators.planner.operator import LocalPlanner
+from operators.planner.local_operator import LocalPlanner
 from planner_msgs import odom
 
 NS = 1_000_000_000

@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from operators.msgs import RegionGraph, RegionNode, SubmapNode
-from operators.planner.exploration import ExplorationConfig, GridInfo, choose_frontier
+from operators.planner.exploration import ExplorationConfig, choose_frontier
+from operators.planner.grid import GridInfo
 from operators.planner.global_planner import (Layer, budgeted_search, build_submap_graph, exhaustive_search,
                                               exhaustive_walks, local_goal_on_path, refine_over_regions,
                                               walk_utility)

@@ -8,7 +8,8 @@ from atlas_flow.harness import Harness
 from atlas_flow.messages import NDArray, Tick
 from operators.msgs import Coverage, LocalGoal, LocalMap, LocalRelevance, RegionGraph, RegionNode, SubmapNode
 from planner_msgs import odom, task
-from operators.planner.operator import GlobalPlanner, LocalPlanner
+from operators.planner.global_operator import GlobalPlanner
+from operators.planner.local_operator import LocalPlanner
 
 NS = 1_000_000_000
 

@@ -7,9 +7,10 @@ import numpy as np
 from atlas_flow.harness import Harness
 from operators.msgs import Coverage, LocalGoal, LocalMap, LocalRelevance
 from atlas_flow.messages import NDArray, Tick
-from operators.planner.exploration import FREE, OCCUPIED, UNKNOWN, GridInfo
+from operators.planner.grid import FREE, OCCUPIED, UNKNOWN, GridInfo
 from planner_msgs import odom, task as _task
-from operators.planner.operator import GlobalPlanner, LocalPlanner
+from operators.planner.global_operator import GlobalPlanner
+from operators.planner.local_operator import LocalPlanner
 from operators.planner.scan import Turn, unseen_fraction
 
 NS = 1_000_000_000
@@ -192,11 +193,11 @@ def test_local_relevance_prior_steers_exploration_towards_an_association():
     g[14:26, 13] = OCCUPIED; g[14:26, 26] = OCCUPIED
     g[26, 18:22] = FREE                                     # north door (1 m)
     g[13, 18:22] = FREE                                     # south door
-    params = {"scan_at_start": False, "relevance_threshold": 0.6, "explore_min_cells": 1}
+    params = {"scan_at_start": False, "relevance_threshold": 0.6, "explore": {"min_cells": 1}}
     lr = relevance_grid([((5.0, 7.5), 0.58)])              # just inside the north door: below 0.6
     ends = {}
     for prior in (True, False):
-        h = Harness(GlobalPlanner, dict(params, explore_local_prior=prior))
+        h = Harness(GlobalPlanner, dict(params, local_prior=prior))
         h.feed("task", task())
         h.feed("coverage", cov(g))
         h.feed("local_relevance", lr)

@@ -1,4 +1,4 @@
-"""Small synthetic worlds for planner tests and benchmarks: walls and boxes on a floor, the
+"""Small synthetic floor plans for planner tests and benchmarks: walls and boxes on a floor, the
 Gaussians a mapper would put on them (and on the floor, which must not count as obstacles), and
 the ground-truth occupancy grid."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 
 
 @dataclass
-class World:
+class FloorPlan:
     segments: np.ndarray                                 # W×4 walls (x0, y0, x1, y1)
     boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))   # B×4 (xmin, ymin, xmax, ymax)
     extent: tuple[float, float, float, float] = (0.0, 0.0, 10.0, 10.0)   # xmin, ymin, xmax, ymax
@@ -42,7 +42,7 @@ class World:
         return d <= max(thickness / 2, res / 2), np.array([x0, y0])
 
 
-def surface_gaussians(world: World, rng: np.random.Generator, spacing: float = 0.05,
+def surface_gaussians(world: FloorPlan, rng: np.random.Generator, spacing: float = 0.05,
                       height: float = 1.2, sigma: tuple[float, float] = (0.02, 0.05),
                       floor_density: float = 20.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gaussians on the walls/boxes (z in [0, height]) plus floor Gaussians (z ≈ 0)."""
@@ -82,19 +82,19 @@ def wall_with_door(x: float, y0: float, y1: float, door_c: float, door_w: float)
     return [[x, y0, x, door_c - door_w / 2], [x, door_c + door_w / 2, x, y1]]
 
 
-def two_rooms(door_width: float = 1.2) -> World:
+def two_rooms(door_width: float = 1.2) -> FloorPlan:
     """Rooms [0,6]×[0,5] and [6,12]×[0,5] joined by a door in the wall x = 6 (centre y = 2.5),
     a table in room B."""
     segs = _rect(0, 0, 12, 5) + wall_with_door(6.0, 0.0, 5.0, 2.5, door_width)
-    return World(np.asarray(segs, np.float64), np.array([[9.0, 3.5, 10.0, 4.2]]), (-0.5, -0.5, 12.5, 5.5))
+    return FloorPlan(np.asarray(segs, np.float64), np.array([[9.0, 3.5, 10.0, 4.2]]), (-0.5, -0.5, 12.5, 5.5))
 
 
-def three_rooms(door_width: float = 1.2) -> World:
+def three_rooms(door_width: float = 1.2) -> FloorPlan:
     """Three rooms in a row, [0,5], [5,10], [10,15] × [0,5], doors at y = 1.0 and y = 4.0; a box
     in the first room and a table in the last."""
     segs = _rect(0, 0, 15, 5) + wall_with_door(5.0, 0.0, 5.0, 1.0, door_width) + \
         wall_with_door(10.0, 0.0, 5.0, 4.0, door_width)
-    return World(np.asarray(segs, np.float64), np.array([[2.0, 3.2, 3.0, 4.0], [12.5, 1.0, 13.5, 1.8]]),
+    return FloorPlan(np.asarray(segs, np.float64), np.array([[2.0, 3.2, 3.0, 4.0], [12.5, 1.0, 13.5, 1.8]]),
                  (-0.5, -0.5, 15.5, 5.5))
 
 

@@ -1,6 +1,6 @@
 """A kinematic 2-D closed loop for the two planner operators (tests, demos).
 
-Not the MuJoCo simulator: a unicycle base on a floor of walls and boxes (:mod:`.scenes`), a
+Not the MuJoCo simulator: a unicycle base on a floor of walls and boxes (:mod:`.floorplans`), a
 forward range sensor that reveals the coverage grid by ray casting, a stand-in mapper that makes
 the observed Gaussians the local map, spawns submaps (2 m radius) as the robot moves and
 "clusters" them into a region graph when they are offloaded (anchor farther than ``offload_m``),
@@ -21,10 +21,12 @@ from atlas_flow.messages import NDArray, Tick
 from operators.msgs import (Coverage, LocalMap, LocalRelevance, Odometry, Pose, RegionGraph, RegionNode,
                             SubmapNode, TaskEmbedding)
 
-from .exploration import FREE, OCCUPIED, UNKNOWN
-from .operator import GlobalPlanner, LocalPlanner
-from .primitives import integrate
-from .scenes import World, surface_gaussians
+from operators.planner.global_operator import GlobalPlanner
+from operators.planner.grid import FREE, OCCUPIED, UNKNOWN
+from operators.planner.local_operator import LocalPlanner
+from operators.planner.primitives import integrate
+
+from .floorplans import FloorPlan, surface_gaussians
 
 NS = 1_000_000_000
 
@@ -38,7 +40,7 @@ class Relevant:
 
 
 @dataclass
-class SimConfig:
+class PlannerSimConfig:
     start: tuple[float, float, float] = (1.0, 1.0, 0.0)
     duration_s: float = 120.0
     footprint_m: float = 0.3
@@ -75,7 +77,7 @@ class SimResult:
 
 
 class PlannerSim:
-    def __init__(self, world: World, relevant: list[Relevant], cfg: SimConfig) -> None:
+    def __init__(self, world: FloorPlan, relevant: list[Relevant], cfg: PlannerSimConfig) -> None:
         self.world, self.relevant, self.cfg = world, relevant, cfg
         rng = np.random.default_rng(cfg.seed)
         self.pos, self.sig, self.op = surface_gaussians(world, rng)

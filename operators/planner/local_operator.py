@@ -1,218 +1,31 @@
-"""Operator shells of the planners: ``GlobalPlanner`` (discrete, 0.2 Hz) and ``LocalPlanner``
-(continuous, 1 Hz, with command tracking at odometry rate). The algorithms live in the sibling
-modules; this file only keeps state between messages and converts messages."""
+"""The local planner operator (continuous, 1 Hz, with command tracking at odometry rate). The A*
+over motion primitives is :mod:`operators.planner.local_planner`, the collision model
+:mod:`operators.planner.collision`; this file only keeps state between messages and converts
+messages."""
 from __future__ import annotations
 
 import math
 import time
 
-import msgspec
 import numpy as np
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
-from operators.msgs import (RGBD, Coverage, LocalGoal, LocalMap, LocalRelevance, Odometry, Path,
-                            RegionGraph, TaskEmbedding, Trajectory, Twist)
+from operators.msgs import RGBD, Coverage, LocalGoal, LocalMap, Odometry, Trajectory, Twist
 
 from .bumps import BumpConfig, BumpDetector
 from .collision import CollisionModel, GaussianIndex, check_radius, safe_distance, select_obstacles
 from .depth_guard import DepthGuardConfig, DepthObstacles
-from .exploration import ExplorationConfig, GridInfo
-from .global_operator import GlobalConfig, GlobalPlannerCore
-from .local_planner import Checker, CostGrid, LocalPlanner as LocalPlannerCore, LocalPlannerConfig, PlanResult
+from .local_planner import Checker, CostGrid, LocalPlannerConfig, LocalPlannerCore, PlanResult
 from .primitives import wrap_angle
 from .safety_grid import SafetyGrid
-from .scores import NORMALISATIONS
 
 NS = 1_000_000_000
-
-
-def _grid_info(msg: Coverage) -> GridInfo:
-    g = np.asarray(msg.grid.array())
-    if g.ndim != 2:
-        raise ValueError(f"Coverage.grid must be H×W, got shape {g.shape}")
-    return GridInfo(grid=g, origin=np.asarray(msg.origin[:2], np.float64), res=float(msg.resolution))
 
 
 def _pose(msg: Odometry) -> np.ndarray:
     return np.array([msg.x, msg.y, msg.theta], np.float64)
 
-
-# ======================================================================= global planner
-
-class GlobalPlanner(Operator):
-    """Discrete planner. Re-plans on each tick (0.2 Hz in the graph) and at once when the task
-    text changes; moves the local goal along the reference path as odometry comes in."""
-
-    class Params(msgspec.Struct, forbid_unknown_fields=True):
-        adjacency_m: float = 4.0              # submap edge when anchors are closer than this
-        budget_m: float = 40.0                # path-length budget of the submap path
-        distance_scale_m: float = 20.0        # utility weight exp(-length / scale)
-        relevance_threshold: float = 0.62     # relevance a target must exceed; on the clusterer's default
-                                              # `calibrated` scale (1 = the task itself): sim-labels
-                                              # couches score ~0.75 for cushions, chairs ~0.6, floors ≤ 0.5
-        local_relevance_threshold: float | None = None   # default: relevance_threshold
-        local_relevance_min_cells: int = 3
-        local_relevance_filter: str = "max"   # a cell's relevance: its own (max; small things are one or two
-                                              # cells) | second (2nd-largest of its 3×3) | mean (of its 3×3)
-        score_normalisation: str = "mean"     # mean (mean_score, else score/leaves) | leaf_mean | sum
-        max_expansions: int = 2000           # branch-and-bound expansions (anytime beyond)
-        max_targets: int = 32                 # submaps with utility the search orders at most
-        local_goal_distance: float = 5.0
-        line_of_sight: bool = True            # veto submap edges through occupied coverage cells
-        reach_radius_m: float = 1.2           # a target is reached this close (its vantage): inside the
-                                              # judge's 1.3 m range and a task's 1.5 m target region
-        approach_margin_m: float = 0.6        # ... or this close to where the robot can get nearest
-        explore_reach_m: float = 0.5          # a frontier target is reached this close
-        explore_giveup_radius_m: float = 1.5  # frontiers this close to one given up on are skipped too
-        visited_radius_m: float = 1.5
-        dwell_s: float = 3.0                  # pause at a reached relevant target (for the judge)
-        stuck_timeout_s: float = 20.0         # no progress towards a target this long: give it up
-        stuck_progress_m: float = 0.5
-        collapse_timeout_s: float = 5.0       # give a target up when the path to it ends at the robot
-        retry_after_s: float = 60.0           # ... and retry it after this long
-        target_hysteresis: float = 0.2
-        goal_update_m: float = 0.3            # resend the local goal when it moved this much
-        explore_inflate_m: float = 0.25
-        explore_info_radius_m: float = 2.0
-        explore_distance_scale_m: float = 8.0
-        explore_min_cells: int = 3
-        explore_semantic_weight: float = 1.0
-        explore_submap_radius_m: float = 3.0
-        explore_hysteresis: float = 0.3
-        explore_relevance_baseline: float = 0.5
-        # --- semantic-blind baseline switch (tools/eval_nav.py): false = ignore the region graph
-        # and the local relevance, plan only frontier exploration (no semantic prior); same judge
-        semantic: bool = True
-        explore_local_prior: bool = True      # frontier prior from the local relevance grid too
-        explore_gain: str = "visible"         # visible: unknown area in line of sight | box (square)
-        explore_view_radius_m: float = 3.0    # ... within this distance
-        explore_near_m: float = 1.5           # frontiers nearer (path) than this score D/near of it
-        explore_near_wall_cost: float = 4.0   # cost per metre of free cells within explore_inflate_m of
-                                              # occupied ones (inf: forbidden; 0.25 m cells close doors)
-        target_threshold: float | None = 0.76  # relevance of the thing itself: a tier above associations
-                                              # (calibrated: targets' local-grid cells 0.77-0.95); None: off
-        target_bonus: float = 1.0             # utility added to a target of that tier
-        replan_on_local: bool = True          # a local relevance grid showing a candidate re-plans at once
-        scan_at_start: bool = True            # turn a full circle on the spot before the first decision ...
-        scan_on_arrival: bool = True          # ... and on reaching a target, when it would show unseen space
-        scan_angle_rad: float = 5.2           # a scan ends after this much turning (2π less a field of view)
-        scan_min_unseen: float = 0.25         # fraction of directions that must lead into unknown space
-        scan_radius_m: float = 3.0            # ... within this distance
-        scan_spacing_m: float = 1.5           # no scan this close to an earlier one
-        scan_timeout_s: float = 15.0          # give a scan up when the turn stops growing this long
-        wait_for_task: bool = True            # do not move before the task embedding arrives
-        scan_while_exploring: float | None = 0.3   # scan on the way to a frontier when this fraction of
-                                              # directions is unseen (entering a room); None: off
-
-    inputs = {"region_graph": RegionGraph, "odom": Odometry, "coverage": Coverage, "tick": Tick,
-              "task": TaskEmbedding, "local_relevance": LocalRelevance}
-    outputs = {"reference_path": Path, "local_goal": LocalGoal}
-
-    def setup(self) -> None:
-        p = self.params
-        if p.score_normalisation not in NORMALISATIONS:
-            raise ValueError(f"score_normalisation must be one of {', '.join(NORMALISATIONS)}, "
-                             f"got {p.score_normalisation!r}")
-        if not (p.adjacency_m > 0 and p.budget_m > 0 and p.local_goal_distance > 0):
-            raise ValueError("adjacency_m, budget_m and local_goal_distance must be > 0")
-        if p.local_relevance_filter not in ("max", "second", "mean"):
-            raise ValueError(f"local_relevance_filter must be max, second or mean, got {p.local_relevance_filter!r}")
-        if not (p.explore_near_wall_cost >= 1.0):
-            raise ValueError(f"explore_near_wall_cost must be >= 1 (inf: never), got {p.explore_near_wall_cost}")
-        if p.explore_gain not in ("visible", "box"):
-            raise ValueError(f"explore_gain must be 'visible' or 'box', got {p.explore_gain!r}")
-        if p.scan_angle_rad <= 0 or not (0.0 < p.scan_min_unseen <= 1.0):
-            raise ValueError("scan_angle_rad must be > 0 and scan_min_unseen in (0, 1]")
-        ex = ExplorationConfig(inflate_m=p.explore_inflate_m, info_radius_m=p.explore_info_radius_m,
-                               distance_scale_m=p.explore_distance_scale_m, min_cells=p.explore_min_cells,
-                               semantic_weight=p.explore_semantic_weight, submap_radius_m=p.explore_submap_radius_m,
-                               hysteresis=p.explore_hysteresis, relevance_baseline=p.explore_relevance_baseline,
-                               gain=p.explore_gain, view_radius_m=p.explore_view_radius_m, near_m=p.explore_near_m,
-                               near_wall_cost=p.explore_near_wall_cost)
-        self.core = GlobalPlannerCore(GlobalConfig(
-            adjacency_m=p.adjacency_m, budget_m=p.budget_m, distance_scale_m=p.distance_scale_m,
-            relevance_threshold=p.relevance_threshold, local_relevance_threshold=p.local_relevance_threshold,
-            local_relevance_min_cells=p.local_relevance_min_cells, local_relevance_filter=p.local_relevance_filter,
-            score_normalisation=p.score_normalisation,
-            max_expansions=p.max_expansions, max_targets=p.max_targets, local_goal_distance=p.local_goal_distance,
-            line_of_sight=p.line_of_sight, reach_radius_m=p.reach_radius_m, approach_margin_m=p.approach_margin_m,
-            explore_reach_m=p.explore_reach_m, explore_giveup_radius_m=p.explore_giveup_radius_m,
-            visited_radius_m=p.visited_radius_m,
-            dwell_s=p.dwell_s, stuck_timeout_s=p.stuck_timeout_s, stuck_progress_m=p.stuck_progress_m,
-            collapse_timeout_s=p.collapse_timeout_s, retry_after_s=p.retry_after_s,
-            target_hysteresis=p.target_hysteresis, target_threshold=p.target_threshold,
-            target_bonus=p.target_bonus, local_prior=p.explore_local_prior, replan_on_local=p.replan_on_local,
-            scan_at_start=p.scan_at_start, scan_on_arrival=p.scan_on_arrival, scan_angle_rad=p.scan_angle_rad,
-            scan_min_unseen=p.scan_min_unseen, scan_radius_m=p.scan_radius_m, scan_spacing_m=p.scan_spacing_m,
-            scan_timeout_s=p.scan_timeout_s, wait_for_task=p.wait_for_task,
-            scan_while_exploring=p.scan_while_exploring, explore=ex))
-        self.graph: RegionGraph | None = None
-        self.local_rel: LocalRelevance | None = None
-        self.info: GridInfo | None = None
-        self.robot: np.ndarray | None = None
-        self.task = ""
-        self._sent_goal: tuple[float, float, str] | None = None
-        self.plans = 0
-
-    def _now_s(self) -> float:
-        return self.ctx.now() / NS
-
-    def on_input(self, name: str, msg) -> None:
-        if name == "task":
-            if msg.text != self.task:
-                self.task = msg.text
-                self.core.reset_task()
-                self._replan()
-        elif name == "region_graph":
-            self.graph = msg
-        elif name == "coverage":
-            self.info = _grid_info(msg)
-            if self.robot is not None and self.core.plan is not None and self.core.plan.kind == "none":
-                self._replan()                    # e.g. the first grid: decide (or scan) now, not at the next tick
-        elif name == "local_relevance":
-            self.local_rel = msg
-            if self.params.semantic and self.core.wants_replan(self._now_s(), self.robot, msg, self.info, self.task):
-                self._replan()
-        elif name == "odom":
-            self.robot = _pose(msg)
-            if self.core.plan is None or self.core.on_pose(self._now_s(), self.robot, self.info):
-                self._replan()
-            else:
-                self._send_goal(force=False)
-        elif name == "tick":
-            self._replan()
-
-    def _replan(self) -> None:
-        if self.robot is None:
-            return
-        t0 = time.perf_counter()
-        semantic = self.params.semantic   # the baseline switch: no relevance in, nothing relevant out
-        plan = self.core.replan(self._now_s(), self.robot, self.graph if semantic else None,
-                                self.local_rel if semantic else None, self.info, self.task)
-        self.plans += 1
-        pts = np.zeros((len(plan.path), 3), np.float32)
-        pts[:, :2] = plan.path
-        self.send("reference_path", Path(header=self.ctx.header("world"), points=NDArray.of(pts),
-                                         task=self.task, status=plan.status, utility=float(plan.utility)))
-        self.log.debug("plan %s (%s) in %.1f ms: %s", plan.kind, plan.status,
-                       1e3 * (time.perf_counter() - t0), plan.note)
-        self._send_goal(force=True)
-
-    def _send_goal(self, force: bool) -> None:
-        if self.robot is None:
-            return
-        xy, status = self.core.local_goal(self.robot, self.info)
-        last = self._sent_goal
-        if not force and last is not None and last[2] == status and \
-                math.hypot(xy[0] - last[0], xy[1] - last[1]) < self.params.goal_update_m:
-            return
-        self._sent_goal = (float(xy[0]), float(xy[1]), status)
-        self.send("local_goal", LocalGoal(header=self.ctx.header("world"), x=float(xy[0]), y=float(xy[1]),
-                                          status=status))
-
-
-# ======================================================================= local planner
 
 class LocalPlanner(Operator):
     """Continuous planner: A* over motion primitives against the chance-constrained Gaussian map,
@@ -225,7 +38,10 @@ class LocalPlanner(Operator):
     robot (``r0=0.7``) would need 2.9 m from every Gaussian — wider than any door (docs/planning.md).
     """
 
-    class Params(msgspec.Struct, forbid_unknown_fields=True):
+    class Params(LocalPlannerConfig, frozen=True, forbid_unknown_fields=True):
+        """The A* search's settings (:class:`~operators.planner.local_planner.LocalPlannerConfig`)
+        and the shell's own: collision model, tracking, scans, bumps, depth guard."""
+
         r0: float = 0.1                    # robot radius in the collision model (paper: 0.7)
         c: float = 1.5                     # inflation
         delta: float = 1e-3                # chance-constraint tolerance
@@ -235,22 +51,6 @@ class LocalPlanner(Operator):
         z_min: float = 0.1                 # obstacle height band above the floor (z = 0)
         z_max: float = 1.5
         min_opacity: float = 0.0
-        v_max: float = 0.5
-        w_max: float = 1.0
-        v_min: float = 0.0
-        n_v: int = 3
-        n_w: int = 5
-        dt: float = 1.0
-        lam: float = 1.0
-        sample_spacing: float = 0.1
-        xy_resolution: float = 0.15
-        theta_bins: int = 16
-        max_expansions: int = 1500
-        window_m: float = 8.0
-        goal_tolerance: float = 0.4
-        unknown_cost: float = 1.0          # per second over unknown coverage cells (soft)
-        occupied_cost: float = 0.0
-        goal_snap_m: float = 2.5
         grid_resolution: float = 0.05      # safety-grid accelerator
         plan_period_s: float = 1.0
         replan_goal_shift_m: float = 1.0
@@ -286,11 +86,7 @@ class LocalPlanner(Operator):
             raise ValueError(f"bump_s must be >= 0 and bump_sigma > 0, got {p.bump_s}, {p.bump_sigma}")
         if p.collision_mode not in ("max", "sum"):
             raise ValueError(f"collision_mode must be max or sum, got {p.collision_mode!r}")
-        self.cfg = LocalPlannerConfig(
-            v_max=p.v_max, w_max=p.w_max, v_min=p.v_min, n_v=p.n_v, n_w=p.n_w, dt=p.dt, lam=p.lam,
-            sample_spacing=p.sample_spacing, xy_resolution=p.xy_resolution, theta_bins=p.theta_bins,
-            max_expansions=p.max_expansions, window_m=p.window_m, goal_tolerance=p.goal_tolerance,
-            unknown_cost=p.unknown_cost, occupied_cost=p.occupied_cost, goal_snap_m=p.goal_snap_m)
+        self.cfg: LocalPlannerConfig = p
         self.core = LocalPlannerCore(self.cfg)
         # validates r0, c, delta, band
         CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=p.r_star_m if p.r_star_m > 0 else 1.0,
