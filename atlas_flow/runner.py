@@ -13,7 +13,7 @@ under it, so arrival order is kept). Only inputs whose hooks have proven short t
 measured over its first calls on the main thread and kept up since; one call 20 times that long
 sends an input back to the queue for good): a long hook must not hold zenoh's receive thread.
 And an input whose samples queue up inside zenoh while its hooks run inline (the next one
-arrives as soon as a hook returns, three times in a row) goes back to the queue for good, so
+arrives as soon as a hook returns, ``INLINE_BURST`` times in a row) goes back to the queue for good, so
 that its policy (``latest`` drops the stale ones) decides what a burst leaves, not zenoh. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs and nodes
 with latched outputs (whose puts may block) never use it.
 """
@@ -47,6 +47,10 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 CLOCK_INPUT = "__clock__"
 INLINE_WARMUP = 5  # calls of an input on the main thread before its hook may run inline
+# samples of an input that arrive back to back (queued in zenoh while its inline hook ran) before it
+# goes back to the queue for good. Not 2 or 3: a hook whose own put returns after the peer already
+# answered (a ping-pong, a fast control loop) sees a sample queued now and then, not a backlog.
+INLINE_BURST = 8
 READY = "__ready__"  # Ack.last_input of a lockstep runner that is subscribed and waiting for steps
 
 
@@ -405,7 +409,7 @@ class Runner:
             end = self._inline_end.get(name)
             if end is not None and (rx_started() or time.perf_counter()) - end < 50e-6:  # queued in zenoh
                 k = self._back_to_back[name] = self._back_to_back.get(name, 0) + 1
-                if k >= 3:
+                if k >= INLINE_BURST:
                     self._inline[name] = False
                     self._calls[name] = -1
             else:
