@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     from operators.mapper.mapping import GaussianMapper, MapperConfig
     from operators.mapper.raster import Camera
     from operators.sim.classes import CLASSES
-    from operators.sim.render import Intrinsics
+    from operators.common.camera import PinholeCamera
 
     seeds = parse_seeds(a.seeds)
     check_eval_seeds(seeds)
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     K = len(SIM_CLASSES)
     label_map = np.array([SIM_CLASSES.index(c) if c in SIM_CLASSES else -1 for c in CLASSES], np.int64)
     basis = PCABasis.load(SIM_LABELS_PCA).truncate(24)
-    intr = Intrinsics.from_fovy(320, 240, 60.0)
+    intr = PinholeCamera.from_fovy(320, 240, 60.0)
     cam = Camera(intr.fx, intr.fy, intr.cx, intr.cy, 320, 240)
 
     def log(msg: str) -> None:

@@ -1,10 +1,18 @@
-"""Rotations as quaternions (x, y, z, w), shared by the sim, the sources, the mapper and the viewer."""
+"""Small geometry helpers shared by the operators: rotations as quaternions (x, y, z, w) and
+angle wrapping (the pinhole camera model is :mod:`operators.common.camera`)."""
 from __future__ import annotations
 
 import math
 from typing import Sequence
 
 import numpy as np
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Angle(s) wrapped into [-π, π): a float for a scalar, an array for an array."""
+    if np.ndim(a) == 0 and not isinstance(a, np.ndarray):
+        return (float(a) + math.pi) % (2.0 * math.pi) - math.pi
+    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def yaw_quat(theta: float) -> list[float]:

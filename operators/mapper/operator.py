@@ -22,6 +22,7 @@ import torch
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
+from operators.common.camera import PinholeCamera, backproject, opencv_convention
 from operators.msgs import (RGBD, Coverage, FeatureMap, LocalMap, MapStats, Pose, PoseCorrection, SubmapSummary,
                             TaskEmbedding)
 
@@ -97,12 +98,8 @@ def _pose(T: np.ndarray) -> Pose:
 
 def _opencv(intr, T_wc: np.ndarray) -> tuple[Camera, np.ndarray]:
     """Standard pinhole camera; negative focals are flipped as the dataset source does."""
-    sx, sy = (1.0 if intr.fx > 0 else -1.0), (1.0 if intr.fy > 0 else -1.0)
-    cam = Camera(abs(intr.fx), abs(intr.fy), intr.cx, intr.cy, intr.width, intr.height)
-    if sx > 0 and sy > 0:
-        return cam, T_wc
-    S = np.diag([sx, sy, 1.0, 1.0])
-    return cam, (T_wc @ S if sx * sy > 0 else S @ T_wc @ S)
+    k, T = opencv_convention(PinholeCamera.of(intr), T_wc)
+    return Camera(k.fx, k.fy, k.cx, k.cy, k.width, k.height), T
 
 
 class Mapper(Operator):
@@ -286,12 +283,8 @@ class Mapper(Operator):
 
     def _integrate_coverage(self, kf) -> None:
         s = max(1, self.params.coverage_stride)
-        d = kf.depth[::s, ::s].cpu().numpy()
-        v, u = np.nonzero(d > 0)
-        z = d[v, u].astype(np.float64)
         cam = kf.cam
-        pc = np.stack([(u * s - cam.cx) / cam.fx * z, (v * s - cam.cy) / cam.fy * z, z], 1)
-        pw = pc @ kf.T_wc[:3, :3].T + kf.T_wc[:3, 3]
+        pw = backproject(kf.depth.cpu().numpy(), cam.fx, cam.fy, cam.cx, cam.cy, kf.T_wc[:3, :3], kf.T_wc[:3, 3], s)
         self.coverage.integrate(pw, kf.T_wc[:3, 3])
 
     def _send_summary(self, sid: int) -> None:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from operators.common.camera import backproject
 from operators.common.geometry import quat_to_matrix
 
 
@@ -43,19 +44,6 @@ class DepthGuardConfig:
             raise ValueError("max_range_m, cell_m, sigma_m must be > 0 and keep_s >= 0")
         if self.z_max <= self.z_min:
             raise ValueError(f"empty obstacle height band [{self.z_min}, {self.z_max}]")
-
-
-def backproject(depth: np.ndarray, fx: float, fy: float, cx: float, cy: float, R_wc: np.ndarray,
-                t_wc: np.ndarray, stride: int, max_range: float) -> np.ndarray:
-    """World points (M×3) of every ``stride``-th pixel with 0 < depth <= max_range (camera frame:
-    x right, y down, z forward; depth is z)."""
-    d = np.asarray(depth, np.float32)[::stride, ::stride]
-    v, u = np.nonzero((d > 0) & (d <= max_range) & np.isfinite(d))
-    z = d[v, u].astype(np.float64)
-    u = u * stride
-    v = v * stride
-    pc = np.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], 1)
-    return pc @ np.asarray(R_wc, np.float64).T + np.asarray(t_wc, np.float64)
 
 
 def obstacle_cells(points: np.ndarray, cfg: DepthGuardConfig) -> np.ndarray:
@@ -87,7 +75,7 @@ class DepthObstacles:
             raise ValueError(f"depth must be H×W, got shape {d.shape}")
         sx = d.shape[1] / float(intrinsics.width)
         sy = d.shape[0] / float(intrinsics.height)
-        pts = backproject(d, intrinsics.fx * sx, intrinsics.fy * sy, intrinsics.cx * sx, intrinsics.cy * sy,
+        pts = backproject(np.asarray(d, np.float32), intrinsics.fx * sx, intrinsics.fy * sy, intrinsics.cx * sx, intrinsics.cy * sy,
                           quat_to_matrix(pose.q), np.asarray(pose.t, np.float64), self.cfg.stride, self.cfg.max_range_m)
         cells = obstacle_cells(pts, self.cfg)
         self.frames.append((float(t_s), cells))

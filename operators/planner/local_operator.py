@@ -11,13 +11,13 @@ import numpy as np
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
+from operators.common.geometry import wrap_angle
 from operators.msgs import RGBD, Coverage, LocalGoal, LocalMap, Odometry, Trajectory, Twist
 
 from .bumps import BumpConfig, BumpDetector
 from .collision import CollisionModel, GaussianIndex, check_radius, safe_distance, select_obstacles
 from .depth_guard import DepthGuardConfig, DepthObstacles
 from .local_planner import Checker, CostGrid, LocalPlannerConfig, LocalPlannerCore, PlanResult
-from .primitives import wrap_angle
 from .safety_grid import SafetyGrid
 
 NS = 1_000_000_000

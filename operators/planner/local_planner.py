@@ -31,8 +31,10 @@ from dataclasses import dataclass, field
 import msgspec
 import numpy as np
 
+from operators.common.geometry import wrap_angle
+
 from .collision import GaussianIndex
-from .primitives import PrimitiveSet, wrap_angle
+from .primitives import PrimitiveSet
 from .safety_grid import SafetyGrid
 
 

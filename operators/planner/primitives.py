@@ -33,10 +33,6 @@ def integrate(state: np.ndarray, v: np.ndarray | float, w: np.ndarray | float,
     return np.stack(np.broadcast_arrays(x + dx, y + dy, th1), axis=-1)
 
 
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
-
-
 @dataclass(frozen=True)
 class PrimitiveSet:
     """The (v, w) grid, its costs and the robot-frame sample offsets of each primitive."""

@@ -17,8 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .exploration import OCCUPIED, UNKNOWN, GridInfo
-from .primitives import wrap_angle
+from operators.common.geometry import wrap_angle
+
+from .grid import OCCUPIED, UNKNOWN, GridInfo
 
 
 def unseen_fraction(info: GridInfo, robot_xy: np.ndarray, radius: float = 3.0, n_rays: int = 72,

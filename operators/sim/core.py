@@ -138,8 +138,8 @@ class SimCore:
 
     @property
     def intrinsics(self):
-        from .render import Intrinsics
-        return Intrinsics.from_fovy(self.cfg.width, self.cfg.height, self.cfg.fovy)
+        from operators.common.camera import PinholeCamera
+        return PinholeCamera.from_fovy(self.cfg.width, self.cfg.height, self.cfg.fovy)
 
     # ---- time
     def step(self) -> StepOutputs:

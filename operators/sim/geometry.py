@@ -1,13 +1,9 @@
-"""Small pose helpers: planar poses and the robot's camera mount (quaternions: operators.common.geometry)."""
+"""The robot's camera mount (angles and quaternions: operators.common.geometry)."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
-
-
-def wrap_angle(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def camera_pose(x: float, y: float, theta: float, height: float, pitch: float,

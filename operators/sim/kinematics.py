@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .geometry import wrap_angle
+from operators.common.geometry import wrap_angle
+
 from .world import World
 
 

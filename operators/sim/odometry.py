@@ -35,7 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import wrap_angle
+from operators.common.geometry import wrap_angle
+
 from .kinematics import unicycle_step
 
 

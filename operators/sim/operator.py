@@ -28,7 +28,7 @@ import msgspec
 from atlas_flow.messages import Clock, Message, NDArray, Tick
 from atlas_flow.operator import Operator
 from operators.common.geometry import matrix_to_quat, yaw_quat
-from operators.msgs import (RGBD, Collisions, Intrinsics, Odometry, Pose, PoseCorrection, Twist)
+from operators.msgs import RGBD, Collisions, Odometry, Pose, PoseCorrection, Twist
 
 from .classes import CLASSES
 from .core import SimConfig, SimCore
@@ -149,7 +149,7 @@ class Sim(Operator):
     def _make_core(self) -> None:
         self.core = SimCore(self.world, self._cfg, self._start)
         k = self.core.intrinsics
-        self._intr = Intrinsics(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height)
+        self._intr = k.msg()
 
     def on_input(self, name: str, msg) -> None:
         if name == "cmd_vel":

@@ -20,31 +20,13 @@ import numpy as np
 import operators.sim  # noqa: F401  (chooses the headless GL backend before mujoco loads)
 import mujoco
 
+from operators.common.camera import PinholeCamera
+
 from .classes import CLASS_ID
 from .world import World
 
 HIDDEN_GROUP = 5
 DEFAULT_VIEW_RANGE = {"indoor": 40.0, "outdoor": 45.0}
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-
-    @classmethod
-    def from_fovy(cls, width: int, height: int, fovy_deg: float) -> "Intrinsics":
-        """Pinhole intrinsics of MuJoCo's camera: square pixels, pixel centres at integer u, v."""
-        f = (height / 2.0) / math.tan(math.radians(fovy_deg) / 2.0)
-        return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
-
-    @property
-    def hfov(self) -> float:
-        return 2.0 * math.atan((self.width / 2.0) / self.fx)
 
 
 @dataclass
@@ -73,7 +55,7 @@ class Renderer:
         self.width, self.height = int(width), int(height)
         self.max_depth = float(max_depth)
         self.depth_beyond_max = depth_beyond_max
-        self.intrinsics = Intrinsics.from_fovy(self.width, self.height, fovy)
+        self.intrinsics = PinholeCamera.from_fovy(self.width, self.height, fovy)
         self.view_range = float(view_range or DEFAULT_VIEW_RANGE[world.kind])
         self.cull = cull
 

@@ -11,7 +11,6 @@ A missing device, an unreadable file, or depth asked of a device without a depth
 """
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 
@@ -21,6 +20,7 @@ import numpy as np
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
+from operators.common.camera import PinholeCamera
 from operators.msgs import RGBD, Image, Intrinsics, Pose
 
 
@@ -141,9 +141,9 @@ class CameraCapture:
 def intrinsics_for(width: int, height: int, fx: float = 0.0, fy: float = 0.0, cx: float = -1.0,
                    cy: float = -1.0, fovy_deg: float = 60.0) -> Intrinsics:
     """Given intrinsics, with the unset ones (0 / -1) filled from a vertical field of view."""
-    f = (height / 2.0) / math.tan(math.radians(fovy_deg) / 2.0)
-    return Intrinsics(fx=fx or f, fy=fy or fx or f, cx=cx if cx >= 0 else (width - 1) / 2.0,
-                      cy=cy if cy >= 0 else (height - 1) / 2.0, width=width, height=height)
+    d = PinholeCamera.from_fovy(width, height, fovy_deg)
+    return Intrinsics(fx=fx or d.fx, fy=fy or fx or d.fy, cx=cx if cx >= 0 else d.cx,
+                      cy=cy if cy >= 0 else d.cy, width=width, height=height)
 
 
 class CameraSource(Operator):

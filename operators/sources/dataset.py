@@ -31,7 +31,7 @@ frames (only its handedness relative to the original dataset frame changes).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -40,6 +40,7 @@ import numpy as np
 
 import yaml
 
+from operators.common.camera import PinholeCamera, opencv_convention
 from operators.common.geometry import quat_to_matrix
 from operators.common.images import resize_nearest_centred
 
@@ -62,25 +63,6 @@ class DatasetError(ValueError):
     """A dataset folder or file that cannot be read as described."""
 
 
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-
-    def scaled(self, width: int, height: int) -> "CameraIntrinsics":
-        """The same camera at another resolution (pixel-centre preserving)."""
-        sx, sy = width / self.width, height / self.height
-        return CameraIntrinsics(self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
-                                (self.cy + 0.5) * sy - 0.5, int(width), int(height))
-
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], np.float64)
-
-
 @dataclass
 class Frame:
     """One RGB-D frame: ``rgb`` H×W×3 uint8, ``depth`` H×W float32 metres (0 = none), ``T_wc`` 4×4."""
@@ -89,7 +71,7 @@ class Frame:
     rgb: np.ndarray
     depth: np.ndarray
     T_wc: np.ndarray
-    intrinsics: CameraIntrinsics
+    intrinsics: PinholeCamera
     timestamp: float | None = None
 
 
@@ -105,16 +87,12 @@ def pose_matrix(t: Sequence[float], q: Sequence[float]) -> np.ndarray:
     return T
 
 
-def normalize_focal(intr: CameraIntrinsics, T_wc: np.ndarray) -> tuple[CameraIntrinsics, np.ndarray]:
+def normalize_focal(intr: PinholeCamera, T_wc: np.ndarray) -> tuple[PinholeCamera, np.ndarray]:
     """OpenCV-convention intrinsics (positive focals) and the matching camera-to-world pose."""
-    sx, sy = (1.0 if intr.fx > 0 else -1.0), (1.0 if intr.fy > 0 else -1.0)
-    if intr.fx == 0 or intr.fy == 0:
-        raise DatasetError(f"zero focal length in {intr}")
-    if sx > 0 and sy > 0:
-        return intr, T_wc
-    S = np.diag([sx, sy, 1.0, 1.0])
-    T = T_wc @ S if sx * sy > 0 else S @ T_wc @ S
-    return replace(intr, fx=abs(intr.fx), fy=abs(intr.fy)), T
+    try:
+        return opencv_convention(intr, T_wc)
+    except ValueError as e:
+        raise DatasetError(str(e)) from None
 
 
 # ------------------------------------------------------------------------------------ readers
@@ -158,7 +136,7 @@ class RGBDDataset:
     ``scale`` > 1 downscales every frame (colour by area averaging, depth by nearest sample so
     no depth is invented across edges) and the intrinsics with it."""
 
-    def __init__(self, path: str | Path, *, scale: float = 1.0, intrinsics: CameraIntrinsics | None = None,
+    def __init__(self, path: str | Path, *, scale: float = 1.0, intrinsics: PinholeCamera | None = None,
                  max_dt: float = 0.02) -> None:
         self.path = Path(path)
         if not self.path.is_dir():
@@ -182,7 +160,7 @@ class RGBDDataset:
         self.intrinsics = intr0 if (w, h) == (intr0.width, intr0.height) else intr0.scaled(w, h)
 
     # -- yaml layout
-    def _load_yaml(self, intrinsics: CameraIntrinsics | None) -> None:
+    def _load_yaml(self, intrinsics: PinholeCamera | None) -> None:
         where = self.path / "dataset.yaml"
         try:
             spec = yaml.safe_load(where.read_text())
@@ -194,7 +172,7 @@ class RGBDDataset:
         _exact_keys(spec["intrinsics"], INTRINSIC_KEYS, f"{where}: intrinsics")
         _exact_keys(spec["poses"], POSE_KEYS, f"{where}: poses")
         ii = spec["intrinsics"]
-        self.raw_intrinsics = intrinsics or CameraIntrinsics(float(ii["fx"]), float(ii["fy"]), float(ii["cx"]),
+        self.raw_intrinsics = intrinsics or PinholeCamera(float(ii["fx"]), float(ii["fy"]), float(ii["cx"]),
                                                              float(ii["cy"]), int(ii["width"]), int(ii["height"]))
         self.depth_scale = float(spec["depth_scale"])
         if self.depth_scale <= 0:
@@ -238,7 +216,7 @@ class RGBDDataset:
         return [T_of(r) for r in rows]
 
     # -- TUM layout
-    def _load_tum(self, intrinsics: CameraIntrinsics | None, max_dt: float) -> None:
+    def _load_tum(self, intrinsics: PinholeCamera | None, max_dt: float) -> None:
         self.depth_scale = 5000.0
         rgb = _table(self.path / "rgb.txt")
         dep = _table(self.path / "depth.txt")
@@ -266,7 +244,7 @@ class RGBDDataset:
             first = _read_color(self._entries[0][1]) if self._entries else np.zeros((480, 640, 3))
             name = str(self.path.resolve()).lower()
             fx, fy, cx, cy = next((v for k, v in TUM_INTRINSICS.items() if k in name), ROS_DEFAULT_INTRINSICS)
-            self.raw_intrinsics = CameraIntrinsics(fx, fy, cx, cy, first.shape[1], first.shape[0])
+            self.raw_intrinsics = PinholeCamera(fx, fy, cx, cy, first.shape[1], first.shape[0])
 
     # -- access
     def __len__(self) -> int:
@@ -309,13 +287,3 @@ def _exact_keys(d: Any, keys: set[str], where: str) -> None:
         parts = ([f"unknown key(s) {', '.join(sorted(extra))}"] if extra else []) + \
                 ([f"missing key(s) {', '.join(sorted(missing))}"] if missing else [])
         raise DatasetError(f"{where}: {'; '.join(parts)}")
-
-
-def backproject(depth: np.ndarray, intr: CameraIntrinsics, T_wc: np.ndarray, stride: int = 1) -> np.ndarray:
-    """World points (M×3) of the valid depth pixels, every ``stride``-th pixel."""
-    d = depth[::stride, ::stride]
-    v, u = np.nonzero(d > 0)
-    z = d[v, u].astype(np.float64)
-    u, v = u * stride, v * stride
-    pc = np.stack([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z], 1)
-    return pc @ T_wc[:3, :3].T + T_wc[:3, 3]

@@ -13,7 +13,7 @@ import msgspec
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
 from operators.common.geometry import matrix_to_quat
-from operators.msgs import RGBD, Intrinsics, Pose
+from operators.msgs import RGBD, Pose
 
 from .dataset import RGBDDataset
 
@@ -39,7 +39,7 @@ class DatasetSource(Operator):
         self.next = self.params.start
         self.done = False
         i = self.ds.intrinsics
-        self.intr = Intrinsics(fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy, width=i.width, height=i.height)
+        self.intr = i.msg()
         self.log.info("dataset source: %s (%s layout, %d frames, %dx%d)", self.params.path, self.ds.layout,
                       len(self.ds), i.width, i.height)
 

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from operators.planner.primitives import PrimitiveSet, integrate, wrap_angle
+from operators.common.geometry import wrap_angle
+from operators.planner.primitives import PrimitiveSet, integrate
 
 
 def _ode(state, v, w, t):

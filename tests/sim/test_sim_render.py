@@ -11,7 +11,8 @@ from operators.sim.classes import CLASS_ID
 from operators.sim.core import SimConfig, SimCore
 from operators.sim.geometry import camera_pose
 from operators.sim.groundtruth import view_pose
-from operators.sim.render import Intrinsics, Renderer
+from operators.common.camera import PinholeCamera
+from operators.sim.render import Renderer
 from operators.sim.world import generate
 
 W, H = 160, 120
@@ -140,7 +141,7 @@ def test_culling_keeps_everything_near(outdoor):
 
 
 def test_intrinsics_from_fovy():
-    k = Intrinsics.from_fovy(320, 240, 60.0)
+    k = PinholeCamera.from_fovy(320, 240, 60.0)
     assert k.fx == pytest.approx(120 / math.tan(math.radians(30)))
     assert k.fy == k.fx and k.cx == 159.5 and k.cy == 119.5
     assert math.degrees(k.hfov) == pytest.approx(2 * math.degrees(math.atan(160 / k.fx)))

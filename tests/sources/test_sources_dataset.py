@@ -11,7 +11,7 @@ from atlas_flow.harness import Harness
 from atlas_flow.messages import Tick
 from operators.common.data import shared_data
 from operators.common.geometry import matrix_to_quat, quat_to_matrix
-from operators.sources.dataset import DatasetError, RGBDDataset, backproject
+from operators.sources.dataset import DatasetError, RGBDDataset
 from operators.sources.dataset_operator import DatasetSource
 
 ICL = shared_data("icl-livingroom-5")   # $ATLAS_FLOW_DATA or ../shared/data beside the checkout
@@ -41,8 +41,8 @@ def test_reproduces_the_icl_frames():
 def test_overlapping_frames_agree(a, b):
     ds = RGBDDataset(ICL)
     fa, fb = ds[a], ds[b]
-    pa = backproject(fa.depth, fa.intrinsics, fa.T_wc, stride=1)
-    pb = backproject(fb.depth, fb.intrinsics, fb.T_wc, stride=4)
+    pa = fa.intrinsics.backproject(fa.depth, fa.T_wc, stride=1)
+    pb = fb.intrinsics.backproject(fb.depth, fb.T_wc, stride=4)
     d, _ = cKDTree(pa).query(pb, distance_upper_bound=0.2)
     ov = d < 0.1
     assert ov.mean() > 0.2
