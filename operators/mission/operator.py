@@ -61,8 +61,8 @@ class MissionMonitor(Operator):
     # ---- ground truth (evaluation only)
     def _ground_truth(self):
         if self.world is None:
-            from operators.sim.world import generate
-            self.world = generate(self.params.world, self.params.seed, scale=self.params.scale)
+            from operators.sim.groundtruth import world_for
+            self.world = world_for(self.params.world, self.params.seed, scale=self.params.scale)
         return self.world
 
     def _targets(self, prompt: str) -> list[str]:

@@ -160,9 +160,9 @@ class TargetDistance:
     ground-truth world. Scoring code, like the mission node's; never fed to the robot."""
 
     def __init__(self, world_kind: str, seed: int, scale: float) -> None:
-        from operators.sim.world import generate
+        from operators.sim.groundtruth import world_for
 
-        self.world = generate(world_kind, seed, scale=scale)
+        self.world = world_for(world_kind, seed, scale=scale)
         self.label = f"{world_kind} seed {seed} scale {scale:g}"
         self.targets: tuple[str, ...] = ()
 

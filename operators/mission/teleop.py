@@ -71,9 +71,8 @@ class Teleop(Operator):
 
     def _plan(self, x: float, y: float) -> None:
         from operators.sim import groundtruth as gt
-        from operators.sim.world import generate
 
-        world = generate(self.params.world, self.params.seed, scale=self.params.scale)
+        world = gt.world_for(self.params.world, self.params.seed, scale=self.params.scale)
         try:
             targets = gt.targets_for(self.params.target)
         except KeyError:

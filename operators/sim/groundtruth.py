@@ -1,6 +1,9 @@
 """Ground truth for evaluation: targets, distances, shortest paths, and the task catalogue.
 
-For tools and tests only — never for the robot. A *target* is a class name (every instance of
+For evaluation code only — never for the robot. This module is the sim's declared evaluation
+interface: the mission node's scoring, the judge's ``sim-oracle`` backend, the teleop that builds
+maps and the ``eval_*`` tools read ground truth through it (:func:`world_for` gives the world the
+sim operator generates), never through the sim's other modules. A *target* is a class name (every instance of
 it counts) or a region name of the world ("outside", "parking lot", a room kind, ...). A
 target is reached from any cell within ``reach`` of its footprint (inside counts as 0).
 
@@ -25,6 +28,13 @@ from .footprint import Shapes
 from .world import World
 
 DEFAULT_REACH = 1.0
+
+
+def world_for(kind: str, seed: int, scale: float = 1.0) -> World:
+    """The world the sim operator generates for ``world``/``seed``/``scale`` (the evaluation side's copy)."""
+    from .world import generate
+
+    return generate(kind, seed, scale=scale)
 
 # every region name a generator may emit; one missing from a given world is simply absent there
 REGION_NAMES = frozenset({
