@@ -63,9 +63,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         env["ATLAS_FLOW_TASK"] = args.task
     try:
         return run_graph(
-            spec, machine=args.machine, exclude=exclude, extra_env=env, run_dir=args.run_dir, record=not args.no_record
+            spec,
+            machine=args.machine,
+            exclude=exclude,
+            extra_env=env,
+            run_dir=args.run_dir,
+            record=not args.no_record,
+            run=args.run,
         )
-    except LaunchError as e:
+    except (LaunchError, ValueError) as e:
         print(e, file=sys.stderr)
         return 2
 
@@ -126,18 +132,45 @@ def cmd_graph(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- tools on a running graph
 
 
+def join_run(ep, graph: str, run: str | None, wait_s: float = 5.0, what: str = "atlas-flow") -> Any:
+    """``ep`` in the key space of run ``run`` (``-``: none, the bare ``atlas/...`` keys), or of
+    the one live run of ``graph`` it can reach; exits with one line when there is none or several."""
+    from .transport import RunNotFound, find_run, run_namespace
+
+    if run == "-":
+        ep.namespace = None
+        return ep
+    try:
+        ep.namespace = run_namespace(run if run else find_run(ep, graph, wait_s))
+    except (RunNotFound, ValueError) as e:
+        print(f"{what}: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    return ep
+
+
 def connect_tool(args: argparse.Namespace):
-    """(session, graph name) for a CLI tool: from --graph FILE or --connect ENDPOINT."""
+    """(session, graph name) for a CLI tool: from --graph FILE or --connect ENDPOINT, in the
+    run given by --run or else the one live run of that graph."""
     from .transport import Endpoints, open_session
 
+    run, wait_s = getattr(args, "run", None), getattr(args, "run_wait", 5.0)
+    what = f"atlas-flow {getattr(args, 'command', '')}".rstrip()
     if getattr(args, "graph", None):
         spec = _load_or_report(args.graph)
         if spec is None:
             raise SystemExit(2)
         ep = endpoints_for(spec, getattr(args, "machine", None), role="tool", connect=args.connect or None)
-        return open_session(ep), spec.name
+        if any(e.split("#", 1)[0].endswith(":auto") for e in ep.connect):
+            print(
+                f"{what}: {args.graph} listens on a port chosen at start (listen: auto): give --connect "
+                "tcp/HOST:PORT as the launcher printed it",
+                file=sys.stderr,
+            )
+            raise SystemExit(2)
+        return open_session(join_run(ep, spec.name, run, wait_s, what)), spec.name
     connect = args.connect or ["tcp/127.0.0.1:7447"]
-    return open_session(Endpoints(connect=connect)), args.name or "*"
+    graph = args.name or "*"
+    return open_session(join_run(Endpoints(connect=connect), graph, run, wait_s, what)), graph
 
 
 def _tool_args(p: argparse.ArgumentParser) -> None:
@@ -145,6 +178,12 @@ def _tool_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", "-c", action="append", help="zenoh endpoint of the running graph")
     p.add_argument("--name", help="graph name (with --connect; default: any)")
     p.add_argument("--machine", help="machine of the graph whose endpoints to use")
+    p.add_argument(
+        "--run",
+        help="the run to join (its name as `atlas-flow run` printed it; '-': no run, bare atlas/... keys); "
+        "default: the one live run of the graph",
+    )
+    p.add_argument("--run-wait", type=float, default=5.0, help="seconds to wait for a live run to appear")
 
 
 def _topic_key(graph: str, topic: str) -> str:
@@ -324,6 +363,11 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--exclude", help="comma-separated node ids not to launch")
     p.add_argument("--task", help="initial task prompt (sets ATLAS_FLOW_TASK for the operators)")
     p.add_argument("--run-dir", help="where logs go (default runs/<run-id>)")
+    p.add_argument(
+        "--run",
+        help="name of the run (its own key space; tools join it with --run): default a new run id, "
+        "or the graph's network.run, or for one machine of a split graph the graph's name",
+    )
     p.add_argument("--no-record", action="store_true", help="ignore the graph's record section")
     p.add_argument(
         "--record-profile",

@@ -35,12 +35,15 @@ def _load_graph(path: str, overrides: list[str] | None = None):
         raise SystemExit(2)
 
 
-def _session_and_prefix(args: argparse.Namespace) -> tuple[Any, str, Any]:
-    """(zenoh session, key prefix ``atlas/<graph>``, graph spec or None)."""
+def _session_and_prefix(args: argparse.Namespace, stop: threading.Event | None = None) -> tuple[Any, str, Any]:
+    """(zenoh session, key prefix ``atlas/<graph>``, graph spec or None). The session is in the
+    key space of ``--run``; with ``--graph`` and no ``--run``, of the graph's one live run,
+    waited for until it appears (or ``stop``); else the bare ``atlas/...`` keys."""
     from .graph import endpoints_for
-    from .transport import Endpoints, open_session
+    from .transport import Endpoints, open_session, run_namespace
 
     spec = None
+    run = getattr(args, "run", None)
     if args.graph:
         spec = _load_graph(args.graph)
         ep = endpoints_for(spec, args.machine, role="tool", connect=args.connect or None)
@@ -54,7 +57,44 @@ def _session_and_prefix(args: argparse.Namespace) -> tuple[Any, str, Any]:
         raise SystemExit(f"--prefix must look like atlas/<graph>, got {prefix!r}")
     from .record import eager
 
+    try:
+        if run == "-" or (run is None and spec is None):
+            ep.namespace = None
+        elif run is not None:
+            ep.namespace = run_namespace(run)
+        else:
+            ep.namespace = run_namespace(_wait_for_run(ep, spec.name, args, stop))
+    except ValueError as e:
+        raise SystemExit(f"record: {e}") from None
     return open_session(eager(ep)), prefix, spec
+
+
+def _wait_for_run(ep: Any, graph: str, args: argparse.Namespace, stop: threading.Event | None) -> str:
+    """The run of ``graph`` to record, once one is live (a recorder may start before its graph)."""
+    import dataclasses
+
+    from .transport import live_runs, open_session
+
+    if not args.quiet:
+        print(f"recording atlas/{graph} once a run of it appears (or give --run NAME)", flush=True)
+    session = open_session(dataclasses.replace(ep, namespace=None))
+    end = time.monotonic() + args.duration if args.duration else None
+    try:
+        while True:
+            runs = live_runs(session, graph, timeout_s=0.3)
+            if len(runs) == 1:
+                run = next(iter(runs))
+                print(f"record: recording run {run} of graph {graph}", file=sys.stderr, flush=True)
+                return run
+            if len(runs) > 1:
+                raise SystemExit(
+                    f"record: {len(runs)} live runs of graph {graph}: {', '.join(sorted(runs))}; pick one with --run NAME"
+                )
+            if (stop is not None and stop.is_set()) or (end is not None and time.monotonic() >= end):
+                raise SystemExit(f"record: no run of graph {graph} appeared; nothing recorded")
+            time.sleep(0.05)
+    finally:
+        session.close()
 
 
 def _fmt_ns(ns: int) -> str:
@@ -104,7 +144,9 @@ def continuation_path(path: str) -> str:
 def cmd_record(args: argparse.Namespace) -> int:
     from .record import Recorder, run_metadata
 
-    session, prefix, spec = _session_and_prefix(args)
+    stop = threading.Event()
+    _install_stop(stop)
+    session, prefix, spec = _session_and_prefix(args, stop)
     try:
         patterns = args.topics or (
             spec.file.record.profile_topics(args.profile) if spec is not None and spec.file.record else ["*"]
@@ -138,8 +180,6 @@ def cmd_record(args: argparse.Namespace) -> int:
         patterns=patterns,
         compression=compression,
     )
-    stop = threading.Event()
-    _install_stop(stop)
     rec = Recorder(
         session,
         out,
@@ -307,6 +347,10 @@ def _replay(args: argparse.Namespace) -> int:
     try:
         if args.graph:
             spec = _load_graph(args.graph, args.set)
+            if args.run and args.run != "-":
+                from .transport import check_run_name
+
+                spec.run = check_run_name(args.run)  # the launcher and the replay's session join it
             plan = plan_graph_replay(
                 args.file,
                 spec,
@@ -347,7 +391,7 @@ def _replay(args: argparse.Namespace) -> int:
         if replace or args.deterministic:
             print("replay: --replace and --deterministic need --graph G.yaml", file=sys.stderr)
             return 2
-        from .transport import Endpoints, open_session
+        from .transport import Endpoints, open_session, run_namespace
 
         reader = McapReader(args.file)
         channels = reader.channels()
@@ -361,7 +405,10 @@ def _replay(args: argparse.Namespace) -> int:
         from .record import eager
 
         connect = list(args.connect or ([] if args.listen else [DEFAULT_CONNECT]))
-        session = open_session(eager(Endpoints(mode="peer", connect=connect, listen=list(args.listen or []))))
+        ns = run_namespace(args.run) if args.run and args.run != "-" else None
+        session = open_session(
+            eager(Endpoints(mode="peer", connect=connect, listen=list(args.listen or []), namespace=ns))
+        )
         player = Player(session, args.file, opts)
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, lambda *_: player.stop())
@@ -376,7 +423,7 @@ def _replay(args: argparse.Namespace) -> int:
     except ReplayError as e:
         print(f"replay: {e}", file=sys.stderr)
         return 1
-    except LaunchError as e:
+    except (LaunchError, ValueError) as e:
         print(f"replay: {e}", file=sys.stderr)
         return 2
     except (McapFormatError, OSError) as e:
@@ -459,6 +506,11 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--quiet", "-q", action="store_true")
+    p.add_argument(
+        "--run",
+        help="the run to record ('-': the bare atlas/... keys); default with --graph: its one live run, "
+        "waited for; without --graph: the bare keys",
+    )
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("info", help="summarise an MCAP recording (also a cut-off one)")
@@ -520,6 +572,11 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--ready-timeout", type=float, default=90.0, help="with --graph: max seconds for the nodes' set-up")
     p.add_argument("--run-dir", help="with --graph: where the graph's logs go (default runs/<run-id>)")
+    p.add_argument(
+        "--run",
+        help="the run to publish into (without --graph; default: the bare atlas/... keys) or to "
+        "launch the graph as (with --graph; default: a new run)",
+    )
     prog = p.add_mutually_exclusive_group()
     prog.add_argument(
         "--progress", dest="progress", action="store_true", default=None, help="progress bar (default: on a terminal)"

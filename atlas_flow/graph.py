@@ -84,6 +84,9 @@ class NetworkFile(msgspec.Struct, forbid_unknown_fields=True):
     tls: TlsSpec | None = None
     access_control: dict[str, Any] | None = None  # zenoh's access_control section, as is
     zenoh: dict[str, Any] = {}  # raw zenoh config keys ("a/b": value)
+    # the run every machine of this graph joins (its key space run/<run>/atlas/...); None: each
+    # launch of the whole graph is its own run, the machines of a split graph join run <name>
+    run: str | None = None
 
 
 class MachineFile(msgspec.Struct, forbid_unknown_fields=True):
@@ -190,6 +193,9 @@ class GraphSpec:
     nodes: list[NodeSpec]
     clock_mode: str
     clock_source: str | None
+    # the run this process works in (set by the launcher, by a tool that joined one, or on the
+    # first endpoints_for): every endpoint of this spec opens in that run's key space
+    run: str | None = None
 
     def node(self, node_id: str) -> NodeSpec:
         for n in self.nodes:
@@ -479,6 +485,23 @@ def parse_graph(
     _apply_overrides(ck, nodes_f, overrides or [])
     specs = _check_nodes(ck, gf, nodes_f, import_operators)
     clock_mode, clock_source = _check_clock(ck, gf, specs)
+    conns = [(("network", "connect", i), c) for i, c in enumerate(gf.network.connect)] + [
+        (("machines", n, "connect", i), c) for n, m in gf.machines.items() for i, c in enumerate(m.connect or [])
+    ]
+    for where, ep_text in conns:
+        if ep_text.split("#", 1)[0].endswith(":" + AUTO_PORT):
+            ck.add(
+                where,
+                f"{ep_text}: port 'auto' works only in listen",
+                "connect needs the port the other side listens on",
+            )
+    if gf.network.run is not None:
+        from .transport import check_run_name
+
+        try:
+            check_run_name(gf.network.run)
+        except ValueError as e:
+            ck.add(("network", "run"), str(e))
     if ck.problems:
         raise GraphError(ck.ordered())
     return GraphSpec(
@@ -801,6 +824,134 @@ def _tls_config(net: TlsSpec | None, machine: TlsSpec | None = None, base_dir: s
     return out
 
 
+def make_run_id(name: str) -> str:
+    """A new run id: graph name, start time, launcher pid (also the run directory's name)."""
+    import time
+
+    return f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+
+
+def run_of(spec: GraphSpec, machine: str | None = None) -> str:
+    """The run of ``spec`` in this process, chosen on first use: the graph file's
+    ``network.run``; for one machine of a split graph the graph's name (so that the machines
+    meet); else a new run id."""
+    if spec.run is None:
+        split = machine is not None and len({n.machine for n in spec.nodes}) > 1
+        spec.run = spec.file.network.run or (spec.name if split else make_run_id(spec.name))
+    return spec.run
+
+
+def join_run(
+    spec: GraphSpec,
+    machine: str | None = None,
+    connect: list[str] | None = None,
+    run: str | None = None,
+    wait_s: float = 5.0,
+) -> str:
+    """For a tool of a graph that runs elsewhere: make ``spec``'s endpoints open in run ``run``,
+    or in the one live run of the graph they reach. Raises ``transport.RunNotFound`` (none or
+    several; the message says which) or ValueError (a bad name)."""
+    from .transport import check_run_name, find_run
+
+    if run is None:
+        run = find_run(endpoints_for(spec, machine, role="tool", connect=connect), spec.name, wait_s)
+    spec.run = check_run_name(run)
+    return run
+
+
+def _listen_of(spec: GraphSpec, machine: str | None) -> tuple[list[str], tuple[str, ...]]:
+    """The listen endpoints this machine's launcher uses (the list itself) and their field."""
+    m = spec.file.machines.get(machine) if machine else None
+    if m is not None and m.listen is not None and machine:
+        return m.listen, ("machines", machine, "listen")
+    return spec.file.network.listen, ("network", "listen")
+
+
+AUTO_PORT = "auto"
+
+
+def resolve_auto_ports(spec: GraphSpec, machine: str | None = None) -> list[str]:
+    """Give each listen endpoint of this machine written with port ``auto`` (e.g.
+    ``tcp/127.0.0.1:auto``) a port that is free now, in ``spec`` itself (so every process this
+    spec starts uses it); returns the endpoints so chosen."""
+    import socket
+
+    eps, _ = _listen_of(spec, machine)
+    chosen = []
+    for i, ep in enumerate(eps):
+        proto, _, addr = ep.partition("/")
+        addr, sep, tail = addr.partition("#")
+        host, _, port = addr.rpartition(":")
+        if port != AUTO_PORT:
+            continue
+        h = host.strip("[]") or "0.0.0.0"
+        typ = socket.SOCK_DGRAM if proto in ("udp", "quic") else socket.SOCK_STREAM
+        with socket.socket(socket.AF_INET6 if ":" in h else socket.AF_INET, typ) as s:
+            s.bind((h, 0))
+            eps[i] = f"{proto}/{host}:{s.getsockname()[1]}{sep}{tail}"
+        chosen.append(eps[i])
+    return chosen
+
+
+def _listen_problems(spec: GraphSpec, machine: str | None) -> list[tuple[tuple, str, str]]:
+    """(field path, endpoint, why) for each TCP/UDP listen endpoint of this machine that
+    cannot be bound now (a port taken by another process, an address not on this host)."""
+    import socket
+
+    eps, path = _listen_of(spec, machine)
+    out = []
+    for i, ep in enumerate(eps):
+        proto, _, addr = ep.partition("/")
+        addr = addr.split("#", 1)[0]
+        host, _, port = addr.rpartition(":")
+        kind = {
+            "tcp": socket.SOCK_STREAM,
+            "tls": socket.SOCK_STREAM,
+            "udp": socket.SOCK_DGRAM,
+            "quic": socket.SOCK_DGRAM,
+        }
+        if proto not in kind or not port.isdigit() or int(port) == 0:
+            continue
+        host = host.strip("[]") or "0.0.0.0"
+        try:
+            infos = socket.getaddrinfo(host, int(port), type=kind[proto])
+        except OSError:
+            continue  # zenoh names the bad address itself
+        fam, typ, _, _, sa = infos[0]
+        s = socket.socket(fam, typ)
+        try:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as zenoh: TIME_WAIT is no clash
+            s.bind(sa)
+        except OSError as e:
+            import errno
+
+            why = (
+                f"port {port} on {host} is already in use (another run of this graph, or another program)"
+                if e.errno == errno.EADDRINUSE
+                else f"cannot listen on {host}:{port}: {e.strerror}"
+            )
+            out.append(((*path, i), ep, why))
+        finally:
+            s.close()
+    return out
+
+
+def check_listen_free(spec: GraphSpec, machine: str | None = None) -> list[str]:
+    """One line per listen endpoint of this machine that is taken, as ``FILE:LINE:COL: field:
+    what (hint)``; empty when all can be bound."""
+    probs = _listen_problems(spec, machine)
+    if not probs:
+        return []
+    ck = _Checker(spec.path, spec.source_text)
+    try:
+        ck.pos = _Positions(yaml.compose(spec.source_text))
+    except yaml.YAMLError:
+        pass
+    for path, ep, why in probs:
+        ck.add(path, f"{ep}: {why}", "stop the other run, or choose another port")
+    return ck.ordered()
+
+
 def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool", connect: list[str] | None = None):
     """zenoh endpoints of one process of this graph.
 
@@ -809,8 +960,12 @@ def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool
     - ``node``: connects to its launcher and listens on an ephemeral port of the same host, so
       operators on one machine link directly (gossip) and get shared memory.
     - ``tool`` (CLI, recorder, replay): like a node, or to ``connect`` when given.
+
+    Every one of them opens in the key space of the spec's run (:func:`run_of`).
     """
-    from .transport import Endpoints
+    from .transport import Endpoints, run_namespace
+
+    ns = run_namespace(run_of(spec, machine))
 
     net = spec.file.network
     m = spec.file.machines.get(machine) if machine else None
@@ -829,6 +984,7 @@ def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool
             tls=tls,
             access_control=acl,
             extra=extra,
+            namespace=ns,
         )
     targets = connect if connect else [_local(e) for e in listen]
     own = [_ephemeral(e) for e in listen] if role == "node" else []
@@ -843,4 +999,5 @@ def endpoints_for(spec: GraphSpec, machine: str | None = None, role: str = "tool
         tls=tls,
         access_control=acl if role == "node" else None,
         extra=extra,
+        namespace=ns,
     )

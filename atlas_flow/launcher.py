@@ -28,10 +28,18 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import IO, Any
 
-from .graph import GraphSpec, NodeSpec, endpoints_for
+from .graph import (
+    GraphSpec,
+    NodeSpec,
+    check_listen_free,
+    endpoints_for,
+    make_run_id,
+    resolve_auto_ports,
+    run_of,
+)
 from .runner import set_parent_death_signal
 from .stats import startup_mark
-from .transport import open_session
+from .transport import check_run_name, open_session, run_token_key
 
 log = logging.getLogger("atlas.launcher")
 
@@ -56,7 +64,7 @@ def prestart_zygote(graph_path: str) -> None:
 
 
 def new_run_id(spec: GraphSpec) -> str:
-    return f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+    return make_run_id(spec.name)
 
 
 def _child_preexec() -> None:
@@ -198,6 +206,7 @@ class Launcher:
         run_dir: str | None = None,
         console: IO[str] | None = None,
         record: bool = True,
+        run: str | None = None,
     ) -> None:
         if machine is not None and machine not in spec.file.machines:
             raise ValueError(
@@ -208,7 +217,18 @@ class Launcher:
         self.machine = machine  # None: every node of the graph runs here
         self.exclude = set(exclude)
         self.extra_env = dict(extra_env or {})
-        self.run_id = new_run_id(spec)
+        self.run_id = new_run_id(spec)  # names the run directory (unique per launch)
+        # the run's key space: --run, else the spec's run (a tool of this process may have
+        # chosen it already), else the graph file's network.run / split-graph / this run id
+        if run is not None:
+            spec.run = check_run_name(run)
+        elif (
+            spec.run is None
+            and not spec.file.network.run
+            and not (machine is not None and len({n.machine for n in spec.nodes}) > 1)
+        ):
+            spec.run = self.run_id
+        self.run = run_of(spec, machine)
         self.run_dir = run_dir or os.path.join("runs", self.run_id)
         self.console = console if console is not None else sys.stdout
         self.record = record
@@ -219,6 +239,8 @@ class Launcher:
         self.session: Any = None
         self.started_at = 0.0
         self._zygote: _Zygote | None = None
+        self._run_token: Any = None
+        self.auto_listen: list[str] = []
 
     # ---- building the children
     def _node_env(self, node: NodeSpec) -> dict[str, str]:
@@ -284,9 +306,14 @@ class Launcher:
                 "--compression",
                 rec.compression,
                 *rec.profile_topics(),
+                "--run",
+                self.run,
             ]
             if self.machine:
                 argv += ["--machine", self.machine]
+            if self.auto_listen:  # the file says "auto": tell the recorder the ports chosen
+                for e in endpoints_for(self.spec, self.machine, role="tool").connect:
+                    argv += ["--connect", e]
             rnode = NodeSpec(
                 id="_recorder",
                 operator=None,
@@ -381,6 +408,10 @@ class Launcher:
 
     def start(self) -> "Launcher":
         startup_mark("launcher: start")
+        self.auto_listen = resolve_auto_ports(self.spec, self.machine)  # listen: [tcp/HOST:auto]
+        taken = check_listen_free(self.spec, self.machine)
+        if taken:  # before any process starts; zenoh alone would say "Address already in use"
+            raise LaunchError("\n".join(taken))
         os.makedirs(os.path.join(self.run_dir, "logs"), exist_ok=True)
         self.started_at = time.monotonic()
         self._build()
@@ -394,6 +425,8 @@ class Launcher:
             why = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(e))
             raise LaunchError(f"graph {self.spec.name}: cannot open the launcher's zenoh session: {why}") from None
         startup_mark("launcher: session open")
+        # tools find the run by this token (``atlas-flow echo/hz/topics/task/record`` without --run)
+        self._run_token = self.session.liveliness().declare_token(run_token_key(self.spec.name, self.machine))
         recorders = [c for c in self.children if c.node.id == "_recorder"]
         for c in recorders:  # first, so that it records the operators' first samples
             self._spawn(c)
@@ -404,7 +437,12 @@ class Launcher:
                 self._spawn(c)
         startup_mark("launcher: all nodes spawned")
         where = f" on machine {self.machine}" if self.machine else ""
-        self.say(f"graph {self.spec.name}{where}: started {len(self.children)} processes; logs in {self.run_dir}/logs")
+        if self.auto_listen:
+            self.say(f"graph {self.spec.name}{where}: listening on {', '.join(self.auto_listen)} (listen: auto)")
+        self.say(
+            f"graph {self.spec.name}{where}: started {len(self.children)} processes; logs in {self.run_dir}/logs"
+            f"; run {self.run}"
+        )
         return self
 
     def _wait_for_recorder(self, timeout_s: float) -> None:
@@ -505,6 +543,9 @@ class Launcher:
                 c.log_file.close()
         if self.session is not None:
             try:
+                if self._run_token is not None:
+                    self._run_token.undeclare()
+                    self._run_token = None
                 self.session.close()
             except Exception:
                 pass

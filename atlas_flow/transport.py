@@ -1,7 +1,9 @@
 """zenoh sessions from a graph's network section, typed publishers and subscribers.
 
 Wire format (versioned, see docs/transport.md; recorder, replay and outside tools rely on it):
-- key expression ``atlas/<graph>/<node>/<output>``
+- key expression ``atlas/<graph>/<node>/<output>``, inside the run's zenoh namespace
+  ``run/<run>`` (see :func:`run_namespace`): a session opened for one run sees the keys
+  without that prefix, a session without a namespace sees ``run/<run>/atlas/...``
 - v1: payload = the message as one msgpack document (msgspec); attachment =
   ``<module>:<QualName>#<schema hash>`` (``messages.attachment_for``)
 - v2, for messages with a large array: payload = that array's bytes; attachment = the v1
@@ -47,6 +49,37 @@ def topic_key(graph: str, node: str, output: str) -> str:
     return f"{PREFIX}/{graph}/{node}/{output}"
 
 
+RUN_PREFIX = "run"
+RUN_TOKEN = "_run"  # liveliness token atlas/<graph>/_run/<machine|all> of each launcher of a run
+_BAD_RUN_CHARS = set("/*$?#@ \t\n")
+
+
+def check_run_name(run: str) -> str:
+    """``run`` if it can name a run (one key chunk), else ValueError with a one-line reason."""
+    if not run or any(c in _BAD_RUN_CHARS for c in run) or run in (".", ".."):
+        raise ValueError(f"run name {run!r}: must be non-empty, without '/', '*', '$', '?', '#', '@' or spaces")
+    return run
+
+
+def run_namespace(run: str) -> str:
+    """The zenoh namespace of run ``run``: every key a session of that run declares gets this
+    prefix on the wire, and loses it again on receive."""
+    return f"{RUN_PREFIX}/{check_run_name(run)}"
+
+
+def strip_run(key: str) -> tuple[str | None, str]:
+    """``run/<run>/atlas/...`` (as a session without namespace sees it) -> (run, ``atlas/...``);
+    any other key -> (None, key)."""
+    parts = str(key).split("/", 2)
+    if len(parts) == 3 and parts[0] == RUN_PREFIX:
+        return parts[1], parts[2]
+    return None, str(key)
+
+
+def run_token_key(graph: str, machine: str | None) -> str:
+    return f"{PREFIX}/{graph}/{RUN_TOKEN}/{machine or 'all'}"
+
+
 def split_key(key: str) -> tuple[str, str, str] | None:
     """``atlas/<graph>/<node>/<output>`` -> (graph, node, output), else None."""
     parts = str(key).split("/")
@@ -68,6 +101,7 @@ class Endpoints:
     #  connect_certificate, connect_private_key, enable_mtls}
     access_control: dict | None = None  # zenoh ACL section, passed through
     extra: dict = field(default_factory=dict)  # raw zenoh config keys ("a/b/c": value)
+    namespace: str | None = None  # zenoh namespace of the run (run_namespace), None: none
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__)
@@ -84,6 +118,19 @@ def _insert(c: zenoh.Config, key: str, value: Any) -> None:
         raise ValueError(f"zenoh config {key!r} = {json.dumps(value)}: {e}") from None
 
 
+def _acl_in_namespace(acl: dict, namespace: str | None) -> dict:
+    """zenoh checks access control rules against the keys on the wire, namespace included; the
+    graph file's rules name keys as the run's processes see them (``atlas/**``): prefix them."""
+    if not namespace or not isinstance(acl, dict) or not isinstance(acl.get("rules"), list):
+        return acl
+    rules = []
+    for r in acl["rules"]:
+        if isinstance(r, dict) and isinstance(r.get("key_exprs"), list):
+            r = dict(r, key_exprs=[f"{namespace}/{k}" for k in r["key_exprs"]])
+        rules.append(r)
+    return dict(acl, rules=rules)
+
+
 def zenoh_config(ep: Endpoints) -> zenoh.Config:
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(ep.mode))
@@ -97,11 +144,13 @@ def zenoh_config(ep: Endpoints) -> zenoh.Config:
     c.insert_json5("connect/timeout_ms", "-1")
     c.insert_json5("connect/exit_on_failure", "false")
     c.insert_json5("listen/exit_on_failure", "true")
+    if ep.namespace:
+        c.insert_json5("namespace", json.dumps(ep.namespace))
     if ep.tls:
         for k, v in ep.tls.items():
             _insert(c, f"transport/link/tls/{k}", v)
     if ep.access_control:
-        _insert(c, "access_control", ep.access_control)
+        _insert(c, "access_control", _acl_in_namespace(ep.access_control, ep.namespace))
     for k, v in ep.extra.items():
         _insert(c, k, v)
     return c
@@ -148,6 +197,61 @@ def keep_sockets_lingerless() -> None:
 def open_session(ep: Endpoints) -> zenoh.Session:
     keep_sockets_lingerless()
     return zenoh.open(zenoh_config(ep))
+
+
+class RunNotFound(LookupError):
+    """No live run, or several, where a tool needs exactly one (the message says which)."""
+
+
+def live_runs(session: zenoh.Session, graph: str = "*", timeout_s: float = 0.5) -> dict[str, dict[str, list[str]]]:
+    """Live runs seen by ``session`` (one without namespace): run -> graph -> machines, from
+    the liveliness tokens every launcher holds while it runs."""
+    out: dict[str, dict[str, list[str]]] = {}
+    key = f"{RUN_PREFIX}/*/{PREFIX}/{graph}/{RUN_TOKEN}/*"
+    for r in session.liveliness().get(key, timeout=timeout_s):
+        if r.ok is None:
+            continue
+        parts = str(r.ok.key_expr).split("/")
+        if len(parts) == 6:
+            out.setdefault(parts[1], {}).setdefault(parts[3], []).append(parts[5])
+    return out
+
+
+def find_run(ep: Endpoints, graph: str = "*", wait_s: float = 5.0, settle_s: float = 1.0) -> str:
+    """The one live run of ``graph`` reachable through ``ep`` (its namespace is ignored); waits
+    up to ``wait_s`` for one to appear, then ``settle_s`` more for the links to the others (a
+    peer learns of further peers by gossip). Raises RunNotFound when there is none or several."""
+    import dataclasses
+
+    raw = dataclasses.replace(ep, namespace=None)
+    session = open_session(raw)
+    what = f"graph {graph}" if graph != "*" else "any graph"
+    runs: dict[str, dict[str, set[str]]] = {}
+    try:
+        end = time.monotonic() + wait_s
+        first = None
+        while True:
+            for r, gs in live_runs(session, graph).items():
+                for g, ms in gs.items():
+                    runs.setdefault(r, {}).setdefault(g, set()).update(ms)
+            now = time.monotonic()
+            if runs and first is None:
+                first = now
+            if (first is not None and now - first >= settle_s) or (first is None and now >= end):
+                break
+            time.sleep(0.1)
+    finally:
+        session.close()
+    where = ", ".join(ep.connect) or "the local network"
+    if not runs:
+        raise RunNotFound(f"no live run of {what} found at {where} within {wait_s:g} s (is it running? --run NAME)")
+    if len(runs) > 1:
+        desc = "; ".join(
+            f"{r} ({', '.join(f'{g} on {m}' for g, ms in sorted(gs.items()) for m in sorted(ms))})"
+            for r, gs in sorted(runs.items())
+        )
+        raise RunNotFound(f"{len(runs)} live runs of {what} at {where}: {desc}; pick one with --run NAME")
+    return next(iter(runs))
 
 
 class TypedPublisher:

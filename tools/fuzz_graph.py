@@ -42,7 +42,7 @@ import zenoh
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from atlas_flow.graph import GraphSpec, endpoints_for, load_graph  # noqa: E402
+from atlas_flow.graph import GraphSpec, endpoints_for, join_run, load_graph  # noqa: E402
 from atlas_flow.messages import (Diagnostics, Message, NDArray, Tick, attachment_for, decode,  # noqa: E402
                                  parse_attachment, resolve_type, schema_hash, type_name)
 from atlas_flow.transport import open_session, topic_key  # noqa: E402
@@ -409,11 +409,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="write the report here")
     ap.add_argument("--machine", help="use this machine's endpoints of the graph")
     ap.add_argument("--connect", action="append", help="zenoh endpoint of the running graph")
+    ap.add_argument("--run", help="the run to fuzz (default: the graph's one live run)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-size", type=int, default=256 << 10, help="largest oversized sample, bytes")
     ap.add_argument("--wait", type=float, default=20.0, help="seconds to wait for diagnostics")
     args = ap.parse_args(argv)
     spec = load_graph(args.graph)
+    try:  # the graph's run: --run, else its one live run
+        join_run(spec, args.machine, args.connect, args.run)
+    except (LookupError, ValueError) as e:
+        print(f"fuzz_graph: {e}", file=sys.stderr)
+        return 2
     session = open_session(endpoints_for(spec, args.machine, role="tool", connect=args.connect))
     try:
         report = fuzz(spec, session, args.samples, args.seed, args.max_size, args.wait,

@@ -103,6 +103,8 @@ def register(sub) -> None:
     p.add_argument("--connect", "-c", action="append")
     p.add_argument("--name", help="graph name (with --connect)")
     p.add_argument("--machine")
+    p.add_argument("--run", help="the run to re-task (default: the graph's one live run)")
+    p.add_argument("--run-wait", type=float, default=5.0, help="seconds to wait for a live run to appear")
     p.add_argument("--wait", type=float, default=0.5)
     p.add_argument("--linger", type=float, default=2.0)
     p.set_defaults(func=cmd_task)

@@ -84,17 +84,17 @@ def test_mtls_and_access_control_between_machines(two_hosts, tmp_path):
     for what, r in results.items():
         assert r["opened"] is False, (what, r)
 
-    # an authenticated viewer may watch ...
+    # an authenticated viewer may watch (a plain zenoh client: the run's keys, run/<run>/atlas/...) ...
     viewer = ["--connect", ep, *ident(certs, "viewer")]
-    seen = th.probe(net.robot, *viewer, "sub", "atlas/twohost/sensor/odom", "--seconds", "1.5")
+    seen = th.probe(net.robot, *viewer, "sub", "run/twohost/atlas/twohost/sensor/odom", "--seconds", "1.5")
     assert seen["opened"] and seen["count"] > 5, seen
     # ... but not drive: its commands go out (it knows the subscribers) and are refused
-    for key in ("atlas/twohost/driver/cmd_vel", "atlas/twohost/planner/cmd"):
+    for key in ("run/twohost/atlas/twohost/driver/cmd_vel", "run/twohost/atlas/twohost/planner/cmd"):
         r = th.probe(net.robot, *viewer, "put", key, "--type", "operators.msgs:Twist", "--json", '{"v": 7.7}')
         assert r["opened"] and r["sent"] == 20 and r["matching"], (key, r)
     # a teleop identity may publish on the one key its policy allows
     teleop = ["--connect", ep, *ident(certs, "teleop")]
-    r = th.probe(net.robot, *teleop, "put", "atlas/twohost/planner/cmd", "--type", "operators.msgs:Twist",
+    r = th.probe(net.robot, *teleop, "put", "run/twohost/atlas/twohost/planner/cmd", "--type", "operators.msgs:Twist",
                  "--json", '{"v": 0.25, "w": 0.125}')
     assert r["opened"] and r["sent"] == 20, r
     assert th.wait_for(lambda: any(x["input"] == "cmd" and x["w"] == 0.125 for x in read_tap(rtap)), 5)

@@ -146,7 +146,8 @@ class Launched:
 
 
 class Tap:
-    """A zenoh session onto a running graph that keeps the samples of some keys."""
+    """A zenoh session onto a running graph that keeps the samples of some keys (of whichever
+    run reaches it: each test graph has its own port)."""
 
     def __init__(self, port: int) -> None:
         from atlas_flow.transport import Endpoints, open_session
@@ -160,12 +161,15 @@ class Tap:
     def keep(self, key: str, msg_type: type) -> None:
         from atlas_flow.messages import decode
 
+        from atlas_flow.transport import strip_run
+
         def cb(sample: Any) -> None:
             msg = decode(msg_type, sample.payload.to_bytes())
-            with self._lock:
-                self.samples.setdefault(str(sample.key_expr), []).append(msg)
+            with self._lock:  # keys as the graph's own processes see them: without run/<run>/
+                self.samples.setdefault(strip_run(str(sample.key_expr))[1], []).append(msg)
 
         self._subs.append(self.session.declare_subscriber(key, cb))
+        self._subs.append(self.session.declare_subscriber(f"run/*/{key}", cb))  # any run of the graph
 
     def latest(self, key: str) -> Any:
         with self._lock:

@@ -180,6 +180,6 @@ def test_a_busy_port_is_one_line_not_a_traceback(tmp_path):
         r = cli("run", str(g), "--run-dir", str(tmp_path / "run"))
     assert r.returncode == 2
     assert "Traceback" not in r.stderr + r.stdout
-    assert r.stderr.strip().splitlines() == [
-        f"graph g: cannot open the launcher's zenoh session: Can not create a new TCP listener bound to "
-        f"tcp/127.0.0.1:{port}: [127.0.0.1:{port}: Address already in use (os error 98)]"]
+    assert r.stderr.strip().splitlines() == [  # found before any process starts: file, line, field, port
+        f"{g}:2:32: network.listen[0]: tcp/127.0.0.1:{port}: port {port} on 127.0.0.1 is already in use "
+        "(another run of this graph, or another program) (stop the other run, or choose another port)"]

@@ -40,11 +40,11 @@ def plain_session(port: int) -> zenoh.Session:
 def test_wrong_type_and_malformed_samples_are_dropped_counted_and_not_fatal(tmp_path):
     sink = tmp_path / "sink.jsonl"
     g, port = write_graph(tmp_path, WRONG.replace("SINK", str(sink)))
-    with Launched(g) as run, Tap(port) as tap:
+    with Launched(g, "--run", "t") as run, Tap(port) as tap:
         pids = tap.node_pids("g", ["counter", "double", "sink"])
         s = plain_session(port)
-        try:
-            pub = s.declare_publisher("atlas/g/counter/value")
+        try:  # a plain zenoh program sees the run's keys under its namespace run/<run>/
+            pub = s.declare_publisher("run/t/atlas/g/counter/value")
             wait_until(lambda: pub.matching_status.matching, 10, "the outside publisher to match double")
             good = encode(Scalar(value=1.0))
             for _ in range(5):

@@ -35,7 +35,7 @@ BIG = """nodes:
 def test_large_arrays_arrive_intact_and_bad_split_samples_are_counted(tmp_path):
     out = tmp_path / "check.jsonl"
     g, port = write_graph(tmp_path, BIG.replace("OUT", str(out)))
-    with Launched(g) as run, Tap(port) as tap:
+    with Launched(g, "--run", "t") as run, Tap(port) as tap:
         pids = tap.node_pids("g", ["source", "check"])
         wait_until(lambda: len(read_jsonl(out)) >= 10, 20, "ten checked blobs")
         lines = read_jsonl(out)
@@ -43,7 +43,7 @@ def test_large_arrays_arrive_intact_and_bad_split_samples_are_counted(tmp_path):
         # an outside program sending damaged split samples: dropped, counted, not fatal
         s = plain_session(port)
         try:
-            pub = s.declare_publisher("atlas/g/source/blob", congestion_control=zenoh.CongestionControl.BLOCK)
+            pub = s.declare_publisher("run/t/atlas/g/source/blob", congestion_control=zenoh.CongestionControl.BLOCK)
             wait_until(lambda: pub.matching_status.matching, 10, "the outside publisher to match check")
             good, att = pack(Blob(data=NDArray.of(np.zeros(40_000, np.uint8))))
             head = attachment_for(Blob) + FRAME_SEP
