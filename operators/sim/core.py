@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+import msgspec
 import numpy as np
 
 from .depth_noise import StereoDepthParams, stereo_depth
@@ -19,26 +20,54 @@ from .odometry import Correction, DriftingOdometry, DriftParams
 from .world import World
 
 
-@dataclass
-class SimConfig:
+class SimConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The simulated robot's settings, defined once: the sim operator's Params extend this struct
+    (``operators.sim.operator``), so these are also the names a graph's ``params:`` uses."""
+
     width: int = 320
     height: int = 240
-    fovy: float = 60.0
+    fovy: float = 60.0                    # vertical field of view, degrees
     max_depth: float = 5.0
-    depth_beyond_max: str = "zero"
-    camera_hz: float = 10.0
+    depth_beyond_max: str = "zero"        # zero (no depth) | clip (= max_depth)
+    camera_hz: float = 10.0               # in sim time
     physics_hz: float = 100.0
     odom_hz: float = 50.0
     robot_radius: float = 0.3
     camera_height: float = 0.8
-    camera_pitch_deg: float = 10.0
+    camera_pitch_deg: float = 10.0        # downward
     camera_forward: float = 0.15
-    view_range: float | None = None
-    render: bool = True
-    drift: bool = False
-    drift_params: DriftParams = field(default_factory=DriftParams)
-    stereo: bool = False                # stereo-like depth (noise ∝ range², holes) instead of clean
-    stereo_params: StereoDepthParams = field(default_factory=StereoDepthParams)
+    view_range: float = 0.0               # 0: the world's default culling range
+    render: bool = True                   # false: no camera (kinematics and odometry only)
+    # honest sensing (the mission graphs turn it on; the defaults are documented in
+    # operators/sim/odometry.py and operators/sim/depth_noise.py)
+    drift: bool = False                   # VIO-like drifting odometry (else ground-truth poses)
+    drift_v_scale_std: float = 0.01       # ~1 % of the distance travelled
+    drift_w_bias_std: float = 1e-4        # rad/s yaw-rate bias (~0.35 deg/min while moving)
+    drift_v_noise: float = 0.01
+    drift_w_noise: float = 0.001
+    loop_closures: bool = True            # with drift: corrections when a place is revisited
+    loop_closure_prob: float = 0.7        # a revisit is recognised with this probability
+    loop_radius_m: float = 1.5
+    loop_min_travel_m: float = 10.0
+    stereo_depth: bool = False            # stereo-like depth (noise ~ range^2, holes) else clean
+    stereo_baseline_m: float = 0.12
+    stereo_disparity_std_px: float = 0.15
+    stereo_min_depth: float = 0.3
+    stereo_texture_min: float = 1.0       # grey-level std below which a window has no texture
+    stereo_edge_rel: float = 0.05
+
+    @property
+    def drift_params(self) -> DriftParams:
+        return DriftParams(v_scale_std=self.drift_v_scale_std, w_bias_std=self.drift_w_bias_std,
+                           v_noise=self.drift_v_noise, w_noise=self.drift_w_noise,
+                           loop_closure_prob=self.loop_closure_prob if self.loop_closures else 0.0,
+                           loop_radius_m=self.loop_radius_m, loop_min_travel_m=self.loop_min_travel_m)
+
+    @property
+    def stereo_params(self) -> StereoDepthParams:
+        return StereoDepthParams(baseline_m=self.stereo_baseline_m, disparity_std_px=self.stereo_disparity_std_px,
+                                 min_depth=self.stereo_min_depth, texture_min=self.stereo_texture_min,
+                                 edge_rel=self.stereo_edge_rel)
 
     def check(self) -> None:
         for name in ("camera_hz", "physics_hz", "odom_hz", "max_depth", "robot_radius"):
@@ -118,7 +147,7 @@ class SimCore:
         if self.cfg.render:
             from .render import Renderer
             self.renderer = Renderer(world, self.cfg.width, self.cfg.height, self.cfg.fovy, self.cfg.max_depth,
-                                     self.cfg.view_range, depth_beyond_max=self.cfg.depth_beyond_max)
+                                     self.cfg.view_range or None, depth_beyond_max=self.cfg.depth_beyond_max)
 
     # ---- state
     def set_cmd(self, v: float, w: float) -> None:
@@ -154,7 +183,7 @@ class SimCore:
             if self.renderer is not None:
                 R, tt = self.camera(estimated=False)
                 frame = self.renderer.render(R, tt)
-                if self.cfg.stereo:
+                if self.cfg.stereo_depth:
                     frame = replace(frame, depth=stereo_depth(frame.depth, frame.rgb, self.intrinsics.fx,
                                                               self.cfg.max_depth, self.cfg.stereo_params,
                                                               self._depth_rng))

@@ -23,8 +23,6 @@ import math
 import threading
 import time
 
-import msgspec
-
 from atlas_flow.messages import Clock, Message, NDArray, Tick
 from atlas_flow.operator import Operator
 from operators.common.geometry import matrix_to_quat, yaw_quat
@@ -32,50 +30,20 @@ from operators.msgs import RGBD, Collisions, Odometry, Pose, PoseCorrection, Twi
 
 from .classes import CLASSES
 from .core import SimConfig, SimCore
-from .depth_noise import StereoDepthParams
-from .odometry import DriftParams
 from .world import generate
 
 
 class Sim(Operator):
-    class Params(msgspec.Struct, forbid_unknown_fields=True):
+    class Params(SimConfig, frozen=True, forbid_unknown_fields=True):
+        """The simulated robot (:class:`~operators.sim.core.SimConfig`) and the operator's own settings."""
+
         world: str = "indoor"                 # indoor | outdoor
         seed: int = 0
         scale: float = 1.0                    # < 1: a smaller world from the same generator
-        width: int = 320
-        height: int = 240
-        fovy: float = 60.0                    # vertical field of view, degrees
-        max_depth: float = 5.0
-        depth_beyond_max: str = "zero"        # zero (no depth) | clip (= max_depth)
         labels: bool = True                   # publish class/instance labels (privileged)
-        camera_hz: float = 10.0               # in sim time
-        physics_hz: float = 100.0
-        odom_hz: float = 50.0
         tick_hz: float = 20.0                 # the rate of the timer wired to `tick`
         real_time_factor: float = 1.0         # sim seconds per wall second, at full speed
-        robot_radius: float = 0.3
-        camera_height: float = 0.8
-        camera_pitch_deg: float = 10.0        # downward
-        camera_forward: float = 0.15
-        view_range: float = 0.0               # 0: the world's default culling range
         start: str | list[float] = "auto"     # "auto" (the world's free start) or [x, y, theta]
-        # honest sensing (the mission graphs turn it on; the defaults are documented in
-        # operators/sim/odometry.py and operators/sim/depth_noise.py)
-        drift: bool = False                   # VIO-like drifting odometry (else ground-truth poses)
-        drift_v_scale_std: float = 0.01       # ~1 % of the distance travelled
-        drift_w_bias_std: float = 1e-4        # rad/s yaw-rate bias (~0.35 deg/min while moving)
-        drift_v_noise: float = 0.01
-        drift_w_noise: float = 0.001
-        loop_closures: bool = True            # with drift: corrections when a place is revisited
-        loop_closure_prob: float = 0.7        # a revisit is recognised with this probability
-        loop_radius_m: float = 1.5
-        loop_min_travel_m: float = 10.0
-        stereo_depth: bool = False            # stereo-like depth (noise ~ range^2, holes) else clean
-        stereo_baseline_m: float = 0.12
-        stereo_disparity_std_px: float = 0.15
-        stereo_min_depth: float = 0.3
-        stereo_texture_min: float = 1.0       # grey-level std below which a window has no texture
-        stereo_edge_rel: float = 0.05
         max_sim_s: float = 0.0                # stop the graph after this much sim time (0: never)
         drive: str = "wall"                   # wall (self-paced) | tick (one round per tick input)
         pace_lead_s: float = 0.0              # never more than this many sim s ahead of `pace` (0: off)
@@ -104,21 +72,7 @@ class Sim(Operator):
                 raise ValueError(f"start must be [x, y, theta], got {p.start!r}")
             self._start = (float(p.start[0]), float(p.start[1]), float(p.start[2]))
         self.world = generate(p.world, p.seed, p.scale)
-        self._cfg = SimConfig(width=p.width, height=p.height, fovy=p.fovy, max_depth=p.max_depth,
-                              depth_beyond_max=p.depth_beyond_max, camera_hz=p.camera_hz, physics_hz=p.physics_hz,
-                              odom_hz=p.odom_hz, robot_radius=p.robot_radius, camera_height=p.camera_height,
-                              camera_pitch_deg=p.camera_pitch_deg, camera_forward=p.camera_forward,
-                              view_range=p.view_range or None, drift=p.drift,
-                              drift_params=DriftParams(
-                                  v_scale_std=p.drift_v_scale_std, w_bias_std=p.drift_w_bias_std,
-                                  v_noise=p.drift_v_noise, w_noise=p.drift_w_noise,
-                                  loop_closure_prob=p.loop_closure_prob if p.loop_closures else 0.0,
-                                  loop_radius_m=p.loop_radius_m, loop_min_travel_m=p.loop_min_travel_m),
-                              stereo=p.stereo_depth,
-                              stereo_params=StereoDepthParams(
-                                  baseline_m=p.stereo_baseline_m, disparity_std_px=p.stereo_disparity_std_px,
-                                  min_depth=p.stereo_min_depth, texture_min=p.stereo_texture_min,
-                                  edge_rel=p.stereo_edge_rel))
+        self._cfg: SimConfig = p
         self._steps_per_round = p.real_time_factor * p.physics_hz / p.tick_hz
         self._acc = 0.0
         self._classes = list(CLASSES)
