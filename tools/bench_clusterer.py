@@ -28,6 +28,7 @@ import sys
 import time
 from dataclasses import replace
 
+import msgspec
 import numpy as np
 from scipy.cluster.hierarchy import cophenet
 from scipy.spatial.distance import squareform
@@ -92,7 +93,7 @@ def cophenetic_quality(pos: np.ndarray, feat: np.ndarray, lam: float, z_exact: n
 
 def bench_cluster(args, world: SynthWorld) -> dict:
     params = TreeParams(samples=args.samples, lambda_sem=args.lam)
-    exact = replace(params, method="exact")
+    exact = msgspec.structs.replace(params, method="exact")
     subs = [synthetic_submap(world, n=int(args.samples * 1.4), seed=s) for s in range(args.seeds)]
     micro_t = [timed(lambda s=s: build_tree(s.positions, s.features, params), args.repeat)[0] for s in subs]
     exact_t = [timed(lambda s=s: build_tree(s.positions, s.features, exact), 1)[0] for s in subs]
@@ -112,12 +113,12 @@ def bench_cluster(args, world: SynthWorld) -> dict:
     q: dict[str, list[float]] = {}
     # the absorption of tiny groups changes the tree on purpose (no floater leaves); the
     # variant without it isolates the approximation error of the micro-cluster formulation
-    raw = replace(params, min_unit_samples=1)
+    raw = msgspec.structs.replace(params, min_unit_samples=1)
     for k, s in enumerate(subs):
         tm = build_tree(s.positions, s.features, params)
         tr = build_tree(s.positions, s.features, raw)
         te = build_tree(s.positions, s.features, exact)
-        te2 = build_tree(s.positions, s.features, replace(exact, seed=params.seed + 1000))
+        te2 = build_tree(s.positions, s.features, msgspec.structs.replace(exact, seed=params.seed + 1000))
         truth = s.instance[te.sample_index]
         _, ia, ib = np.intersect1d(te.sample_index, te2.sample_index, return_indices=True)
         pos = s.positions[te.sample_index].astype(np.float64)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 
-import msgspec
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -27,17 +26,9 @@ from .tree import METHODS, TreeParams, build_tree
 
 
 class Clusterer(Operator):
-    class Params(msgspec.Struct, forbid_unknown_fields=True):
-        samples: int = 5000              # Gaussians sampled per submap for clustering
-        lambda_sem: float = 1.0          # λ: metres per unit of (1 - cos) in the distance
-        max_depth: int = 3               # levels: root, regions, objects
-        max_leaves: int = 100
-        root_degree: int = 4
-        method: str = "micro"            # micro | exact (dense point-level average linkage)
-        micro_clusters: int = 600        # units for the micro method
-        feature_codes: int = 16          # feature k-means codes that split micro-clusters
-        min_unit_samples: int = 3        # smaller micro-clusters are absorbed (floaters)
-        seed: int = 0
+    class Params(TreeParams, frozen=True, forbid_unknown_fields=True):
+        """The tree's settings (:class:`~operators.clusterer.tree.TreeParams`) and the operator's own."""
+
         adjacency_distance: float = 5.0  # submaps adjacent when anchors are closer (m)
         grid_resolution: float = 0.1     # local relevance grid cell (m)
         z_min: float = 0.05              # height band of the local grid (world z up, floor 0)
@@ -58,10 +49,7 @@ class Clusterer(Operator):
 
     def setup(self) -> None:
         p = self.params
-        self.tree_params = TreeParams(samples=p.samples, lambda_sem=p.lambda_sem, max_depth=p.max_depth,
-                                      max_leaves=p.max_leaves, root_degree=p.root_degree, method=p.method,
-                                      micro_clusters=p.micro_clusters, feature_codes=p.feature_codes,
-                                      min_unit_samples=p.min_unit_samples, seed=p.seed)
+        self.tree_params: TreeParams = p
         self.tree_params.validate()
         if p.mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {p.mode!r}")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 from scipy.cluster.hierarchy import linkage as scipy_linkage
 from scipy.spatial.distance import pdist
@@ -32,17 +33,18 @@ from .micro import micro_clusters, unit_distances, unit_rows
 METHODS = ("micro", "exact")
 
 
-@dataclass(frozen=True)
-class TreeParams:
-    samples: int = 5000
-    lambda_sem: float = 1.0
-    max_depth: int = 3
+class TreeParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The tree's settings, defined once: the clusterer operator's Params extend this struct."""
+
+    samples: int = 5000              # Gaussians sampled per submap for clustering
+    lambda_sem: float = 1.0          # λ: metres per unit of (1 - cos) in the distance
+    max_depth: int = 3               # levels: root, regions, objects
     max_leaves: int = 100
     root_degree: int = 4
-    method: str = "micro"
-    micro_clusters: int = 600
-    feature_codes: int = 16
-    min_unit_samples: int = 3
+    method: str = "micro"            # micro | exact (dense point-level average linkage)
+    micro_clusters: int = 600        # units for the micro method
+    feature_codes: int = 16          # feature k-means codes that split micro-clusters
+    min_unit_samples: int = 3        # smaller micro-clusters are absorbed (floaters)
     seed: int = 0
 
     def validate(self) -> None:
