@@ -22,7 +22,7 @@ def register(sub) -> None:
     p.add_argument("--mode", choices=["cosine", "pairwise"], default=None, help="relevance mode (default: the shared default)")
     p.add_argument("--temperature", type=float, default=None, help="pairwise temperature")
     p.add_argument("--pca", default="", help="PCA basis .npz (default: the shipped one)")
-    p.add_argument("--dim", type=int, default=24, help="compressed dimension")
+    p.add_argument("--dim", type=int, default=None, help="compressed dimension (default: the encoder's pca.dim)")
     p.add_argument("--json", action="store_true", help="print a JSON object {class: score}")
     p.add_argument("--catalogue", action="store_true",
                    help="rank the task catalogue and held-out prompts under each mode and print the table")
@@ -38,7 +38,10 @@ def run(args: argparse.Namespace) -> int:
 
     from . import vocabulary as V
     from .tasks import class_relevance
+    from .operator import PCAParams
     mode = args.mode or DEFAULT_MODE
+    if args.dim is None:
+        args.dim = PCAParams().dim
     temperature = DEFAULT_TEMPERATURE if args.temperature is None else args.temperature
     if args.catalogue:
         return _catalogue(args.json)

@@ -26,6 +26,12 @@ def _positive(kind):
 
 
 def cmd_collision_radius(args: argparse.Namespace) -> int:
+    from .local_operator import LocalPlanner
+
+    d = LocalPlanner.Params()              # the collision model the graphs run, unless given
+    args.rho = d.rho if args.rho is None else args.rho
+    args.c = d.c if args.c is None else args.c
+    args.delta = d.delta if args.delta is None else args.delta
     try:
         r = collision_radius(args.n, args.rho, args.r0, args.c, args.sigma_avg, args.delta)
     except ValueError as e:
@@ -45,11 +51,11 @@ def register(sub) -> None:
                        description="Bisection on (n - 4/3 pi r^3 rho) P(|Z - r/s| <= c r0/s) <= delta, "
                                    "s^2 = sigma_avg^2 + r0^2 (ATLAS paper). Prints r* in metres on the last line.")
     p.add_argument("--n", type=_positive(_count), required=True, help="number of Gaussians in the map")
-    p.add_argument("--rho", type=_positive(float), default=1250.0, help="Gaussian density per m^3 (1250)")
+    p.add_argument("--rho", type=_positive(float), default=None, help="Gaussian density per m^3 (the local planner's rho)")
     p.add_argument("--r0", type=_positive(float), default=0.7, help="robot radius in metres (0.7)")
-    p.add_argument("--c", type=_positive(float), default=1.5, help="inflation factor (1.5)")
+    p.add_argument("--c", type=_positive(float), default=None, help="inflation factor (the local planner's c)")
     p.add_argument("--sigma-avg", type=float, default=0.05, help="mean Gaussian std in metres (0.05)")
-    p.add_argument("--delta", type=float, default=1e-3, help="collision probability tolerance (1e-3)")
+    p.add_argument("--delta", type=float, default=None, help="collision probability tolerance (the local planner's delta)")
     p.add_argument("-v", "--verbose", action="store_true", help="also print the inputs and the bound")
     p.set_defaults(func=cmd_collision_radius)
 

@@ -29,8 +29,11 @@ def cmd_world(args: argparse.Namespace) -> int:
 
 def cmd_tasks(args: argparse.Namespace) -> int:
     from . import groundtruth as gt
+    from .core import SimConfig
     from .world import generate
 
+    if args.robot_radius is None:
+        args.robot_radius = SimConfig().robot_radius
     worlds = {}
     rows = []
     for task in gt.TASKS:
@@ -59,5 +62,5 @@ def register(sub) -> None:
     p.add_argument("--kind", choices=["indoor", "outdoor"])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scale", type=float, default=1.0)
-    p.add_argument("--robot-radius", type=float, default=0.3)
+    p.add_argument("--robot-radius", type=float, default=None, help="default: the sim's robot_radius")
     p.set_defaults(func=cmd_tasks)
