@@ -12,7 +12,7 @@ nodes:
     ends_graph: true
   - id: mapper
     operator: operators.mapper.operator:Mapper
-    params: {width: 160, height: 120, iterations: 10, features: none, submap_radius: 3.0,
+    params: {width: 160, height: 120, features: none, submap_radius: 3.0,
              save_map_on_exit: runs/icl-map}
     inputs:
       rgbd: {source: camera/rgbd, queue: {policy: fifo, size: 8}}

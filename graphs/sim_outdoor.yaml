@@ -43,13 +43,10 @@ nodes:
       world: outdoor
       seed: 1
       scale: 1.0
-      width: 320
-      height: 240
       camera_hz: 5
       tick_hz: 20
       real_time_factor: 0.5
       pace_lead_s: 2.0              # wait for the mapper: sim time slows down on a loaded machine
-      robot_radius: 0.3
       drift: true                   # VIO-like odometry, loop closures on revisits (operators/sim/odometry.py)
       stereo_depth: true            # noise ~ range^2, holes on low texture and edges (operators/sim/depth_noise.py)
     inputs:
@@ -67,7 +64,7 @@ nodes:
 
   - id: mapper
     operator: operators.mapper.operator:Mapper
-    params: {width: 160, height: 120, iterations: 10, submap_radius: 5.0, local_radius: 10.0}
+    params: {width: 160, height: 120, submap_radius: 5.0}
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 8}}
       features: {source: encoder/features, queue: {policy: fifo, size: 8}}
