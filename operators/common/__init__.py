@@ -1,0 +1,3 @@
+"""What the operators share besides messages: the pinhole camera model (:mod:`.camera`),
+quaternions and angles (:mod:`.geometry`), relevance (:mod:`.relevance`), image resizing
+(:mod:`.images`), where the shared data is (:mod:`.data`) and progress bars (:mod:`.progress`)."""
