@@ -303,11 +303,11 @@ class Launcher:
                 self.spec.path,
                 "-o",
                 out,
+                "--run",
+                self.run,
                 "--compression",
                 rec.compression,
                 *rec.profile_topics(),
-                "--run",
-                self.run,
             ]
             if self.machine:
                 argv += ["--machine", self.machine]
