@@ -17,6 +17,7 @@ record:
 nodes:
   - id: mission
     operator: operators.mission.operator:MissionMonitor
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # resumes its task from <run dir>/mission-checkpoint.json
     params:
       <<: &world {world: indoor, seed: 0, scale: 0.4}
       timeout_s: 180.0             # sim seconds: the cushions are a few metres from the start

@@ -23,6 +23,7 @@ record:
 nodes:
   - id: mission
     operator: operators.mission.operator:MissionMonitor
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # resumes its task from <run dir>/mission-checkpoint.json
     params:
       <<: &world {world: indoor, seed: 1, scale: 0.4}
       tasks: ["find plants", "exit the building"]

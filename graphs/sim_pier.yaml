@@ -19,6 +19,7 @@ record:
 nodes:
   - id: mission
     operator: operators.mission.operator:MissionMonitor
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # resumes its task from <run dir>/mission-checkpoint.json
     params:
       world: outdoor
       seed: 2

@@ -80,6 +80,7 @@ nodes:
   - id: mission
     machine: gpu
     operator: operators.mission.operator:MissionMonitor
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # resumes its task from <run dir>/mission-checkpoint.json
     params: *world
     inputs:
       odom: sim/odom

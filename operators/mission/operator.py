@@ -8,6 +8,12 @@ ground-truth shortest path from where the task began into that region, and a tas
 the judge says yes while the robot (its true position) is inside it. ``map_sp_m`` is the paper's
 SP: the shortest path on the robot's own final planning graph (the clusterer's region graph,
 in the robot's estimated frame) from where the task began to where it ended.
+
+A restarted mission node goes on where its previous process was: it checkpoints its task list
+position, the current task's progress and the tasks scored so far into the run directory
+(:mod:`operators.mission.checkpoint`) whenever a task starts or ends and once a graph second,
+restores them in ``setup`` (saying so in its log) and publishes the current task again (its
+latched output died with the old process).
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ from atlas_flow.messages import Tick
 from atlas_flow.operator import Operator
 from operators.msgs import Collisions, MapStats, MissionSummary, Odometry, RegionGraph, TaskPrompt, Verdict
 
+from . import checkpoint as ck
 from .summary import MissionRecord, Summary, format_table, graph_path_length, sp_over_pl
 
 
@@ -36,6 +43,8 @@ class MissionMonitor(Operator):
         timeout_s: float = 600.0       # sim seconds per task
         summary_path: str = ""         # default: <run dir>/summary.json
         stop_when_done: bool = True
+        checkpoint: str = "auto"       # auto: <run dir>/mission-checkpoint.json when the launcher gives one; "": off
+        checkpoint_every_s: float = 1.0  # graph seconds between progress checkpoints (task changes: at once)
 
     inputs = {"odom": Odometry, "collisions": Collisions, "verdict": Verdict, "map_stats": MapStats,
               "set_task": TaskPrompt, "tick": Tick, "region_graph": RegionGraph}
@@ -57,6 +66,51 @@ class MissionMonitor(Operator):
         self.t0_wall = time.monotonic()
         self.t0_sim: int | None = None
         self.done = False
+        self.checkpoint = ck.checkpoint_path(self.params.checkpoint)
+        self._last_checkpoint_ns: int | None = None
+        self._mission = {"tasks": list(self.queue), "world": self.params.world, "seed": self.params.seed,
+                         "scale": self.params.scale}
+        self._resend_task = False     # a restart: publish the current task again once running
+        self._refinish = False
+        self._restore()
+
+    # ---- checkpoints (a restart keeps the task and the progress)
+    def _state(self) -> ck.MissionState:
+        return ck.MissionState(mission=self._mission, queue=list(self.queue), current=self.current,
+                               segments=self.segments, collisions=self.collisions, t0_wall=self.t0_wall,
+                               t0_sim=self.t0_sim, done=self.done, gaussians=self.stats.num_gaussians,
+                               submaps=self.stats.submaps_total)
+
+    def _save(self) -> None:
+        if self.checkpoint is None:
+            return
+        self._last_checkpoint_ns = self.ctx.now()
+        try:
+            ck.save(self.checkpoint, self._state())
+        except OSError as e:
+            self.log.warning("mission: cannot write checkpoint %s: %s", self.checkpoint, e)
+
+    def _maybe_save(self) -> None:
+        last = self._last_checkpoint_ns
+        if last is None or self.ctx.now() - last >= self.params.checkpoint_every_s * 1e9:
+            self._save()
+
+    def _restore(self) -> None:
+        if self.checkpoint is None:
+            return
+        state, why = ck.load(self.checkpoint, self._mission)
+        if why:
+            self.log.warning("mission: %s, starting fresh", why)
+            return
+        if state is None:
+            return
+        self.queue, self.current, self.segments = state.queue, state.current, state.segments
+        self.collisions, self.t0_wall, self.t0_sim, self.done = (state.collisions, state.t0_wall, state.t0_sim,
+                                                                 state.done)
+        self.stats = MapStats(num_gaussians=state.gaussians, submaps_total=state.submaps)
+        self._resend_task = self.current is not None
+        self._refinish = state.done     # killed after the summary, before it ended the graph: end it again
+        self.log.info("mission: restored from checkpoint %s: %s", self.checkpoint, state.describe())
 
     # ---- ground truth (evaluation only)
     def _ground_truth(self):
@@ -84,6 +138,7 @@ class MissionMonitor(Operator):
         except (KeyError, ValueError) as e:  # an unknown prompt has no ground truth: the run still goes on
             self.log.warning("no ground truth for %r: %s", prompt, e)
         self.current = rec
+        self._save()
         self.log.info("task %r: shortest path from (%.1f, %.1f) is %.1f m", prompt, *self.xy, rec.shortest_path_m)
         self.send("task", TaskPrompt(text=prompt, header=self.ctx.header()))
 
@@ -102,6 +157,18 @@ class MissionMonitor(Operator):
             self._start_task(self.queue.pop(0))
         else:
             self._finish()
+
+    def _restored_region(self) -> None:
+        """The restored task's target region (ground truth, deterministic): computed again."""
+        from operators.sim.groundtruth import target_region
+        self._resend_task = False
+        assert self.current is not None
+        try:
+            self.region = target_region(self._ground_truth(), self.current.task, self.params.robot_radius,
+                                        self.params.success_radius)
+        except (KeyError, ValueError) as e:
+            self.log.warning("no ground truth for %r: %s", self.current.task, e)
+        self.send("task", TaskPrompt(text=self.current.task, header=self.ctx.header()))
 
     def _in_region(self) -> bool:
         return self.region is not None and self.xy is not None and self.region.contains(self._ground_truth(), self.xy)
@@ -133,6 +200,7 @@ class MissionMonitor(Operator):
         self.log.info("task %r ended: %s", rec.task,
                       json.dumps({k: v for k, v in seg.items() if k != "trajectory"}, default=float))
         self.current = None
+        self._save()
 
     def _finish(self, stop: bool = True) -> None:
         segs = self.segments
@@ -157,6 +225,7 @@ class MissionMonitor(Operator):
             f.write(summary.to_json())
         self.log.info("mission summary (%s):\n%s", path, format_table(summary))
         self.done = True
+        self._save()
         if not stop:
             return
         self.send("summary", MissionSummary(
@@ -177,8 +246,13 @@ class MissionMonitor(Operator):
 
     # ---- inputs
     def on_input(self, name: str, msg) -> None:
+        if self._refinish:
+            self._refinish = False
+            self._finish()
         if self.done:
             return
+        if self._resend_task:
+            self._restored_region()
         if name == "odom":
             x = msg.true_x if msg.true_x is not None else msg.x
             y = msg.true_y if msg.true_y is not None else msg.y
@@ -210,6 +284,8 @@ class MissionMonitor(Operator):
         elif name == "tick":
             if self.current is not None and (self.ctx.now() - self.current.started_sim_ns) / 1e9 > self.params.timeout_s:
                 self._end_task(False, f"timed out after {self.params.timeout_s:.0f} s")
+            elif self.current is not None:
+                self._maybe_save()
 
 
 class EndOnSummary(Operator):
