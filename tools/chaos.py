@@ -19,6 +19,10 @@ subscriber of its own) and how much of it the killed file still gives to the off
 reader: ``{"messages_before_kill", "messages_readable", "readable_fraction", "lost_s"}``.
 The restarted recorder writes a new file; the killed one is read as it was left.
 
+Ctrl-C (or SIGTERM) stops the running mission within seconds, its processes included, runs no
+further victim, prints the table of the kills done before it and exits 130; a second Ctrl-C kills
+at once.
+
 Not covered: killing one machine's whole launcher in the split graph (a netns set-up of its own;
 the link-loss tests in tests/network cover the link, not a dead launcher).
 """
@@ -208,23 +212,40 @@ def main(argv: list[str] | None = None) -> int:
     lo, hi = (float(x) for x in args.kill_after.split(","))
     rng = random.Random(args.seed)
     sets = (QUICK_SETS if args.quick else []) + args.set
+    from operators.mission.run import exit_code_after_signal, interrupted, stop_on_signals
+
     kills, recorder = [], None
-    for v in victims:
-        t = rng.uniform(lo, hi)
-        print(f"[chaos] killing {v} at ~{t:.1f} sim s ...", flush=True)
-        r = kill_one(args.graph, v, sets, t, Path(args.out) / v, args.timeout)
-        print(f"[chaos] {v}: restart {r.get('restart_s')} s, restored {r.get('restored') or '-'!r}, "
-              f"mission {'success' if r['mission_success'] else 'FAILED: ' + str(r['mission_reason'])}"
-              + (f", {r['error']}" if r.get("error") else ""), flush=True)
-        if v == "_recorder":
-            recorder = {k: r.get(k) for k in ("messages_before_kill", "messages_readable", "readable_fraction",
-                                              "lost_s", "file", "mission_success", "restart_s")}
-        kills.append({k: r.get(k) for k in ("node", "restart_s", "restored", "mission_success", "mission_reason",
-                                            "kill_at_sim_s", "restarts", "wall_s", "error") if k in r})
-        if args.json:
-            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.json).write_text(json.dumps({"graph": args.graph, "seed": args.seed, "kills": kills,
-                                                   "recorder": recorder}, indent=1))
+    with stop_on_signals("chaos"):
+        for v in victims:
+            t = rng.uniform(lo, hi)
+            if interrupted():
+                break
+            print(f"[chaos] killing {v} at ~{t:.1f} sim s ...", flush=True)
+            r = kill_one(args.graph, v, sets, t, Path(args.out) / v, args.timeout)
+            if interrupted():
+                print(f"[chaos] {v}: interrupted, not counted", flush=True)
+                break
+            _record(v, r, kills)
+            if v == "_recorder":
+                recorder = {k: r.get(k) for k in ("messages_before_kill", "messages_readable", "readable_fraction",
+                                                  "lost_s", "file", "mission_success", "restart_s")}
+            if args.json:
+                Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+                Path(args.json).write_text(json.dumps({"graph": args.graph, "seed": args.seed, "kills": kills,
+                                                       "recorder": recorder}, indent=1))
+    _table(kills, recorder)
+    return exit_code_after_signal(0)
+
+
+def _record(v: str, r: dict, kills: list[dict]) -> None:
+    print(f"[chaos] {v}: restart {r.get('restart_s')} s, restored {r.get('restored') or '-'!r}, "
+          f"mission {'success' if r['mission_success'] else 'FAILED: ' + str(r['mission_reason'])}"
+          + (f", {r['error']}" if r.get("error") else ""), flush=True)
+    kills.append({k: r.get(k) for k in ("node", "restart_s", "restored", "mission_success", "mission_reason",
+                                        "kill_at_sim_s", "restarts", "wall_s", "error") if k in r})
+
+
+def _table(kills: list[dict], recorder: dict | None) -> None:
     print("\n| node | restart (s) | restored | mission |\n|---|---|---|---|")
     for k in kills:
         print(f"| {k['node']} | {k.get('restart_s')} | {k.get('restored') or '–'} | "
@@ -233,7 +254,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nrecorder: {recorder['messages_readable']} of {recorder['messages_before_kill']} messages "
               f"readable after the kill ({recorder['readable_fraction']}); the file ends {recorder['lost_s']} s "
               f"before the kill")
-    return 0
 
 
 if __name__ == "__main__":

@@ -24,7 +24,9 @@ path from the start into the same region; SP/PL per mission on success (capped a
 failure, averaged over all missions (SPL-style); collisions summed. The machinery (methods, one
 run, aggregate) is shared with ``tools/eval_paper.py`` in ``operators/mission/bench.py``. Tasks whose target
 cannot be reached from the start of a world are skipped (and listed). Results are written after
-every mission, so an interrupted run keeps what it measured.
+every mission, so an interrupted run keeps what it measured: Ctrl-C (or SIGTERM) stops the running
+missions within seconds, processes included, starts no new one, and exits 130 with the missions
+that ended before it (a stopped mission is not counted); a second Ctrl-C kills at once.
 """
 from __future__ import annotations
 
@@ -44,6 +46,7 @@ sys.path.insert(0, str(ROOT))
 GRAPHS = {"indoor": "graphs/sim_indoor.yaml", "outdoor": "graphs/sim_outdoor.yaml"}
 DEFAULT_TASKS = {"indoor": ["find cushions"], "outdoor": ["find the parking lot"]}
 from operators.mission.bench import METHODS, aggregate, run_graph, slug, summary_row  # noqa: E402
+from operators.mission.run import exit_code_after_signal, interrupted, stop_on_signals  # noqa: E402
 
 GOALS = {"success_rate": 0.90, "sp_pl": 0.75, "ratio": 1.5}
 
@@ -208,8 +211,13 @@ def main(argv: list[str] | None = None) -> int:
     def one(job) -> None:
         nonlocal result
         i, m, w, seed, scale, t = job
+        if interrupted():
+            return
         print(f"[eval_nav] {m}: {w} seed {seed} {t!r} ...", flush=True)
         r = run_one(m, w, seed, scale, t, graphs[w], out, args.set, args.wall_timeout, args.keep_viewer, args.verbose)
+        if interrupted():   # stopped from outside: not a result
+            print(f"[eval_nav]   {m} {w} seed {seed}: interrupted, not counted", flush=True)
+            return
         print(f"[eval_nav]   {m} {w} seed {seed}: {'success' if r['success'] else 'FAILED'}: SP {r['sp']:.1f} m, "
               f"PL {r['pl']:.1f} m, SP/PL {r['sp_pl']:.2f}, {r['collisions']} collisions, {r['wall_s']:.0f} s wall "
               f"({r['reason']})", flush=True)
@@ -220,9 +228,15 @@ def main(argv: list[str] | None = None) -> int:
             for path in filter(None, [out / "results.json", args.json]):
                 Path(path).write_text(json.dumps(result, indent=2, default=float))
 
-    with cf.ThreadPoolExecutor(max(1, args.jobs)) as pool:
+    with stop_on_signals("eval_nav"), cf.ThreadPoolExecutor(max(1, args.jobs)) as pool:
         for f in [pool.submit(one, j) for j in jobs]:
             f.result()
+    if interrupted():
+        print(f"\n[eval_nav] interrupted: {len(done)} mission(s) ended before it; results so far in "
+              f"{out / 'results.json'}" if done else "\n[eval_nav] interrupted before any mission ended", flush=True)
+        if done:
+            print("\n" + report(result))
+        return exit_code_after_signal(130)
     text = report(result)
     print("\n" + text)
     for path in filter(None, [out / "results.json", args.json]):

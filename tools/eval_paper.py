@@ -39,7 +39,9 @@ running anything) and JSON (``--json``; also results.json in --out).
 
 Bad input (an unknown experiment id, a task whose targets are not in the world, a seed with no
 start in range) is reported in one line naming it; the other experiments still run, and the
-exit status is 2.
+exit status is 2. Ctrl-C (or SIGTERM) stops the running missions within seconds, processes
+included, starts no new one, writes the missions that ended before it and exits 130; a second
+Ctrl-C kills at once.
 """
 from __future__ import annotations
 
@@ -61,6 +63,7 @@ sys.path.insert(0, str(ROOT))
 
 from operators.common.progress import Progress  # noqa: E402
 from operators.mission.bench import METHODS, aggregate, run_graph, summary_row  # noqa: E402
+from operators.mission.run import exit_code_after_signal, interrupted, stop_on_signals  # noqa: E402
 
 ROBOT_RADIUS = 0.3
 START_CLEARANCE_M = 0.5      # a start keeps this much room beyond the robot's radius
@@ -555,9 +558,14 @@ def main(argv: list[str] | None = None) -> int:
 
     def one(job) -> None:
         k, p, m = job
+        if interrupted():
+            return
         print(f"[eval_paper] {m}: {p.exp.id} seed {p.seed} '{p.task}' from {p.start} (SP {p.sp_m:.1f} m, "
               f"limit {p.timeout_s:.0f} sim s) ...", flush=True)
         r = run_one(p, m, out, preset, args.preset, args.set, args.wall_factor, args.verbose)
+        if interrupted():   # stopped from outside: not a result
+            print(f"[eval_paper]   {m} {p.exp.id} seed {p.seed}: interrupted, not counted", flush=True)
+            return
         print(f"[eval_paper]   {m} {p.exp.id} seed {p.seed}: {'success' if r['success'] else 'FAILED'}: "
               f"PL {r['pl_m']:.1f} m, SP {r['sp_m']:.1f} m, SP/PL {r['sp_pl']:.2f}, {r['collisions']} collisions, "
               f"{r['wall_s']:.0f} s wall ({r['reason']})", flush=True)
@@ -576,13 +584,17 @@ def main(argv: list[str] | None = None) -> int:
 
     threading.Thread(target=tick, daemon=True).start()
     try:
-        with cf.ThreadPoolExecutor(max(1, args.jobs)) as pool:
+        with stop_on_signals("eval_paper"), cf.ThreadPoolExecutor(max(1, args.jobs)) as pool:
             for f in [pool.submit(one, j) for j in jobs]:
                 f.result()
     finally:
         ticking.set()
         bar.close()
     result = write()
+    if interrupted():
+        print(f"\n[eval_paper] interrupted: {len(done)} mission(s) ended before it; results so far in "
+              f"{out / 'results.json'}", flush=True)
+        return exit_code_after_signal(130)
     try:
         print(f"bars against the paper: {plot_bars(result, out / 'plots')}")
     except (ValueError, KeyError) as e:
