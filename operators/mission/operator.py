@@ -72,6 +72,7 @@ class MissionMonitor(Operator):
                          "scale": self.params.scale}
         self._resend_task = False     # a restart: publish the current task again once running
         self._refinish = False
+        self._replayed_task = ""      # a restart: the latched external/task comes again, not as a new order
         self._restore()
 
     # ---- checkpoints (a restart keeps the task and the progress)
@@ -109,6 +110,7 @@ class MissionMonitor(Operator):
                                                                  state.done)
         self.stats = MapStats(num_gaussians=state.gaussians, submaps_total=state.submaps)
         self._resend_task = self.current is not None
+        self._replayed_task = self.current.task if self.current is not None else ""
         self._refinish = state.done     # killed after the summary, before it ended the graph: end it again
         self.log.info("mission: restored from checkpoint %s: %s", self.checkpoint, state.describe())
 
@@ -272,6 +274,10 @@ class MissionMonitor(Operator):
             self.graph = msg
         elif name == "set_task":  # re-tasking from outside replaces the current task and the plan
             if not msg.text:
+                return
+            replayed, self._replayed_task = self._replayed_task, ""
+            if replayed and msg.text == replayed and self.current is not None and self.current.task == replayed:
+                self.log.info("mission: %r from external/task is the restored task itself (latched): kept", msg.text)
                 return
             self.queue = [msg.text]
             if self.current is not None:

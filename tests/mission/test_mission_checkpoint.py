@@ -15,7 +15,7 @@ from atlas_flow.messages import Tick
 from operators.mission import checkpoint as ck
 from operators.mission.operator import MissionMonitor
 from operators.mission.summary import MissionRecord
-from operators.msgs import Collisions, MapStats, Odometry, Pose, Verdict
+from operators.msgs import Collisions, MapStats, Odometry, Pose, TaskPrompt, Verdict
 from operators.sim import groundtruth as gt
 from operators.sim.world import generate
 
@@ -131,6 +131,10 @@ def test_a_restarted_mission_node_goes_on_with_its_task_and_progress(run_dir, wo
     assert cur is not None and cur.task == "find plants" and cur.started_sim_ns == before.started_sim_ns
     assert cur.path_length_m == pytest.approx(before.path_length_m) and cur.trajectory == before.trajectory
     assert b.op.queue == [] and b.op.collisions == 1 and len(b.op.segments) == 1
+    # the latched external/task of an earlier re-tasking comes again to the new process: not a new order
+    b.feed("set_task", TaskPrompt(text="find plants"), at_ns=int(t * SEC))
+    assert b.op.current is not None and b.op.current.path_length_m == pytest.approx(before.path_length_m)
+    assert len(b.op.segments) == 1
     # the first input after the restart publishes the current task again (its latched output died)
     for x, y in plants[half:]:
         t += 0.5
