@@ -19,6 +19,7 @@ from atlas_flow.operator import Operator
 from operators.common.relevance import MODES, TaskSpace
 from operators.msgs import LocalMap, LocalRelevance, RegionGraph, SubmapSummary, TaskEmbedding
 
+from . import summaries
 from .grid import GridFeatures, bin_features, score_grid
 from .regiongraph import ID_STRIDE, NodeCache, build_region_graph
 from .scoring import Forest, compact_task_space
@@ -42,6 +43,8 @@ class Clusterer(Operator):
         publish_features: bool = True    # mean compressed feature per region node
         threads: int = 1                 # BLAS threads of this process (0 = library default);
                                          # more threads on a busy CPU made re-scoring 10x slower
+        store: str = "auto"              # auto: keep every submap's newest summary under <run dir>/
+                                         # clusterer-summaries (a restarted clusterer rebuilds from it); "": off
 
     inputs = {"submap_summary": SubmapSummary, "task": TaskEmbedding, "local_map": LocalMap}
     outputs = {"region_graph": RegionGraph, "local_relevance": LocalRelevance}
@@ -69,6 +72,21 @@ class Clusterer(Operator):
         self.grid: GridFeatures | None = None
         self.grid_stamp = 0
         self._limits = threadpool_limits(p.threads) if p.threads > 0 else None
+        self.store = summaries.store_dir(p.store)
+        self._restore()
+
+    def _restore(self) -> None:
+        """A restarted process: rebuild the trees of every submap the previous one had seen."""
+        if self.store is None:
+            return
+        stored, bad = summaries.load(self.store)
+        for line in bad:
+            self.log.warning("clusterer: stored summary %s; skipped (moved aside)", line)
+        for msg in stored:
+            self._on_submap(msg, keep=False, publish=False)
+        if stored:
+            self.log.info("clusterer: restored %d submap summaries from %s (%d region trees)", len(stored),
+                          self.store, len(self.caches))
 
     def teardown(self) -> None:
         if getattr(self, "_limits", None) is not None:
@@ -84,7 +102,7 @@ class Clusterer(Operator):
         elif name == "local_map":
             self._on_local_map(msg)
 
-    def _on_submap(self, msg: SubmapSummary) -> None:
+    def _on_submap(self, msg: SubmapSummary, keep: bool = True, publish: bool = True) -> None:
         pos = msg.positions.array()
         feat = msg.features.array()
         if self.task_full is not None and feat.ndim == 2 and feat.shape[1] != self.task_full.components.shape[0]:
@@ -102,7 +120,13 @@ class Clusterer(Operator):
         self.anchors[msg.submap_id] = np.asarray(msg.anchor.t, np.float64)
         self.log.debug("submap %d: %d samples -> %d nodes in %.3f s", msg.submap_id,
                        tree.sample_index.size, tree.size, time.perf_counter() - t0)
-        self._publish_graph()
+        if keep and self.store is not None:
+            try:
+                summaries.save(self.store, msg)
+            except OSError as e:
+                self.log.warning("clusterer: cannot store the summary of submap %d: %s", msg.submap_id, e)
+        if publish:
+            self._publish_graph()
 
     def _on_task(self, msg: TaskEmbedding) -> None:
         try:
