@@ -31,8 +31,10 @@ import torch
 
 from operators.mapper.gaussians import GaussianSet
 from operators.mapper.geometry import invert, make_keyframe
+from operators.common.camera import PinholeCamera
 from operators.mapper.mapping import GaussianMapper, MapperConfig, _render_cam
-from operators.mapper.raster import Camera, rasterize
+from operators.mapper.operator import MapperParams
+from operators.mapper.raster import rasterize
 from operators.mapper.store import SubmapStore
 from operators.common.data import shared_data
 
@@ -57,7 +59,7 @@ def best_of(fn, reps: int) -> tuple[float, float]:
 # ------------------------------------------------------------------------------------ (a)
 
 def bench_raster(reps: int) -> list[dict]:
-    cam = Camera(200.0, 200.0, 159.5, 119.5, 320, 240)
+    cam = PinholeCamera(200.0, 200.0, 159.5, 119.5, 320, 240)
     g = torch.Generator().manual_seed(0)
     n = 50_000
     z = torch.rand(n, generator=g) * 3 + 1
@@ -89,7 +91,7 @@ def keyframes(width: int, height: int, max_depth: float) -> list:
     for n in range(len(ds)):
         f = ds[n]
         i = f.intrinsics
-        out.append(make_keyframe(f.rgb, f.depth, Camera(i.fx, i.fy, i.cx, i.cy, i.width, i.height), f.T_wc, stamp=n,
+        out.append(make_keyframe(f.rgb, f.depth, PinholeCamera.of(i), f.T_wc, stamp=n,
                                  width=width, height=height, max_depth=max_depth))
     return out
 
@@ -136,8 +138,9 @@ def bench_update(width: int, height: int, iterations: int, dense: bool) -> dict:
 
 def bench_memory(total: int, per_step: int, host_budget_mb: float, feature_dim: int, report_every: int) -> dict:
     tmp = tempfile.mkdtemp(prefix="bench-submaps-")
-    store = SubmapStore(feature_dim, submap_radius=2.0, local_radius=10.0, host_budget_bytes=int(host_budget_mb * 2**20),
-                        disk_dir=tmp)
+    p = MapperParams()                   # the submap radii the graphs run
+    store = SubmapStore(feature_dim, submap_radius=p.submap_radius, local_radius=p.local_radius,
+                        host_budget_bytes=int(host_budget_mb * 2**20), disk_dir=tmp)
     rng = np.random.default_rng(0)
     x, heading, stored, step = 0.0, 1.0, 0, 0
     rows = []
@@ -224,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="short run: fewer repetitions, 1 M Gaussians, no dense at 320x240")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")
-    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--iterations", type=int, default=MapperConfig().iterations)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: raster,update,memory")
     ap.add_argument("--json", help="write all results here")
     ap.add_argument("--plot-dir", default=".", help="where the PNG plots go")

@@ -20,17 +20,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from operators.common.camera import PinholeCamera
 from operators.mapper.geometry import make_keyframe
 from operators.mapper.mapping import GaussianMapper, MapperConfig
 from operators.mapper.metrics import depth_rmse, psnr, ssim
-from operators.mapper.raster import Camera
 from operators.sources.dataset import RGBDDataset
 
 
 def keyframe(ds: RGBDDataset, fid: str, cfg: MapperConfig, stamp: int):
     f = ds[ds.index_of(fid)]
     i = f.intrinsics
-    return make_keyframe(f.rgb, f.depth, Camera(i.fx, i.fy, i.cx, i.cy, i.width, i.height), f.T_wc, stamp=stamp,
+    return make_keyframe(f.rgb, f.depth, PinholeCamera.of(i), f.T_wc, stamp=stamp,
                          width=cfg.width, height=cfg.height, max_depth=cfg.max_depth, device=cfg.device)
 
 
@@ -75,17 +75,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--passes", type=int, default=1, help="rounds over the train frames")
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--backend", default="torch")
+    ap.add_argument("--device", default=MapperConfig().device)
+    ap.add_argument("--backend", default=MapperConfig().backend)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")
     ap.add_argument("--json", help="write the metrics here")
     ap.add_argument("--render", help="write rendered | ground truth | coverage side by side to this PNG")
     a = ap.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
-    cfg = MapperConfig(width=a.width, height=a.height, device=a.device, backend=a.backend)
-    if a.iters is not None:
-        cfg.iterations = a.iters
+    cfg = MapperConfig(width=a.width, height=a.height, device=a.device, backend=a.backend,
+                       iterations=MapperConfig().iterations if a.iters is None else a.iters)
     try:
         res = evaluate(a.dataset, [s.strip() for s in a.train.split(",") if s.strip()], a.test.strip(), cfg, a.passes)
     except (ValueError, KeyError, FileNotFoundError) as e:

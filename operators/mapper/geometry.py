@@ -8,10 +8,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from operators.common.camera import PinholeCamera
 from operators.common.geometry import matrix_to_quat, quat_to_matrix
 from operators.common.images import resize_nearest_centred
 
-from .raster import Camera
+from .raster_base import check_camera
 
 
 def pose_to_matrix(pose) -> np.ndarray:
@@ -52,19 +53,20 @@ class Keyframe:
     depth: Tensor
     features: Tensor | None
     T_wc: np.ndarray
-    cam: Camera
+    cam: PinholeCamera
 
     @property
     def position(self) -> np.ndarray:
         return self.T_wc[:3, 3].copy()
 
 
-def make_keyframe(rgb: np.ndarray, depth: np.ndarray, cam: Camera, T_wc: np.ndarray, *, stamp: int = 0,
+def make_keyframe(rgb: np.ndarray, depth: np.ndarray, cam: PinholeCamera, T_wc: np.ndarray, *, stamp: int = 0,
                   features: np.ndarray | None = None, width: int | None = None, height: int | None = None,
                   max_depth: float = 5.0, device: str | torch.device = "cpu") -> Keyframe:
     """Downscale a frame to the working resolution (colour by area, depth by nearest sample so
     no depth is invented across edges, features bilinearly from whatever resolution they have)
     and clip depth to ``max_depth``."""
+    check_camera(cam)
     H0, W0 = depth.shape[:2]
     if rgb.shape[:2] != (H0, W0):
         raise ValueError(f"rgb {rgb.shape[:2]} and depth {depth.shape[:2]} sizes differ")

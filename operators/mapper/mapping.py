@@ -19,22 +19,28 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 import torch
 from torch import Tensor
 
+from operators.common.camera import PinholeCamera
+
 from .gaussians import GaussianSet
 from .geometry import Keyframe, backproject, invert
-from .raster import Camera, rasterize
+from .raster import rasterize
+from .raster_base import focal
 from .store import SubmapStore
 
 
-@dataclass
-class MapperConfig:
-    width: int = 160                     # working resolution (320×240 on a GPU, as in the paper)
-    height: int = 120
+class MapperConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The mapping core's settings, defined once: the mapper operator's Params extend this struct
+    (``operators.mapper.operator``), so these are also the names a graph's ``params:`` uses."""
+
+    width: int = 0                       # working resolution; 0: 160×120 on CPU, 320×240 on CUDA (as in the paper)
+    height: int = 0
     iterations: int = 10
     lr_means: float = 1e-4               # SplaTAM mapping learning rates
     lr_colors: float = 2.5e-3
@@ -64,6 +70,19 @@ class MapperConfig:
     carve_margin: float = 0.0            # > 0: prune Gaussians this far (+3σ) in front of observed depth
     seed: int = 0
 
+    def resolution(self) -> tuple[int, int]:
+        """(width, height) of the working frames: the set size, or the device's default when 0."""
+        if self.width > 0 and self.height > 0:
+            return self.width, self.height
+        return (320, 240) if self.device.startswith("cuda") else (160, 120)
+
+    def core(self) -> MapperConfig:
+        """Just the core's settings (of a struct that extends this one, e.g. the operator's Params),
+        with the working resolution resolved."""
+        width, height = self.resolution()
+        fields = {f: getattr(self, f) for f in MapperConfig.__struct_fields__}
+        return MapperConfig(**{**fields, "width": width, "height": height})
+
     def raster_kwargs(self) -> dict:
         return {"backend": self.backend, "tile": self.tile, "k": self.k, "max_k": self.max_k, "t_min": self.t_min,
                 "cutoff": self.cutoff}
@@ -83,7 +102,7 @@ class UpdateResult:
     carved: int = 0
 
 
-def render_gaussians(g: GaussianSet, T_cw: np.ndarray | Tensor, cam: Camera, *, features: bool = True,
+def render_gaussians(g: GaussianSet, T_cw: np.ndarray | Tensor, cam: PinholeCamera, *, features: bool = True,
                      median: bool = False, **raster_kwargs) -> dict[str, Tensor]:
     """Render world-frame Gaussians. Returns ``color`` H×W×3, ``depth`` (composited, H×W),
     ``depth_norm`` (composited / silhouette), ``silhouette`` H×W, ``features`` H×W×d (if asked),
@@ -93,7 +112,7 @@ def render_gaussians(g: GaussianSet, T_cw: np.ndarray | Tensor, cam: Camera, *, 
     return _render_cam(g.means @ T[:3, :3].T + T[:3, 3], g, cam, features, raster_kwargs, median)
 
 
-def _render_cam(means_cam: Tensor, g: GaussianSet, cam: Camera, features: bool, raster_kwargs: dict,
+def _render_cam(means_cam: Tensor, g: GaussianSet, cam: PinholeCamera, features: bool, raster_kwargs: dict,
                 median: bool = False) -> dict[str, Tensor]:
     parts = [g.colors, means_cam[:, 2:3]] + ([g.features] if features else [])
     extra = {"median_of": 3} if median and raster_kwargs.get("backend", "torch") == "torch" else {}
@@ -138,7 +157,7 @@ class GaussianMapper:
     """The mapping core: a :class:`SubmapStore` plus the densify / optimise / prune step."""
 
     def __init__(self, cfg: MapperConfig | None = None, store: SubmapStore | None = None) -> None:
-        self.cfg = cfg or MapperConfig()
+        self.cfg = (cfg or MapperConfig()).core()
         self.store = store or SubmapStore(self.cfg.feature_dim, device=self.cfg.device)
         if self.store.feature_dim != self.cfg.feature_dim:
             raise ValueError(f"store feature_dim {self.store.feature_dim} != config {self.cfg.feature_dim}")
@@ -164,7 +183,7 @@ class GaussianMapper:
                             time.perf_counter() - t0, carved)
 
     @torch.no_grad()
-    def render(self, T_wc: np.ndarray, cam: Camera, sids: list[int] | None = None, features: bool = True,
+    def render(self, T_wc: np.ndarray, cam: PinholeCamera, sids: list[int] | None = None, features: bool = True,
                median: bool = True) -> dict[str, Tensor]:
         g, _ = self.store.world_gaussians(sids)
         return render_gaussians(g, invert(T_wc), cam, features=features, median=median, **self.cfg.raster_kwargs())
@@ -213,7 +232,7 @@ class GaussianMapper:
         if feats.shape[1] != cfg.feature_dim:
             raise ValueError(f"feature map has dim {feats.shape[1]}, mapper feature_dim is {cfg.feature_dim}")
         logit = float(np.log(cfg.init_opacity / (1.0 - cfg.init_opacity)))
-        new = GaussianSet(pw @ A_inv[:3, :3].T + A_inv[:3, 3], torch.log(cfg.init_sigma_scale * z / kf.cam.focal),
+        new = GaussianSet(pw @ A_inv[:3, :3].T + A_inv[:3, 3], torch.log(cfg.init_sigma_scale * z / focal(kf.cam)),
                           torch.full((n,), logit, device=pw.device),
                           kf.rgb.reshape(-1, 3)[flat].clone(), feats.clone())
         old = store.load(sid)
@@ -261,10 +280,10 @@ class GaussianMapper:
             cams.append(g.means @ M[:3, :3].T + M[:3, 3])
         return GaussianSet.cat(parts), torch.cat(cams)
 
-    def _visible(self, g: GaussianSet, means_cam: Tensor, cam: Camera) -> Tensor:
+    def _visible(self, g: GaussianSet, means_cam: Tensor, cam: PinholeCamera) -> Tensor:
         z = means_cam[:, 2]
         zc = z.clamp(min=0.05)
-        r = 3.0 * cam.focal * g.sigma() / zc
+        r = 3.0 * focal(cam) * g.sigma() / zc
         u = cam.fx * means_cam[:, 0] / zc + cam.cx
         v = cam.fy * means_cam[:, 1] / zc + cam.cy
         return (z > 0.05) & (u + r >= 0) & (u - r <= cam.width - 1) & (v + r >= 0) & (v - r <= cam.height - 1)
@@ -349,4 +368,4 @@ class GaussianMapper:
         return loss
 
     def config_dict(self) -> dict:
-        return asdict(self.cfg)
+        return msgspec.structs.asdict(self.cfg)

@@ -16,7 +16,6 @@ import time
 from collections import OrderedDict, deque
 from pathlib import Path
 
-import msgspec
 import numpy as np
 import torch
 
@@ -29,41 +28,20 @@ from operators.msgs import (RGBD, Coverage, FeatureMap, LocalMap, MapStats, Pose
 from .coverage import CoverageGrid
 from .geometry import make_keyframe, matrix_to_tq, pose_to_matrix
 from .mapping import GaussianMapper, MapperConfig
-from .raster import Camera
 from .store import MapFormatError, SubmapStore, read_extras
 
 FEATURE_MODES = ("auto", "required", "none")
 
 
-class MapperParams(msgspec.Struct, forbid_unknown_fields=True):
-    width: int = 0                       # working resolution; 0: 160×120 on CPU, 320×240 on CUDA
-    height: int = 0
-    iterations: int = 10
-    lr_means: float = 1e-4
-    lr_colors: float = 2.5e-3
-    lr_log_sigma: float = 1e-3
-    lr_opacity: float = 5e-2
-    lr_features: float = 2.5e-3
-    w_color: float = 0.5
-    w_depth: float = 1.0
-    w_features: float = 0.5
-    sil_threshold: float = 0.5
-    depth_error_factor: float = 50.0
-    prune_opacity: float = 0.005
-    keyframe_window: int = 2
+class MapperParams(MapperConfig, frozen=True, forbid_unknown_fields=True):
+    """The mapping core's settings (:class:`~operators.mapper.mapping.MapperConfig`) and the operator's own."""
+
     submap_radius: float = 2.0
     local_radius: float = 10.0
     host_budget_mb: float = 512.0
     disk_dir: str = ""
-    feature_dim: int = 24
-    max_depth: float = 5.0
     load_map: str = ""
     save_map_on_exit: str = ""
-    device: str = "cpu"
-    backend: str = "torch"
-    tile: int = 8
-    k: int = 32
-    max_k: int = 256
     local_map_max: int = 200_000
     summary_samples: int = 5000
     summary_every: int = 5               # updates; 0: summaries only on offload
@@ -75,7 +53,6 @@ class MapperParams(msgspec.Struct, forbid_unknown_fields=True):
     coverage_z_max: float = 1.5
     coverage_stride: int = 2
     threads: int = 1                     # torch CPU threads (0: torch's default); operators share the cores
-    seed: int = 0
     checkpoint_dir: str = "auto"         # auto: <run dir>/mapper-checkpoint when the launcher gives one; "": off
     checkpoint_every_s: float = 5.0      # graph seconds between checkpoints (only changed submaps are written)
 
@@ -96,10 +73,9 @@ def _pose(T: np.ndarray) -> Pose:
     return Pose(t=t, q=q)
 
 
-def _opencv(intr, T_wc: np.ndarray) -> tuple[Camera, np.ndarray]:
+def _opencv(intr, T_wc: np.ndarray) -> tuple[PinholeCamera, np.ndarray]:
     """Standard pinhole camera; negative focals are flipped as the dataset source does."""
-    k, T = opencv_convention(PinholeCamera.of(intr), T_wc)
-    return Camera(k.fx, k.fy, k.cx, k.cy, k.width, k.height), T
+    return opencv_convention(PinholeCamera.of(intr), T_wc)
 
 
 class Mapper(Operator):
@@ -116,15 +92,7 @@ class Mapper(Operator):
             raise RuntimeError("mapper: device 'cuda' requested but CUDA is not available")
         if p.threads > 0:
             torch.set_num_threads(p.threads)
-        cuda = p.device.startswith("cuda")
-        width, height = (p.width, p.height) if p.width > 0 and p.height > 0 else ((320, 240) if cuda else (160, 120))
-        self.cfg = MapperConfig(
-            width=width, height=height, iterations=p.iterations, lr_means=p.lr_means, lr_colors=p.lr_colors,
-            lr_log_sigma=p.lr_log_sigma, lr_opacity=p.lr_opacity, lr_features=p.lr_features, w_color=p.w_color,
-            w_depth=p.w_depth, w_features=p.w_features, sil_threshold=p.sil_threshold,
-            depth_error_factor=p.depth_error_factor, max_depth=p.max_depth, prune_opacity=p.prune_opacity,
-            feature_dim=p.feature_dim, keyframe_window=p.keyframe_window, backend=p.backend, device=p.device,
-            tile=p.tile, k=p.k, max_k=p.max_k, seed=p.seed)
+        self.cfg = p.core()             # the working resolution resolved for the device
         kw = dict(device=p.device, submap_radius=p.submap_radius, local_radius=p.local_radius,
                   host_budget_bytes=int(p.host_budget_mb * (1 << 20)), disk_dir=p.disk_dir or None)
         self.coverage = CoverageGrid(p.coverage_resolution, p.coverage_z_min, p.coverage_z_max)
@@ -145,7 +113,7 @@ class Mapper(Operator):
         self.feats: OrderedDict[int, FeatureMap] = OrderedDict()
         self.seen_features = False
         self.last_stamp: int | None = None
-        self.last_cam: Camera | None = None
+        self.last_cam: PinholeCamera | None = None
         self.updates = 0
         # a tick found nothing new: update as soon as a frame pairs up. A new process starts owing
         # one: restarted mid-run, it must not wait for a tick of a sim clock that waits for it

@@ -20,11 +20,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from operators.common.camera import PinholeCamera
 from operators.common.relevance import TaskSpace, relevance
 
 from .gaussians import GaussianSet
 from .geometry import invert
-from .raster import Camera, rasterize
+from .raster import rasterize
 from .store import SubmapStore, read_extras
 
 MINILM_DIM = 384
@@ -138,7 +139,7 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0,
     return T
 
 
-def choose_view(store: SubmapStore, region: Region, cam: Camera, max_depth: float = 5.0) -> np.ndarray:
+def choose_view(store: SubmapStore, region: Region, cam: PinholeCamera, max_depth: float = 5.0) -> np.ndarray:
     """The stored keyframe pose that sees most of the region (centre-weighted); else a look-at."""
     pts = region.positions
     best, best_T = 0.0, None
@@ -163,7 +164,7 @@ def choose_view(store: SubmapStore, region: Region, cam: Camera, max_depth: floa
     return look_at(eye, region.centroid)
 
 
-def render_region(store: SubmapStore, ts: TaskSpace, T_wc: np.ndarray, cam: Camera, radius: float,
+def render_region(store: SubmapStore, ts: TaskSpace, T_wc: np.ndarray, cam: PinholeCamera, radius: float,
                   mode: str = "pairwise", tile: int = 8, max_k: int = 256) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Colour (H×W×3), relevance (H×W, NaN where empty) and silhouette of the submaps within
     ``radius`` of the camera."""
@@ -212,10 +213,10 @@ def query_map(map_dir: str | Path, prompt: str, out_png: str | Path | None = Non
         region = find_region(store, ts, mode)
         cm = store.meta.get("camera") or {}
         if cm.get("fx"):
-            cam = Camera(cm["fx"], cm["fy"], cm["cx"], cm["cy"], cm["width"], cm["height"]).scaled(width, height)
+            cam = PinholeCamera(cm["fx"], cm["fy"], cm["cx"], cm["cy"], cm["width"], cm["height"]).scaled(width, height)
         else:
-            f = 0.5 * width / np.tan(np.radians(30.0))
-            cam = Camera(f, f, (width - 1) / 2, (height - 1) / 2, width, height)
+            f = float(0.5 * width / np.tan(np.radians(30.0)))
+            cam = PinholeCamera(f, f, (width - 1) / 2, (height - 1) / 2, width, height)
         T_wc = choose_view(store, region, cam)
         result = {"prompt": prompt, "submap_id": region.submap_id, "score": region.score,
                   "centroid": region.centroid.tolist(), "extent": region.extent.tolist(),

@@ -42,69 +42,24 @@ path composites with :class:`_Composite` (same formula, one chunk).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-
 import torch
 from torch import Tensor
 from torch.utils.checkpoint import checkpoint
 
+from operators.common.camera import PinholeCamera
+
+from .raster_base import MAX_ALPHA, Raster, check_camera, focal
+
 BACKENDS = ("torch", "dense", "gsplat")
-MAX_ALPHA = 0.99
 
 
-@dataclass(frozen=True)
-class Camera:
-    """Pinhole camera, OpenCV convention (x right, y down, z forward), pixel centres at integers."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-
-    def __post_init__(self) -> None:
-        for name in ("fx", "fy", "cx", "cy"):
-            object.__setattr__(self, name, float(getattr(self, name)))
-        for name in ("width", "height"):
-            object.__setattr__(self, name, int(getattr(self, name)))
-        if self.fx <= 0 or self.fy <= 0:
-            raise ValueError(f"focal lengths must be positive (got fx={self.fx}, fy={self.fy}); "
-                             "convert negative-focal datasets to the OpenCV convention first")
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"bad image size {self.width}x{self.height}")
-
-    def scaled(self, width: int, height: int) -> "Camera":
-        """The same camera at another resolution (pixel-centre preserving)."""
-        sx, sy = width / self.width, height / self.height
-        return replace(self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
-                       cy=(self.cy + 0.5) * sy - 0.5, width=int(width), height=int(height))
-
-    @property
-    def focal(self) -> float:
-        return 0.5 * (self.fx + self.fy)
-
-    def K(self) -> Tensor:
-        return torch.tensor([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], dtype=torch.float32)
-
-
-@dataclass
-class Raster:
-    """Output of :func:`rasterize`: ``image`` H×W×C composited channels, ``alpha`` H×W silhouette."""
-
-    image: Tensor
-    alpha: Tensor
-    stats: dict
-    median: Tensor | None = None   # H×W channel ``median_of`` of the Gaussian where T falls below 0.5
-
-
-def project(means_cam: Tensor, sigma: Tensor, cam: Camera, near: float = 0.05) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+def project(means_cam: Tensor, sigma: Tensor, cam: PinholeCamera, near: float = 0.05) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Pixel centre (u, v), pixel-space std and depth of camera-frame Gaussians (differentiable)."""
     z = means_cam[:, 2]
     inv_z = 1.0 / z.clamp(min=near)
     u = cam.fx * means_cam[:, 0] * inv_z + cam.cx
     v = cam.fy * means_cam[:, 1] * inv_z + cam.cy
-    s = cam.focal * sigma * inv_z
+    s = focal(cam) * sigma * inv_z
     return u, v, s, z
 
 
@@ -118,7 +73,7 @@ def _check(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor) 
         raise ValueError(f"channels must be N×C with N={n}, got {tuple(channels.shape)}")
 
 
-def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera, *,
+def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: PinholeCamera, *,
               backend: str = "torch", tile: int = 8, k: int = 32, max_k: int = 256,
               t_min: float = 1e-3, cutoff: float = 3.0, near: float = 0.05, median_of: int | None = None) -> Raster:
     """Render camera-frame Gaussians: ``means_cam`` N×3, ``sigma`` N (metres), ``opacity`` N in
@@ -129,6 +84,7 @@ def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tenso
     ``median_of`` (torch backend): also return, per pixel, that channel of the Gaussian at which
     the transmittance crosses 0.5 (e.g. the "median depth", which does not blend across edges)."""
     _check(means_cam, sigma, opacity, channels)
+    check_camera(cam)
     if backend == "torch":
         return _rasterize_tiles(means_cam, sigma, opacity, channels, cam, tile, k, max_k, t_min, cutoff, near,
                                 -1 if median_of is None else int(median_of))
@@ -193,7 +149,7 @@ def composite_reference(a: Tensor, ch: Tensor) -> tuple[Tensor, Tensor]:
 
 # ------------------------------------------------------------------------------------ tiles
 
-def _bin(u: Tensor, v: Tensor, r: Tensor, z: Tensor, cam: Camera, tile: int, max_k: int, near: float
+def _bin(u: Tensor, v: Tensor, r: Tensor, z: Tensor, cam: PinholeCamera, tile: int, max_k: int, near: float
          ) -> tuple[Tensor, Tensor, int, dict]:
     """Per-tile lists of Gaussian indices, nearest first: ``table`` tiles × L (padded with N),
     ``counts`` per tile (capped at ``max_k``)."""
@@ -349,7 +305,7 @@ class _TileRaster(torch.autograd.Function):
         return gu, gv, ginv, go, gch, None, None, None, None, None, None, None, None, None
 
 
-def _rasterize_tiles(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera,
+def _rasterize_tiles(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: PinholeCamera,
                      tile: int, k: int, max_k: int, t_min: float, cutoff: float, near: float,
                      median_ch: int = -1) -> Raster:
     if tile < 1 or k < 1 or max_k < 1:
@@ -375,7 +331,7 @@ def _rasterize_tiles(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels
     return Raster(img[: cam.height, : cam.width], sil[: cam.height, : cam.width], stats, median)
 
 
-def tile_stats(means_cam: Tensor, sigma: Tensor, cam: Camera, *, tile: int = 8, max_k: int = 256,
+def tile_stats(means_cam: Tensor, sigma: Tensor, cam: PinholeCamera, *, tile: int = 8, max_k: int = 256,
                cutoff: float = 3.0, near: float = 0.05) -> dict:
     """Binning statistics for a view: visible Gaussians, pairs, tiles over ``max_k``, max per tile."""
     with torch.no_grad():
@@ -394,7 +350,7 @@ def _dense_chunk(px: Tensor, py: Tensor, u: Tensor, v: Tensor, inv: Tensor, o: T
     return out[0], acc[0]
 
 
-def _rasterize_dense(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera,
+def _rasterize_dense(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: PinholeCamera,
                      cutoff: float, near: float, chunk_elems: int = 4_000_000) -> Raster:
     dev, dt = means_cam.device, means_cam.dtype
     u, v, s, z = project(means_cam, sigma, cam, near)

@@ -12,7 +12,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from .raster import MAX_ALPHA, Camera, Raster
+from operators.common.camera import PinholeCamera
+
+from .raster_base import MAX_ALPHA, Raster, check_camera
 
 
 def gsplat_available() -> bool:
@@ -25,7 +27,7 @@ def gsplat_available() -> bool:
     return True
 
 
-def rasterize_gsplat(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: Camera, *,
+def rasterize_gsplat(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: PinholeCamera, *,
                      tile: int = 16, near: float = 0.05) -> Raster:
     if means_cam.device.type != "cuda":
         raise RuntimeError("the gsplat backend needs CUDA tensors (use backend='torch' on CPU)")
@@ -33,12 +35,13 @@ def rasterize_gsplat(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels
         from gsplat import rasterization
     except ImportError as e:
         raise RuntimeError("the gsplat backend needs the 'gsplat' package (pip install gsplat)") from e
+    check_camera(cam)
     n = means_cam.shape[0]
     dev = means_cam.device
     quats = torch.zeros(n, 4, device=dev, dtype=means_cam.dtype)
     quats[:, 0] = 1.0                                       # gsplat quaternions are w, x, y, z
     scales = sigma[:, None].expand(n, 3)
-    K = cam.K().to(dev)[None]
+    K = torch.as_tensor(cam.matrix(), dtype=torch.float32, device=dev)[None]
     view = torch.eye(4, device=dev, dtype=means_cam.dtype)[None]
     img, alpha, meta = rasterization(means_cam, quats, scales, opacity.clamp(max=MAX_ALPHA), channels, view, K,
                                      cam.width, cam.height, near_plane=near, tile_size=max(1, int(tile)),

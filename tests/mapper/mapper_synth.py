@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from operators.mapper.raster import Camera
+from operators.common.camera import PinholeCamera
 
 SURFACES = ("floor", "wall_x+", "wall_x-", "wall_y+", "wall_y-", "box")
 BASE = np.array([[0.55, 0.45, 0.35], [0.8, 0.8, 0.7], [0.7, 0.75, 0.85], [0.6, 0.8, 0.6], [0.85, 0.7, 0.7],
@@ -14,9 +14,9 @@ FEATS = np.random.default_rng(7).normal(size=(len(SURFACES), 24)).astype(np.floa
 BOX = (np.array([1.5, -0.5, 0.0]), np.array([2.5, 0.5, 1.0]))
 
 
-def camera(width: int = 64, height: int = 48, fov_deg: float = 70.0) -> Camera:
-    f = 0.5 * width / np.tan(np.radians(fov_deg) / 2)
-    return Camera(f, f, (width - 1) / 2, (height - 1) / 2, width, height)
+def camera(width: int = 64, height: int = 48, fov_deg: float = 70.0) -> PinholeCamera:
+    f = float(0.5 * width / np.tan(np.radians(fov_deg) / 2))
+    return PinholeCamera(f, f, (width - 1) / 2, (height - 1) / 2, width, height)
 
 
 def pose(x: float, y: float, yaw: float, z: float = 1.0) -> np.ndarray:
@@ -30,7 +30,7 @@ def pose(x: float, y: float, yaw: float, z: float = 1.0) -> np.ndarray:
     return T
 
 
-def render(T_wc: np.ndarray, cam: Camera, room: float = 5.0):
+def render(T_wc: np.ndarray, cam: PinholeCamera, room: float = 5.0):
     """rgb uint8 H×W×3, depth float32 (z along the camera axis), label int H×W, features H×W×24."""
     v, u = np.mgrid[0:cam.height, 0:cam.width].astype(np.float64)
     dc = np.stack([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones_like(u)], -1)   # t = z depth

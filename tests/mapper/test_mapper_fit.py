@@ -6,13 +6,14 @@ from mapper_synth import camera, pose, render
 from operators.mapper.geometry import make_keyframe
 from operators.mapper.mapping import GaussianMapper, MapperConfig
 from operators.mapper.metrics import psnr
-from operators.mapper.raster import Camera, rasterize
+from operators.common.camera import PinholeCamera
+from operators.mapper.raster import rasterize
 
 torch.set_num_threads(1)
 
 
 def test_fit_to_synthetic_image_converges():
-    cam = Camera(40.0, 40.0, 15.5, 11.5, 32, 24)
+    cam = PinholeCamera(40.0, 40.0, 15.5, 11.5, 32, 24)
     g = torch.Generator().manual_seed(0)
     n = 60
     z = torch.rand(n, generator=g) + 2

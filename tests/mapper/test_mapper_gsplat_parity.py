@@ -2,7 +2,8 @@
 import pytest
 import torch
 
-from operators.mapper.raster import Camera, rasterize
+from operators.common.camera import PinholeCamera
+from operators.mapper.raster import rasterize
 from operators.mapper.raster_gsplat import gsplat_available
 
 pytestmark = pytest.mark.skipif(not gsplat_available(), reason="needs CUDA and the gsplat package")
@@ -10,7 +11,7 @@ pytestmark = pytest.mark.skipif(not gsplat_available(), reason="needs CUDA and t
 
 def test_gsplat_matches_torch_backend():
     dev = torch.device("cuda")
-    cam = Camera(300.0, 300.0, 63.5, 47.5, 128, 96)
+    cam = PinholeCamera(300.0, 300.0, 63.5, 47.5, 128, 96)
     g = torch.Generator().manual_seed(0)
     n = 500
     z = torch.rand(n, generator=g) * 2 + 2

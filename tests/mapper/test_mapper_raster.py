@@ -2,7 +2,8 @@
 import pytest
 import torch
 
-from operators.mapper.raster import Camera, composite, composite_reference, rasterize, tile_stats
+from operators.common.camera import PinholeCamera
+from operators.mapper.raster import composite, composite_reference, rasterize, tile_stats
 
 torch.set_num_threads(1)
 
@@ -29,7 +30,7 @@ def test_composite_backward_matches_autograd():
 
 
 def test_dense_gradients_match_finite_differences():
-    cam = Camera(30.0, 30.0, 7.5, 5.5, 16, 12)
+    cam = PinholeCamera(30.0, 30.0, 7.5, 5.5, 16, 12)
     m, s, o, c = scene(6, cam, seed=3, size=(2.0, 3.0))
     w = torch.rand(12, 16, 5, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
     # a footprint wide enough that no pixel crosses the cutoff under the perturbation
@@ -38,7 +39,7 @@ def test_dense_gradients_match_finite_differences():
 
 
 def test_tile_gradients_match_finite_differences():
-    cam = Camera(30.0, 30.0, 7.5, 5.5, 16, 12)
+    cam = PinholeCamera(30.0, 30.0, 7.5, 5.5, 16, 12)
     m, s, o, c = scene(6, cam, seed=5, size=(2.0, 3.0))
     f = lambda m, s, o, c: (lambda r: r.image.sum() + (r.alpha ** 2).sum())(  # noqa: E731
         rasterize(m, s, o, c, cam, tile=4, k=2, max_k=64, t_min=0.0, cutoff=50.0))
@@ -47,7 +48,7 @@ def test_tile_gradients_match_finite_differences():
 
 @pytest.mark.parametrize("tile,k", [(4, 3), (8, 32), (16, 5)])
 def test_tiles_equal_dense_when_unbounded(tile, k):
-    cam = Camera(60.0, 60.0, 19.5, 14.5, 40, 30)
+    cam = PinholeCamera(60.0, 60.0, 19.5, 14.5, 40, 30)
     m, s, o, c = scene(80, cam)
     p1 = [t.clone().requires_grad_() for t in (m, s, o, c)]
     p2 = [t.clone().requires_grad_() for t in (m, s, o, c)]
@@ -62,7 +63,7 @@ def test_tiles_equal_dense_when_unbounded(tile, k):
 
 
 def test_bounded_tiles_and_early_stop_are_documented_approximations():
-    cam = Camera(60.0, 60.0, 19.5, 14.5, 40, 30)
+    cam = PinholeCamera(60.0, 60.0, 19.5, 14.5, 40, 30)
     m, s, o, c = scene(400, cam, dtype=torch.float32)
     exact = rasterize(m, s, o, c, cam, backend="dense")
     st = tile_stats(m, s, cam, tile=8, max_k=8)
@@ -75,7 +76,7 @@ def test_bounded_tiles_and_early_stop_are_documented_approximations():
 
 
 def test_median_depth_picks_the_front_surface():
-    cam = Camera(20.0, 20.0, 7.5, 7.5, 16, 16)
+    cam = PinholeCamera(20.0, 20.0, 7.5, 7.5, 16, 16)
     # an opaque sheet at z = 1 in front of one at z = 3
     xs = torch.linspace(-0.4, 0.4, 9)
     gx, gy = torch.meshgrid(xs, xs, indexing="ij")
@@ -93,8 +94,8 @@ def test_median_depth_picks_the_front_surface():
 
 def test_camera_and_input_validation():
     with pytest.raises(ValueError, match="positive"):
-        Camera(100.0, -100.0, 1, 1, 4, 4)
-    cam = Camera(10.0, 10.0, 1.5, 1.5, 4, 4)
+        rasterize(torch.zeros(1, 3), torch.ones(1), torch.ones(1), torch.ones(1, 1), PinholeCamera(100.0, -100.0, 1, 1, 4, 4))
+    cam = PinholeCamera(10.0, 10.0, 1.5, 1.5, 4, 4)
     with pytest.raises(ValueError, match="N×3"):
         rasterize(torch.zeros(3, 2), torch.ones(3), torch.ones(3), torch.ones(3, 1), cam)
     with pytest.raises(ValueError, match="unknown rasteriser backend"):
@@ -104,7 +105,7 @@ def test_camera_and_input_validation():
 
 
 def test_empty_and_behind_camera_render_transparent():
-    cam = Camera(10.0, 10.0, 3.5, 3.5, 8, 8)
+    cam = PinholeCamera(10.0, 10.0, 3.5, 3.5, 8, 8)
     m = torch.tensor([[0.0, 0.0, -1.0]], requires_grad=True)
     r = rasterize(m, torch.ones(1) * 0.1, torch.ones(1) * 0.5, torch.ones(1, 2), cam)
     assert r.alpha.abs().max() == 0 and r.image.shape == (8, 8, 2)

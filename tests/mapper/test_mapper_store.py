@@ -8,7 +8,7 @@ import torch
 from operators.mapper.gaussians import GaussianSet
 from operators.mapper.geometry import invert
 from operators.mapper.mapping import render_gaussians
-from operators.mapper.raster import Camera
+from operators.common.camera import PinholeCamera
 from operators.mapper.store import MapFormatError, SubmapStore, read_index
 
 torch.set_num_threads(1)
@@ -69,7 +69,7 @@ def test_host_budget_evicts_least_recently_used(tmp_path):
 
 
 def test_anchor_update_moves_rendered_geometry_rigidly():
-    cam = Camera(40.0, 40.0, 15.5, 11.5, 32, 24)
+    cam = PinholeCamera(40.0, 40.0, 15.5, 11.5, 32, 24)
     st = SubmapStore(3, submap_radius=2.0)
     s, _ = st.active(np.eye(4), 0)
     g = rand_set(300, d=3, seed=1)
