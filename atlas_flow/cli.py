@@ -17,20 +17,10 @@ from typing import Any
 
 import msgspec
 
-from .graph import GraphError, endpoints_for, graph_schema, load_graph
+from .cli_common import connect_tool, load_or_report, tool_args
+from .graph import graph_schema
 
 __all__ = ["main", "build_parser", "connect_tool"]
-
-
-def _load_or_report(path: str, overrides: list[str] | None = None):
-    try:
-        return load_graph(path, overrides)
-    except GraphError as e:
-        for p in e.problems:
-            print(p, file=sys.stderr)
-        n = len(e.problems)
-        print(f"{path}: {n} problem{'s' if n != 1 else ''}", file=sys.stderr)
-        return None
 
 
 # ---------------------------------------------------------------- run / check / schema / graph
@@ -43,7 +33,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     prestart_zygote(args.graph)  # imports the operators while this process parses the graph
     overrides = list(args.set or [])
-    spec = _load_or_report(args.graph, overrides)
+    spec = load_or_report(args.graph, overrides)
     if spec is None:
         return 2
     if args.machine and args.machine not in spec.file.machines:
@@ -77,7 +67,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    spec = _load_or_report(args.graph, args.set)
+    spec = load_or_report(args.graph, args.set)
     if spec is None:
         return 1
     n_in = sum(len(n.inputs) for n in spec.nodes)
@@ -122,7 +112,7 @@ def mermaid(spec) -> str:
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
-    spec = _load_or_report(args.graph)
+    spec = load_or_report(args.graph)
     if spec is None:
         return 1
     print(mermaid(spec))
@@ -130,60 +120,6 @@ def cmd_graph(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------- tools on a running graph
-
-
-def join_run(ep, graph: str, run: str | None, wait_s: float = 5.0, what: str = "atlas-flow") -> Any:
-    """``ep`` in the key space of run ``run`` (``-``: none, the bare ``atlas/...`` keys), or of
-    the one live run of ``graph`` it can reach; exits with one line when there is none or several."""
-    from .transport import RunNotFound, find_run, run_namespace
-
-    if run == "-":
-        ep.namespace = None
-        return ep
-    try:
-        ep.namespace = run_namespace(run if run else find_run(ep, graph, wait_s))
-    except (RunNotFound, ValueError) as e:
-        print(f"{what}: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
-    return ep
-
-
-def connect_tool(args: argparse.Namespace):
-    """(session, graph name) for a CLI tool: from --graph FILE or --connect ENDPOINT, in the
-    run given by --run or else the one live run of that graph."""
-    from .transport import Endpoints, open_session
-
-    run, wait_s = getattr(args, "run", None), getattr(args, "run_wait", 5.0)
-    what = f"atlas-flow {getattr(args, 'command', '')}".rstrip()
-    if getattr(args, "graph", None):
-        spec = _load_or_report(args.graph)
-        if spec is None:
-            raise SystemExit(2)
-        ep = endpoints_for(spec, getattr(args, "machine", None), role="tool", connect=args.connect or None)
-        if any(e.split("#", 1)[0].endswith(":auto") for e in ep.connect):
-            print(
-                f"{what}: {args.graph} listens on a port chosen at start (listen: auto): give --connect "
-                "tcp/HOST:PORT as the launcher printed it",
-                file=sys.stderr,
-            )
-            raise SystemExit(2)
-        return open_session(join_run(ep, spec.name, run, wait_s, what)), spec.name
-    connect = args.connect or ["tcp/127.0.0.1:7447"]
-    graph = args.name or "*"
-    return open_session(join_run(Endpoints(connect=connect), graph, run, wait_s, what)), graph
-
-
-def _tool_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--graph", "-g", help="graph file (for its name and network settings)")
-    p.add_argument("--connect", "-c", action="append", help="zenoh endpoint of the running graph")
-    p.add_argument("--name", help="graph name (with --connect; default: any)")
-    p.add_argument("--machine", help="machine of the graph whose endpoints to use")
-    p.add_argument(
-        "--run",
-        help="the run to join (its name as `atlas-flow run` printed it; '-': no run, bare atlas/... keys); "
-        "default: the one live run of the graph",
-    )
-    p.add_argument("--run-wait", type=float, default=5.0, help="seconds to wait for a live run to appear")
 
 
 def _topic_key(graph: str, topic: str) -> str:
@@ -389,14 +325,14 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_graph)
 
     p = sub.add_parser("topics", help="list live topics with type and rate")
-    _tool_args(p)
+    tool_args(p)
     p.add_argument("--duration", type=float, default=2.0)
     p.add_argument("--all", action="store_true", help="include _diag/_ack topics")
     p.set_defaults(func=cmd_topics)
 
     p = sub.add_parser("echo", help="print messages of a topic, decoded")
     p.add_argument("topic", help="node/output, or a full zenoh key")
-    _tool_args(p)
+    tool_args(p)
     p.add_argument("--once", action="store_true")
     p.add_argument("--count", type=int)
     p.add_argument("--timeout", type=float)
@@ -404,7 +340,7 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
 
     p = sub.add_parser("hz", help="measure the rate of a topic")
     p.add_argument("topic")
-    _tool_args(p)
+    tool_args(p)
     p.add_argument("--window", type=float, default=5.0)
     p.add_argument("--every", type=float, default=1.0)
     p.add_argument("--duration", type=float)
@@ -414,7 +350,7 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     p.add_argument("topic")
     p.add_argument("type", help="message type, module:Class (e.g. operators.msgs:Twist)")
     p.add_argument("json", help="message fields as JSON")
-    _tool_args(p)
+    tool_args(p)
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--rate", type=float, default=10.0)
     p.add_argument("--latched", action="store_true")

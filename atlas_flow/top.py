@@ -27,6 +27,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
+from .cli_common import connect_tool, tool_args
 from .mcapio import TopicStats
 from .messages import InputStats, NodeStats
 
@@ -150,8 +151,6 @@ class LiveStats:
 
 
 def cmd_top_live(args: argparse.Namespace) -> int:
-    from .cli import connect_tool
-
     session, graph = connect_tool(args)
     live = LiveStats(session, graph)
     end = time.monotonic() + args.duration if args.duration else None
@@ -293,11 +292,9 @@ def cmd_top(args: argparse.Namespace) -> int:
 
 
 def register(sub: Any) -> None:
-    from .cli import _tool_args
-
     p = sub.add_parser("top", help="per node CPU, memory, input rates, drops, latency (live or from a recording)")
     p.add_argument("recording", nargs="?", help="an MCAP recording instead of a live graph")
-    _tool_args(p)
+    tool_args(p)
     p.add_argument("--interval", type=float, default=1.0, help="seconds between screens")
     p.add_argument("--duration", type=float, help="stop after this many seconds (then print the averages)")
     p.add_argument("--once", action="store_true", help="print one table and exit")

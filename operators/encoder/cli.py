@@ -9,6 +9,8 @@ import argparse
 import json
 import sys
 
+from atlas_flow.cli_common import plugin_main
+
 
 def register(sub) -> None:
     p = sub.add_parser("relevance", help="relevance of each sim class to a task prompt",
@@ -96,10 +98,7 @@ def _catalogue(as_json: bool) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="atlas-flow")
-    register(ap.add_subparsers(dest="cmd", required=True))
-    args = ap.parse_args(argv)
-    return args.func(args)
+    return plugin_main(register, argv)
 
 
 if __name__ == "__main__":

@@ -9,11 +9,12 @@
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
 import numpy as np
+
+from atlas_flow.cli_common import plugin_main
 
 
 def _info(args) -> int:
@@ -149,10 +150,7 @@ def register(sub) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry (``python -m operators.mapper.cli ...``); ``atlas-flow map`` is the same."""
-    ap = argparse.ArgumentParser(prog="atlas-flow")
-    register(ap.add_subparsers(dest="command", required=True))
-    args = ap.parse_args(argv)
-    return args.func(args)
+    return plugin_main(register, argv)
 
 
 if __name__ == "__main__":

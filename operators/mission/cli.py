@@ -9,7 +9,7 @@ import time
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
-    from atlas_flow.cli import _load_or_report
+    from atlas_flow.cli_common import load_or_report
 
     from .run import run_mission
     from .summary import Summary, format_table
@@ -21,7 +21,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     except ValueError as e:
         print(f"[atlas-flow] --preset: {e}", file=sys.stderr)
         return 2
-    spec = _load_or_report(args.graph, sets)
+    spec = load_or_report(args.graph, sets)
     if spec is None:
         return 2
 
@@ -61,7 +61,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
 
 def cmd_task(args: argparse.Namespace) -> int:
-    from atlas_flow.cli import connect_tool
+    from atlas_flow.cli_common import connect_tool
     from atlas_flow.transport import TypedPublisher
 
     from operators.msgs import TaskPrompt

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from atlas_flow.cli_common import plugin_main
+
 from .collision import collision_radius, union_bound
 
 
@@ -61,10 +63,7 @@ def register(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="atlas-flow")
-    register(ap.add_subparsers(dest="cmd", required=True))
-    args = ap.parse_args(argv)
-    return args.func(args)
+    return plugin_main(register, argv)
 
 
 if __name__ == "__main__":

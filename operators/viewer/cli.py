@@ -7,6 +7,8 @@ import os
 import sys
 from typing import Any
 
+from atlas_flow.cli_common import plugin_main
+
 
 def cmd_view(args: argparse.Namespace) -> int:
     from atlas_flow.mcapio import McapFormatError
@@ -76,11 +78,7 @@ def register(sub: Any) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="atlas-flow")
-    sub = ap.add_subparsers(dest="command", required=True)
-    register(sub)
-    args = ap.parse_args(argv)
-    return int(args.func(args) or 0)
+    return plugin_main(register, argv)
 
 
 if __name__ == "__main__":
