@@ -29,19 +29,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
-# OpenMP threads that spin while waiting make torch ~10x slower on a loaded 2-core machine
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+from operators.common.headless import headless_offline  # noqa: E402
+
+headless_offline(passive_omp=True)       # before numpy, torch and MuJoCo load
 
 import numpy as np  # noqa: E402
 
@@ -98,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kinds", default="indoor,outdoor")
     ap.add_argument("--frames", type=int, default=12, help="2D views per world")
     ap.add_argument("--spots", type=int, default=2, help="3D: look-around spots per world (8 headings each)")
-    ap.add_argument("--iterations", type=int, default=10, help="3D: mapper iterations per keyframe")
+    ap.add_argument("--iterations", type=int, help="3D: mapper iterations per keyframe (default: the mapper's)")
     ap.add_argument("--backends", default="learned,sim-labels,maskclip,clip-dinoiser")
     ap.add_argument("--weights", default="", help="learned encoder weights (default: the shipped file)")
     ap.add_argument("--no-map", action="store_true", help="skip the 3D (map) evaluation")
@@ -120,7 +116,6 @@ def main(argv: list[str] | None = None) -> int:
     from operators.encoder.vocabulary import SIM_CLASSES
     from operators.mapper.geometry import make_keyframe
     from operators.mapper.mapping import GaussianMapper, MapperConfig
-    from operators.mapper.raster import Camera
     from operators.sim.classes import CLASSES
     from operators.common.camera import PinholeCamera
 
@@ -131,8 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     K = len(SIM_CLASSES)
     label_map = np.array([SIM_CLASSES.index(c) if c in SIM_CLASSES else -1 for c in CLASSES], np.int64)
     basis = PCABasis.load(SIM_LABELS_PCA).truncate(24)
-    intr = PinholeCamera.from_fovy(320, 240, 60.0)
-    cam = Camera(intr.fx, intr.fy, intr.cx, intr.cy, 320, 240)
+    cam = PinholeCamera.from_fovy(320, 240, 60.0)
+    # the mapper at half the frame size: the 3-D scores compare with labels[::2, ::2]
+    mapper_cfg = MapperConfig(width=160, height=120, **({} if a.iterations is None else {"iterations": a.iterations}))
 
     def log(msg: str) -> None:
         print(f"[eval_segmentation {time.strftime('%H:%M:%S')}] {msg}", flush=True)
@@ -201,14 +197,15 @@ def main(argv: list[str] | None = None) -> int:
                     sc.rank_l.append(g.ravel()[pick])
                 if not seq or n not in compressed:
                     continue
-                mapper = GaussianMapper(MapperConfig(width=160, height=120, iterations=a.iterations))
+                mapper = GaussianMapper(mapper_cfg)
                 kfs = []
                 for i, ((R, t), f) in enumerate(zip(seq_poses, seq)):
                     bar.update(note=f"seed {seed} {kind} {n} map")
                     z, _ = features_of(n, f)
                     T = np.eye(4)
                     T[:3, :3], T[:3, 3] = R, t
-                    kf = make_keyframe(f.rgb, f.depth, cam, T, stamp=i * 10**9, features=z, width=160, height=120)
+                    kf = make_keyframe(f.rgb, f.depth, cam, T, stamp=i * 10**9, features=z, width=mapper_cfg.width,
+                                       height=mapper_cfg.height, max_depth=mapper_cfg.max_depth)
                     mapper.update(kf)
                     kfs.append((kf, f))
                 for kf, f in kfs:
@@ -254,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
             results[n][kind] = r
         results[n]["ms_per_frame"] = round(1e3 * float(np.median(timing[n])), 1) if timing[n] else None
     results["meta"] = {"seeds": seeds, "kinds": kinds, "frames_per_world": a.frames, "map_keyframes_per_world": 8 * a.spots,
-                       "mapper_iterations": a.iterations, "quick": a.quick, "wall_s": round(time.perf_counter() - t_start, 1),
+                       "mapper_iterations": mapper_cfg.iterations, "quick": a.quick, "wall_s": round(time.perf_counter() - t_start, 1),
                        "weights": a.weights or "shipped", "command": " ".join(["tools/eval_segmentation.py", *(argv or sys.argv[1:])])}
 
     print(f"\nopen-vocabulary segmentation, seeds {a.seeds}, {a.frames} views + {8 * a.spots} map keyframes per world")

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import sys
 import time
@@ -21,13 +20,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from operators.common.headless import headless_offline  # noqa: E402
 from operators.common.progress import Progress  # noqa: E402
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
-# OpenMP threads that spin while waiting make torch ~10x slower on a loaded 2-core machine
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+headless_offline(passive_omp=True)       # before torch and MuJoCo load
 
 
 def main(argv: list[str] | None = None) -> int:
