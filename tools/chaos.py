@@ -47,10 +47,9 @@ QUICK_SETS = ["sim.width=160", "sim.height=120", "sim.real_time_factor=1.0", "ma
 
 
 def _env() -> None:
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-    os.environ["HF_HUB_OFFLINE"] = "1"
-    os.environ["TRANSFORMERS_OFFLINE"] = "1"
+    from operators.common.headless import headless_offline
+
+    headless_offline()
 
 
 class Listener:

@@ -171,9 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--verbose", "-v", action="store_true")
     args = ap.parse_args(argv)
 
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+    from operators.common.headless import headless_offline
+
+    headless_offline()
     os.chdir(ROOT)
     worlds = [w for w in args.worlds.split(",") if w]
     bad = [w for w in worlds if w not in GRAPHS]

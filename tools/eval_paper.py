@@ -49,7 +49,6 @@ import argparse
 import concurrent.futures as cf
 import json
 import math
-import os
 import subprocess
 import sys
 import threading
@@ -507,12 +506,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {png}")
         return 0
 
+    from operators.common.headless import headless_offline
     from operators.mission.graphs import preset_overrides
 
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+    headless_offline()
     try:
         preset = preset_overrides(args.preset)
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]

@@ -32,11 +32,9 @@ VIEWER_SETS = ["viewer.image_every=10", "viewer.max_points=2000"]
 
 
 def mission_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("MUJOCO_GL", "egl")
-    env.setdefault("PYOPENGL_PLATFORM", env["MUJOCO_GL"])
-    env["HF_HUB_OFFLINE"] = "1"
-    env["TRANSFORMERS_OFFLINE"] = "1"
+    from operators.common.headless import headless_offline
+
+    env = dict(headless_offline(dict(os.environ)))
     env.pop("DISPLAY", None)
     return env
 
