@@ -423,11 +423,11 @@ def _replay(args: argparse.Namespace) -> int:
     except ReplayError as e:
         print(f"replay: {e}", file=sys.stderr)
         return 1
+    except (McapFormatError, OSError) as e:  # first: McapFormatError is a ValueError
+        print(f"replay: {args.file}: {e}", file=sys.stderr)
+        return 2
     except (LaunchError, ValueError) as e:
         print(f"replay: {e}", file=sys.stderr)
-        return 2
-    except (McapFormatError, OSError) as e:
-        print(f"replay: {args.file}: {e}", file=sys.stderr)
         return 2
 
 

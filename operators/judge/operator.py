@@ -21,11 +21,13 @@ class Judge(Operator):
         backend: str = "relevance"          # relevance | llava-onevision | sim-oracle
         threshold: float = 0.79             # calibrated relevance above which a pixel is "hot"
         mode: str = "calibrated"            # see operators.common.relevance
-        max_depth: float = 1.3              # the target must be this close to the camera to count:
-                                            # along the pixel's ray (range_gate) — 1.3 m + the camera's
+        max_depth: float = 1.2              # the target must be this close to the camera to count:
+                                            # along the pixel's ray (range_gate) — 1.2 m + the camera's
                                             # 0.15 m ahead of the base centre stays inside the 1.5 m
-                                            # target region of a task (its default radius) from
-                                            # anywhere in the view: a "yes" farther out is no success
+                                            # target region of a task (its default radius; scored on
+                                            # 0.1 m cells, shrunk by one) from anywhere in the view,
+                                            # with room for the footprint's cells: at 1.3 m a "yes"
+                                            # came 1.38 m out and scored as a failure
         range_gate: bool = True             # max_depth bounds the ray length, not the z depth
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02

@@ -62,7 +62,8 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     local_goal_distance: float = 5.0
     line_of_sight: bool = True            # veto submap edges through occupied coverage cells
     reach_radius_m: float = 1.2           # a target is reached this close (its vantage): inside the
-                                          # judge's 1.3 m range and a task's 1.5 m target region
+                                          # judge's range (1.2 m from the camera, 0.15 m ahead) and a task's
+                                          # 1.5 m target region (at 1.0 m the robot never got near a big table)
     explore_reach_m: float = 0.5          # a frontier target is reached this close
     explore_giveup_radius_m: float = 1.5  # frontiers this close to one given up on are skipped too
     approach_margin_m: float = 0.6        # ... or this close to where the robot can get nearest
