@@ -17,8 +17,9 @@ pytestmark = pytest.mark.timeout(400)
 
 
 def _run_processes(out_dir) -> list[psutil.Process]:
-    """Every live process whose run directory lies under ``out_dir`` (launcher children, the
-    zygote's forks, the recorder), wherever it hangs in the process tree."""
+    """Every live process started with a run directory under ``out_dir`` in its environment
+    (nodes started as fresh processes, the recorder). A node forked by the zygote sets its
+    environment after the fork, which /proc does not show: those are found through the tree."""
     found = []
     for p in psutil.process_iter(["pid"]):
         try:
@@ -27,6 +28,19 @@ def _run_processes(out_dir) -> list[psutil.Process]:
         except (psutil.Error, OSError):
             pass
     return found
+
+
+def _alive(procs: dict[int, float]) -> list[psutil.Process]:
+    """Those of ``procs`` (pid -> create time) still running (not a later process with a reused pid)."""
+    left = []
+    for pid, created in procs.items():
+        try:
+            p = psutil.Process(pid)
+            if p.create_time() == created and p.status() != psutil.STATUS_ZOMBIE:
+                left.append(p)
+        except psutil.Error:
+            pass
+    return left
 
 
 def test_eval_nav_stops_on_sigint_with_two_missions_running(tmp_path):
@@ -44,9 +58,10 @@ def test_eval_nav_stops_on_sigint_with_two_missions_running(tmp_path):
             m = wait_for_line(r / "logs" / "mission.log", r"task 'find cushions': shortest path", 300,
                               stop=lambda: tool.poll() is not None)
             assert m, log.read_text()[-3000:] + logs_tail(r)
-        before = {p.pid for p in psutil.Process(tool.pid).children(recursive=True)}
-        running = _run_processes(out)
-        assert len(running) >= 2 * 9, [p.pid for p in running]     # two graphs' nodes (no viewer)
+        tree = psutil.Process(tool.pid).children(recursive=True)
+        before = {p.pid: p.create_time() for p in tree + _run_processes(out)}
+        nodes = [p for p in tree if "atlas_flow.runner" in " ".join(p.cmdline())]
+        assert len(nodes) >= 2 * 9, [p.cmdline()[:4] for p in tree]     # two graphs' nodes (no viewer)
         t0 = time.monotonic()
         tool.send_signal(signal.SIGINT)
         try:
@@ -59,8 +74,7 @@ def test_eval_nav_stops_on_sigint_with_two_missions_running(tmp_path):
         assert code == 130, text[-3000:]
         assert "interrupted" in text, text[-3000:]
         time.sleep(0.5)                  # the children's parent-death signal is asynchronous
-        left = [p for p in _run_processes(out)] + [psutil.Process(pid) for pid in before if psutil.pid_exists(pid)
-                                                    and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE]
+        left = _alive(before) + [p for p in _run_processes(out) if p.pid not in before]
         assert not left, [(p.pid, p.cmdline()[:3]) for p in left]
         # the mission nodes were stopped, not killed: each wrote its summary of the unfinished task
         for r in runs:
