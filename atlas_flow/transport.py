@@ -156,10 +156,22 @@ def zenoh_config(ep: Endpoints) -> zenoh.Config:
     return c
 
 
-def _no_linger_loop(period_s: float = 0.2) -> None:
+def _no_linger_loop(period_s: float = 0.2, full_every_s: float = 1.0) -> None:
     off = struct.pack("ii", 0, 0)
+    seen: set[str] = set()
+    last_full = 0.0
     while True:
-        for fd in os.listdir("/proc/self/fd"):
+        fds = os.listdir("/proc/self/fd")
+        now = time.monotonic()
+        # only new descriptors need a look (a readlink each, in every process of a graph, five
+        # times a second, was a few % of a core); a full pass each second catches a number reused
+        # and a linger zenoh set after our first look
+        if now - last_full >= full_every_s:
+            todo, last_full = fds, now
+        else:
+            todo = [fd for fd in fds if fd not in seen]
+        seen = set(fds)
+        for fd in todo:
             try:
                 if not os.readlink(f"/proc/self/fd/{fd}").startswith("socket:"):
                     continue
