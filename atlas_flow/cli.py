@@ -15,12 +15,28 @@ import threading
 import time
 from typing import Any
 
-import msgspec
-
-from .cli_common import connect_tool, load_or_report, tool_args
-from .graph import graph_schema
+# The runtime's modules are imported by the commands that need them, not here: ``atlas-flow
+# run`` starts the graph's zygote first (see :func:`main`), and every import before that delays it.
 
 __all__ = ["main", "build_parser", "connect_tool"]
+
+
+def connect_tool(args: argparse.Namespace):
+    from .cli_common import connect_tool as connect
+
+    return connect(args)
+
+
+def load_or_report(path: str, overrides: list[str] | None = None):
+    from .cli_common import load_or_report as load
+
+    return load(path, overrides)
+
+
+def tool_args(p: argparse.ArgumentParser) -> None:
+    from .cli_common import tool_args as add
+
+    add(p)
 
 
 # ---------------------------------------------------------------- run / check / schema / graph
@@ -28,10 +44,9 @@ __all__ = ["main", "build_parser", "connect_tool"]
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .launcher import LaunchError, run_graph
+    from .zygote import prestart_zygote
 
-    from .launcher import prestart_zygote
-
-    prestart_zygote(args.graph)  # imports the operators while this process parses the graph
+    prestart_zygote(args.graph)  # (main started it already, unless called another way)
     overrides = list(args.set or [])
     spec = load_or_report(args.graph, overrides)
     if spec is None:
@@ -84,6 +99,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
+    from .graph import graph_schema
+
     print(json.dumps(graph_schema(), indent=2))
     return 0
 
@@ -127,6 +144,8 @@ def _topic_key(graph: str, topic: str) -> str:
 
 
 def _decode_sample(sample) -> tuple[str, Any]:
+    import msgspec
+
     from .messages import WireError, decode, parse_attachment, resolve_type
     from .transport import sample_document
 
@@ -139,6 +158,8 @@ def _decode_sample(sample) -> tuple[str, Any]:
 
 
 def _readable(obj: Any, max_items: int = 8) -> Any:
+    import msgspec
+
     from .messages import NDArray
 
     if isinstance(obj, NDArray):
@@ -260,6 +281,8 @@ def cmd_topics(args: argparse.Namespace) -> int:
 
 
 def cmd_pub(args: argparse.Namespace) -> int:
+    import msgspec
+
     from .messages import resolve_type
     from .transport import TypedPublisher
 
@@ -388,8 +411,21 @@ def _command_of(argv: list[str]) -> str | None:
     return None
 
 
+def _graph_argument(argv: list[str]) -> str | None:
+    """The graph file of ``run GRAPH ...`` before argparse sees it (the first word after ``run``
+    that is not an option; a wrong guess only starts a zygote that nobody takes over)."""
+    if argv[:1] != ["run"]:
+        return None
+    return next((a for a in argv[1:] if not a.startswith("-")), None)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    graph = _graph_argument(argv)
+    if graph is not None:  # first of all: its imports overlap ours, the parse and the checks
+        from .zygote import prestart_zygote
+
+        prestart_zygote(graph)
     # the runtime's own commands do not load the ATLAS plugins (their imports, scipy among them,
     # would be most of `atlas-flow run`'s start-up)
     ap = build_parser(plugins=False)

@@ -20,7 +20,6 @@ with latched outputs (whose puts may block) never use it.
 
 from __future__ import annotations
 
-import ctypes
 import gc
 import json
 import logging
@@ -38,6 +37,7 @@ from .lockstep import Received, Tracer, recording_lossless
 from .messages import Ack, Clock, Diagnostics, Message, NodeStats, Step, Tick, type_name
 from .operator import Context, Operator
 from .stats import HookMeter, startup_mark
+from .zygote import set_parent_death_signal
 from .transport import DropCounter, Endpoints, TypedPublisher, open_session, rx_started, subscribe_typed, topic_key
 
 # A graph runs many processes on few cores: idle OpenMP workers (torch's intra-op pool) must sleep,
@@ -52,15 +52,6 @@ INLINE_WARMUP = 5  # calls of an input on the main thread before its hook may ru
 # answered (a ping-pong, a fast control loop) sees a sample queued now and then, not a backlog.
 INLINE_BURST = 8
 READY = "__ready__"  # Ack.last_input of a lockstep runner that is subscribed and waiting for steps
-
-
-def set_parent_death_signal(sig: int = signal.SIGKILL) -> None:
-    """Linux: die with the parent (so a SIGKILLed launcher leaves no orphans)."""
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, sig, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 class Inbox:
