@@ -13,7 +13,6 @@ runners; ``deterministic`` replays drive them through
 from __future__ import annotations
 
 import logging
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from .lockstep import (
     map_to_recorded,
 )
 from .mcapio import META_RUN, McapReader, header_of, package_version
+from .progress import Progress
 from .messages import Clock, attachment_for, decode, encode, type_name
 from .runner import CLOCK_INPUT
 from .record import TopicFilter
@@ -126,32 +126,6 @@ class ReplayStats:
         )
 
 
-class _Progress:
-    def __init__(self, total_s: float, enabled: bool, stream: Any = None) -> None:
-        self.total = max(total_s, 1e-9)
-        self.enabled = enabled
-        self.stream = stream or sys.stderr
-        self._last = 0.0
-
-    def update(self, done_s: float, n: int, force: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if not force and now - self._last < 0.1:
-            return
-        self._last = now
-        frac = min(1.0, max(0.0, done_s / self.total))
-        width = 30
-        bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
-        self.stream.write(f"\r[{bar}] {frac * 100:5.1f}%  {done_s:7.1f}/{self.total:.1f} s  {n} msgs")
-        self.stream.flush()
-
-    def done(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 class Player:
     """Publishes a recording on ``session``: the samples ``opts.topics`` selects (patterns over
     ``node/output`` of any recorded graph; ``_diag``/``_ack`` only when named), remapped, in
@@ -234,7 +208,8 @@ class Player:
         start_ns = t_first + int(o.start_s * 1e9)
         end_ns = start_ns + int(o.duration_s * 1e9) if o.duration_s is not None else None
         span_s = ((min(end_ns, t_last + 1) if end_ns else t_last) - start_ns) / 1e9
-        progress = _Progress(span_s, o.progress)
+        # recorded seconds replayed; on a terminal by default (atlas-flow replay --progress / --no-progress)
+        progress = Progress(max(1, round(span_s)), "replay", unit="s") if o.progress else None
         wall_begin = time.monotonic()
         passes = 0
         while not self._stop.is_set():
@@ -274,15 +249,17 @@ class Player:
                 if self.lockstep is not None:
                     self.lockstep.note_published(key)
                     self.lockstep.settle()
-                progress.update((m.log_time - start_ns) / 1e9, self.stats.total)
+                if progress is not None:
+                    progress.set(round((m.log_time - start_ns) / 1e9), f"{self.stats.total} msgs")
             self.stats.recorded_s = max(self.stats.recorded_s, span_s)
             if reader.state.stop_reason and not reader.state.complete:
                 log.info("%s: replayed up to %s", self.path, reader.state.stop_reason)
                 self.stats.truncated = reader.state.stop_reason
             if not o.loop or n == 0 or (o.max_loops is not None and passes >= o.max_loops):
                 break
-        progress.update(span_s, self.stats.total, force=True)
-        progress.done()
+        if progress is not None:
+            progress.set(progress.total or 0, f"{self.stats.total} msgs")
+            progress.close()
         self.stats.passes = passes
         self.stats.wall_s = time.monotonic() - wall_begin
         return self.stats

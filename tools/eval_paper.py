@@ -60,7 +60,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from operators.common.progress import Progress  # noqa: E402
+from atlas_flow.progress import Progress  # noqa: E402
 from operators.mission.bench import METHODS, aggregate, run_graph, summary_row  # noqa: E402
 from operators.mission.run import exit_code_after_signal, interrupted, stop_on_signals  # noqa: E402
 

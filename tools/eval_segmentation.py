@@ -41,7 +41,7 @@ headless_offline(passive_omp=True)       # before numpy, torch and MuJoCo load
 
 import numpy as np  # noqa: E402
 
-from operators.common.progress import Progress  # noqa: E402
+from atlas_flow.progress import Progress  # noqa: E402
 
 
 def parse_seeds(s: str) -> list[int]:

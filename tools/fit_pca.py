@@ -30,7 +30,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from operators.encoder.backends import Frame, make_backend  # noqa: E402
-from operators.common.progress import Progress  # noqa: E402
+from atlas_flow.progress import Progress  # noqa: E402
 from operators.encoder.fitting import FitReport, fit_frames, fit_sim_labels  # noqa: E402
 
 IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp")

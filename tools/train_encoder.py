@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from operators.common.headless import headless_offline  # noqa: E402
-from operators.common.progress import Progress  # noqa: E402
+from atlas_flow.progress import Progress  # noqa: E402
 
 headless_offline(passive_omp=True)       # before torch and MuJoCo load
 

@@ -316,7 +316,7 @@ def test_sim_world_from_log_and_graph():
 def test_progress_bar_on_a_terminal_and_lines_in_a_log():
     import io
 
-    from operators.common.progress import Progress, progress
+    from atlas_flow.progress import Progress, progress
 
     tty = io.StringIO()
     with Progress(4, "fit PCA", unit="frames", stream=tty, tty=True) as bar:

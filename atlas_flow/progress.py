@@ -1,4 +1,4 @@
-"""Progress of long work (PCA fitting, training, evaluation runs) on stderr, without a dependency.
+"""Progress of long work (replay, PCA fitting, training, evaluation runs) on stderr, without a dependency.
 
 On a terminal: one bar rewritten in place (at most 10 times a second)::
 
@@ -10,9 +10,9 @@ log file gets a handful of lines instead of thousands of carriage returns::
     [fit PCA (clip-dinoiser)] 120/240 frames (50%), 0:38 elapsed, 3.12/s, eta 0:39
 
 Use it around a loop, ``for x in progress(items, "label"):``, or as a callback for code that
-reports its own position (``bar.set(done, note)``). Plain code: no zenoh, no operators, so the
-runtime can carry a copy (``atlas_flow`` never imports ``operators``).
+reports its own position (``bar.set(done, note)``). Plain code: no zenoh, no operators.
 """
+
 from __future__ import annotations
 
 import sys
@@ -31,8 +31,17 @@ def _clock(s: float) -> str:
 class Progress:
     """``total`` may be None (unknown: a counter, no bar or eta). ``tty`` None: ask the stream."""
 
-    def __init__(self, total: int | None, label: str, *, unit: str = "", stream: IO[str] | None = None,
-                 every_s: float = 10.0, width: int = 24, tty: bool | None = None) -> None:
+    def __init__(
+        self,
+        total: int | None,
+        label: str,
+        *,
+        unit: str = "",
+        stream: IO[str] | None = None,
+        every_s: float = 10.0,
+        width: int = 24,
+        tty: bool | None = None,
+    ) -> None:
         self.total = total if total is None or total >= 0 else None
         self.label = label
         self.unit = unit
@@ -43,9 +52,9 @@ class Progress:
         self.done = 0
         self.note = ""
         self.t0 = time.monotonic()
-        self._last = -1e9       # when the last line/bar went out
+        self._last = -1e9  # when the last line/bar went out
         self._closed = False
-        self._said: tuple[int, str] | None = None   # (done, note) of the last line out
+        self._said: tuple[int, str] | None = None  # (done, note) of the last line out
 
     # ---- feeding it
     def update(self, n: int = 1, note: str | None = None) -> None:
@@ -65,7 +74,7 @@ class Progress:
         self._closed = True
         if note is not None:
             self.note = note
-        if self._said == (self.done, self.note):     # the last line already says it
+        if self._said == (self.done, self.note):  # the last line already says it
             if self.tty:
                 self._write("\n")
             return
@@ -108,7 +117,7 @@ class Progress:
         try:
             self.stream.write(text)
             self.stream.flush()
-        except (OSError, ValueError):   # a closed stream must not stop the work
+        except (OSError, ValueError):  # a closed stream must not stop the work
             pass
 
 
