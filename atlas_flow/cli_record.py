@@ -25,14 +25,13 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # where `atlas-flow run` listens unless 
 
 
 def _load_graph(path: str, overrides: list[str] | None = None):
-    from .graph import GraphError, load_graph
+    """The graph spec; exit 2 after printing its problems (as ``atlas-flow check`` does)."""
+    from .cli_common import load_or_report
 
-    try:
-        return load_graph(path, overrides)
-    except GraphError as e:
-        for p in e.problems:
-            print(p, file=sys.stderr)
+    spec = load_or_report(path, overrides)
+    if spec is None:
         raise SystemExit(2)
+    return spec
 
 
 def _session_and_prefix(args: argparse.Namespace, stop: threading.Event | None = None) -> tuple[Any, str, Any]:
