@@ -100,8 +100,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-map", action="store_true", help="skip the 3D (map) evaluation")
     ap.add_argument("--quick", action="store_true", help="seed 6, 6 frames, 1 spot, 5 iterations, no clip-dinoiser")
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--json", default="", help="write the results here")
+    ap.add_argument("--json", default="", help="write the results here (and their plot beside it, .png)")
+    ap.add_argument("--plot-from", metavar="JSON", help="only draw the plot of an earlier --json file (next to it)")
     a = ap.parse_args(argv)
+    if a.plot_from:
+        try:
+            results = json.loads(Path(a.plot_from).read_text())
+            print(f"-> {write_plot(results, Path(a.plot_from).with_suffix('.png'))}")
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            print(f"eval_segmentation: cannot plot {a.plot_from}: {e}", file=sys.stderr)
+            return 2
+        return 0
     if a.quick:
         a.seeds, a.frames, a.spots, a.iterations = "6", 6, 1, 5
         a.backends = ",".join(b for b in a.backends.split(",") if b != "clip-dinoiser")
@@ -266,7 +275,45 @@ def main(argv: list[str] | None = None) -> int:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         Path(a.json).write_text(json.dumps(results, indent=1))
         print(f"-> {a.json}")
+        print(f"-> {write_plot(results, Path(a.json).with_suffix('.png'))}")
     return 0
+
+
+def write_plot(results: dict, png: Path) -> Path:
+    """Per-class IoU (2D, the vocabulary prompts) of each backend, one panel per world, with each
+    backend's mIoU in the legend; the classes in the order of the first backend's scores."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [n for n in results if n != "meta"]
+    kinds = [k for k in (results.get("meta") or {}).get("kinds", ["indoor", "outdoor"])
+             if any(k in results[n] for n in names)]
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(12, 3.4 * len(kinds)), squeeze=False)
+    for ax, kind in zip(axes[:, 0], kinds):
+        rows = [(n, results[n][kind]) for n in names if kind in results[n] and "per_class_iou_2d" in results[n][kind]]
+        if not rows:
+            ax.set_axis_off()
+            continue
+        classes = sorted(rows[0][1]["per_class_iou_2d"], key=lambda c: -rows[0][1]["per_class_iou_2d"][c])
+        w = 0.8 / len(rows)
+        for i, (n, r) in enumerate(rows):
+            ious = [r["per_class_iou_2d"].get(c, float("nan")) for c in classes]
+            ax.bar(np.arange(len(classes)) + (i - (len(rows) - 1) / 2) * w, ious, w,
+                   label=f"{n} (mIoU {r.get('miou_2d', float('nan')):.2f})")
+        ax.set_xticks(np.arange(len(classes)), classes, rotation=60, ha="right", fontsize=8)
+        ax.set_ylim(0, 1)
+        ax.set_ylabel("IoU (2D)")
+        ax.set_title(f"{kind}: per-class IoU of the vocabulary prompts")
+        ax.legend(fontsize=8, ncol=len(rows))
+    meta = results.get("meta") or {}
+    fig.suptitle(f"open-vocabulary segmentation, seeds {meta.get('seeds', '?')} (sim-labels is the oracle upper bound)")
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
+    return png
 
 
 if __name__ == "__main__":
