@@ -15,28 +15,12 @@ import threading
 import time
 from typing import Any
 
+from .cli_common import connect_tool, load_or_report, tool_args
+
 # The runtime's modules are imported by the commands that need them, not here: ``atlas-flow
 # run`` starts the graph's zygote first (see :func:`main`), and every import before that delays it.
 
 __all__ = ["main", "build_parser", "connect_tool"]
-
-
-def connect_tool(args: argparse.Namespace):
-    from .cli_common import connect_tool as connect
-
-    return connect(args)
-
-
-def load_or_report(path: str, overrides: list[str] | None = None):
-    from .cli_common import load_or_report as load
-
-    return load(path, overrides)
-
-
-def tool_args(p: argparse.ArgumentParser) -> None:
-    from .cli_common import tool_args as add
-
-    add(p)
 
 
 # ---------------------------------------------------------------- run / check / schema / graph

@@ -9,11 +9,14 @@ import argparse
 import sys
 from typing import Any, Callable
 
-from .graph import GraphError, endpoints_for, load_graph
+# the runtime's modules are imported where they are used: ``atlas-flow run`` imports this module
+# before it starts the graph's zygote (cli.main), and every import before that delays it
 
 
 def load_or_report(path: str, overrides: list[str] | None = None):
     """The graph spec, or None after printing each problem (``FILE:LINE:COL: ...``) and their count."""
+    from .graph import GraphError, load_graph
+
     try:
         return load_graph(path, overrides)
     except GraphError as e:
@@ -43,6 +46,7 @@ def join_run(ep, graph: str, run: str | None, wait_s: float = 5.0, what: str = "
 def connect_tool(args: argparse.Namespace):
     """(session, graph name) for a CLI tool: from --graph FILE or --connect ENDPOINT, in the
     run given by --run or else the one live run of that graph."""
+    from .graph import endpoints_for
     from .transport import Endpoints, open_session
 
     run, wait_s = getattr(args, "run", None), getattr(args, "run_wait", 5.0)
