@@ -148,10 +148,13 @@ def sim_world_from_graph(graph_text: str) -> dict | None:
         return None
     for node in (doc.get("nodes") or []) if isinstance(doc, dict) else []:
         if isinstance(node, dict) and node.get("operator") == SIM_OPERATOR:
-            p = node.get("params") or {}
-            return {"kind": str(p.get("world", "indoor")), "seed": int(p.get("seed", 0)),
-                    "scale": float(p.get("scale", 1.0))}
+            return sim_world_from_params(node.get("params") or {})
     return None
+
+
+def sim_world_from_params(p: dict) -> dict:
+    """The world of a sim node's params (``world``/``seed``/``scale``, defaults where unset)."""
+    return {"kind": str(p.get("world", "indoor")), "seed": int(p.get("seed", 0)), "scale": float(p.get("scale", 1.0))}
 
 
 class TargetDistance:

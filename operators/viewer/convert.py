@@ -102,7 +102,7 @@ def _log_target_distance(logger: RerunLogger, mcap_path: str, run: dict[str, Any
                          sim_params: dict | None = None, every_ns: int = 250_000_000) -> str:
     """Evaluation only: log ``plots/eval/distance_to_target`` from the simulator's ground truth
     (never part of what the robot sees). Returns the one-line note for the status panel."""
-    from operators.mission.summary import TargetDistance, sim_world_from_graph, sim_world_from_log
+    from operators.mission.summary import TargetDistance, sim_world_from_graph, sim_world_from_log, sim_world_from_params
 
     if not true_path:
         return "distance to target: not shown (no ground-truth positions in this recording)"
@@ -111,8 +111,7 @@ def _log_target_distance(logger: RerunLogger, mcap_path: str, run: dict[str, Any
     graph_text = run.get("graph_text") or ""
     world, source = None, ""
     if sim_params is not None:   # what the sim ran with, --set overrides included (its recorded trace)
-        world = {"kind": str(sim_params.get("world", "indoor")), "seed": int(sim_params.get("seed", 0)),
-                 "scale": float(sim_params.get("scale", 1.0))}
+        world = sim_world_from_params(sim_params)
         source = "the sim's recorded parameters"
     sim_id = _sim_node_id(graph_text)
     log_path = os.path.join(os.path.dirname(os.path.abspath(mcap_path)), "logs", f"{sim_id}.log")

@@ -34,7 +34,8 @@ VIEWER_SETS = ["viewer.image_every=10", "viewer.max_points=2000"]
 def mission_env() -> dict[str, str]:
     from operators.common.headless import headless_offline
 
-    env = dict(headless_offline(dict(os.environ)))
+    env = dict(os.environ)
+    headless_offline(env)
     env.pop("DISPLAY", None)
     return env
 
