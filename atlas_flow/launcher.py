@@ -35,6 +35,7 @@ from .graph import (
     resolve_auto_ports,
     run_of,
 )
+from .operator import RUN_DIR_ENV
 from .stats import startup_mark
 from .transport import check_run_name, open_session, run_token_key
 from .zygote import PRESTARTED, Zygote, ForkedProc, child_preexec
@@ -135,7 +136,7 @@ class Launcher:
         env["ATLAS_FLOW_NODE"] = json.dumps(cfg)
         env["ATLAS_FLOW_GRAPH"] = self.spec.name
         env["ATLAS_FLOW_NODE_ID"] = node.id
-        env["ATLAS_FLOW_RUN_DIR"] = os.path.abspath(self.run_dir)
+        env[RUN_DIR_ENV] = os.path.abspath(self.run_dir)
         env["ATLAS_FLOW_ZENOH_CONNECT"] = json.dumps(ep.connect)
         env["PYTHONUNBUFFERED"] = "1"
         if self.record and self.spec.file.record is not None:  # nodes wait until the recorder hears them

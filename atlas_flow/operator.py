@@ -20,12 +20,29 @@ The same class runs in its own process under the runner (over zenoh) or in-proce
 from __future__ import annotations
 
 import logging
+import os
 from abc import ABC, abstractmethod
+from pathlib import Path
 from typing import Any, ClassVar, Generic, TypeVar
 
 import msgspec
 
 from .messages import Header, Message
+
+RUN_DIR_ENV = "ATLAS_FLOW_RUN_DIR"  # set by the launcher: the run's directory, shared by a node's restarts
+
+
+def state_path(setting: str, name: str) -> Path | None:
+    """Where a node keeps what must survive its restarts (a checkpoint file or folder): for
+    ``auto``, ``name`` in the run directory the launcher gives (``$ATLAS_FLOW_RUN_DIR``: shared by
+    the node's processes within one run, new for every run), None outside a launched run; ``""``:
+    nowhere (off); anything else: that path."""
+    if not setting:
+        return None
+    if setting == "auto":
+        run_dir = os.environ.get(RUN_DIR_ENV)
+        return Path(run_dir) / name if run_dir else None
+    return Path(setting)
 
 
 class NoParams(msgspec.Struct, forbid_unknown_fields=True):

@@ -15,19 +15,15 @@ from pathlib import Path
 import msgspec
 
 from atlas_flow.messages import decode, encode
+from atlas_flow.operator import state_path
 from operators.msgs import SubmapSummary
 
 DIR_NAME = "clusterer-summaries"
 
 
 def store_dir(setting: str) -> Path | None:
-    """``auto``: under the run directory the launcher gives, none without one; ``""``: off."""
-    if not setting:
-        return None
-    if setting == "auto":
-        run_dir = os.environ.get("ATLAS_FLOW_RUN_DIR")
-        return Path(run_dir) / DIR_NAME if run_dir else None
-    return Path(setting)
+    """Where the clusterer keeps its summaries (:func:`atlas_flow.operator.state_path`)."""
+    return state_path(setting, DIR_NAME)
 
 
 def save(folder: Path, msg: SubmapSummary) -> None:

@@ -11,7 +11,6 @@ changed (so a clusterer sees submaps of a small world that is never offloaded).
 """
 from __future__ import annotations
 
-import os
 import time
 from collections import OrderedDict, deque
 from pathlib import Path
@@ -20,7 +19,7 @@ import numpy as np
 import torch
 
 from atlas_flow.messages import NDArray, Tick
-from atlas_flow.operator import Operator
+from atlas_flow.operator import Operator, state_path
 from operators.common.camera import PinholeCamera, backproject, opencv_convention
 from operators.msgs import (RGBD, Coverage, FeatureMap, LocalMap, MapStats, Pose, PoseCorrection, SubmapSummary,
                             TaskEmbedding)
@@ -58,14 +57,8 @@ class MapperParams(MapperConfig, frozen=True, forbid_unknown_fields=True):
 
 
 def checkpoint_path(setting: str) -> Path | None:
-    """Where this node checkpoints its map: ``auto`` is the run directory the launcher gives
-    (``$ATLAS_FLOW_RUN_DIR``, shared by a node's restarts within one run, new for every run)."""
-    if not setting:
-        return None
-    if setting == "auto":
-        run_dir = os.environ.get("ATLAS_FLOW_RUN_DIR")
-        return Path(run_dir) / "mapper-checkpoint" if run_dir else None
-    return Path(setting)
+    """Where this node checkpoints its map (:func:`atlas_flow.operator.state_path`)."""
+    return state_path(setting, "mapper-checkpoint")
 
 
 def _pose(T: np.ndarray) -> Pose:

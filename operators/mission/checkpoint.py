@@ -19,6 +19,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from atlas_flow.operator import state_path
+
 from .summary import MissionRecord
 
 VERSION = 1
@@ -53,14 +55,8 @@ class MissionState:
 
 
 def checkpoint_path(setting: str) -> Path | None:
-    """``auto``: the run directory the launcher gives (``$ATLAS_FLOW_RUN_DIR``), none without one;
-    ``""``: off; else that file."""
-    if not setting:
-        return None
-    if setting == "auto":
-        run_dir = os.environ.get("ATLAS_FLOW_RUN_DIR")
-        return Path(run_dir) / FILE_NAME if run_dir else None
-    return Path(setting)
+    """Where the mission node checkpoints (:func:`atlas_flow.operator.state_path`)."""
+    return state_path(setting, FILE_NAME)
 
 
 def _finite(v):
