@@ -120,6 +120,7 @@ class GraphFile(msgspec.Struct, forbid_unknown_fields=True):
     clock: Literal["wall", "sim"] | ClockFile = "wall"
     record: RecordFile | None = None
     stop_grace_s: float = 3.0
+    stall_warning_s: float = 5.0  # launcher reports a node silent/not reporting this long (0: off)
 
 
 # ---------------------------------------------------------------- the resolved spec

@@ -35,9 +35,11 @@ from .graph import (
     resolve_auto_ports,
     run_of,
 )
+from .messages import NodeStats
 from .operator import RUN_DIR_ENV
 from .stats import startup_mark
-from .transport import check_run_name, open_session, run_token_key
+from .transport import DropCounter, check_run_name, open_session, run_token_key, subscribe_typed, topic_key
+from .watchdog import StallWatch
 from .zygote import PRESTARTED, Zygote, ForkedProc, child_preexec
 
 log = logging.getLogger("atlas.launcher")
@@ -109,6 +111,10 @@ class Launcher:
         self._zygote: Zygote | None = None
         self._run_token: Any = None
         self.auto_listen: list[str] = []
+        self._watch: StallWatch | None = None  # stall reports from the nodes' statistics
+        self._watch_lock = threading.Lock()
+        self._watch_sub: Any = None
+        self._watch_next = 0.0
 
     # ---- building the children
     def _node_env(self, node: NodeSpec) -> dict[str, str]:
@@ -250,6 +256,9 @@ class Launcher:
             bufsize=1,
         )
         c.state = "running"
+        if self._watch is not None:
+            with self._watch_lock:
+                self._watch.restarted(c.node.id, time.monotonic())
         threading.Thread(target=self._pump, args=(c, c.proc), daemon=True, name=f"log-{c.node.id}").start()
 
     def _pump(self, c: Child, proc: subprocess.Popen) -> None:
@@ -295,6 +304,7 @@ class Launcher:
         startup_mark("launcher: session open")
         # tools find the run by this token (``atlas-flow echo/hz/topics/task/record`` without --run)
         self._run_token = self.session.liveliness().declare_token(run_token_key(self.spec.name, self.machine))
+        self._watch_stalls()
         recorders = [c for c in self.children if c.node.id == "_recorder"]
         for c in recorders:  # first, so that it records the operators' first samples
             self._spawn(c)
@@ -328,11 +338,40 @@ class Launcher:
                 return
         self.say("the recorder did not report ready within %.0f s; starting the operators anyway" % timeout_s)
 
+    def _watch_stalls(self) -> None:
+        """Hear every node's statistics, for :meth:`_check_stalls` (``stall_warning_s`` 0: off)."""
+        after = self.spec.file.stall_warning_s
+        if after <= 0 or self.session is None:
+            return
+        now = time.monotonic()
+        ins = {c.node.id: {n: i.source for n, i in c.node.inputs.items()} for c in self.children}
+        self._watch = StallWatch(ins, after_s=after, now=now)
+
+        def on_stats(st: NodeStats, _sample: Any) -> None:
+            with self._watch_lock:
+                if self._watch is not None:
+                    self._watch.report(st, time.monotonic())
+
+        self._watch_sub = subscribe_typed(
+            self.session, topic_key(self.spec.name, "*", "_stats"), NodeStats, on_stats, DropCounter("launcher")
+        )
+
+    def _check_stalls(self, now: float) -> None:
+        if self._watch is None or now < self._watch_next:
+            return
+        self._watch_next = now + 0.5
+        running = {c.node.id for c in self.children if c.state == "running"}
+        with self._watch_lock:
+            lines = self._watch.check(now, running)
+        for line in lines:
+            self.say(line)
+
     def poll(self) -> int | None:
         """One supervision step; returns the graph's exit code once it has ended."""
         if self.exit_code is not None:
             return self.exit_code
         now = time.monotonic()
+        self._check_stalls(now)
         for c in self.children:
             if c.state == "running" and c.proc is not None:
                 rc = c.proc.poll()
@@ -411,6 +450,9 @@ class Launcher:
                 c.log_file.close()
         if self.session is not None:
             try:
+                if self._watch_sub is not None:
+                    self._watch_sub.undeclare()
+                    self._watch_sub = None
                 if self._run_token is not None:
                     self._run_token.undeclare()
                     self._run_token = None
