@@ -12,9 +12,13 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
+import msgspec
 
-@dataclass(frozen=True)
-class Limits:
+
+class Limits(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The base's limits and the watchdog, defined once: the driver operator's Params extend
+    this struct (``operators.driver.operator``), so these are also a graph's ``params:`` names."""
+
     max_v: float = 0.8          # m/s, forward
     max_reverse_v: float = 0.3  # m/s, backward
     max_w: float = 1.0          # rad/s

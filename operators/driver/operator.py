@@ -6,8 +6,6 @@ sim graph the watchdog counts sim seconds.
 """
 from __future__ import annotations
 
-import msgspec
-
 from atlas_flow.messages import Tick
 from atlas_flow.operator import Operator
 from operators.msgs import EStop, Twist
@@ -16,20 +14,15 @@ from .core import DriverCore, Limits, TwistAdapter
 
 
 class Driver(Operator):
-    class Params(msgspec.Struct, forbid_unknown_fields=True):
-        max_v: float = 0.8
-        max_reverse_v: float = 0.3
-        max_w: float = 1.0
-        max_acc: float = 1.0
-        max_alpha: float = 2.0
-        timeout_s: float = 0.5
+    class Params(Limits, frozen=True, forbid_unknown_fields=True):
+        """The limits and the watchdog (:class:`~operators.driver.core.Limits`); nothing of its own."""
 
     inputs = {"cmd_in": Twist, "estop": EStop, "tick": Tick}
     outputs = {"cmd_vel": Twist}
 
     def setup(self) -> None:
         p = self.params
-        self.core = DriverCore(Limits(p.max_v, p.max_reverse_v, p.max_w, p.max_acc, p.max_alpha, p.timeout_s))
+        self.core = DriverCore(p)
         self.adapter = TwistAdapter(lambda v, w: self.send("cmd_vel", Twist(header=self.ctx.header(), v=v, w=w)))
         self._last_reason = ""
 

@@ -24,13 +24,15 @@ import numpy as np
 from operators.common.camera import backproject
 from operators.common.geometry import quat_to_matrix
 
+from .collision import CollisionModel
+
 
 @dataclass(frozen=True)
 class DepthGuardConfig:
     stride: int = 4               # every stride-th pixel in each direction (320×240 -> 80×60)
     max_range_m: float = 3.0      # beyond this the map (and the global planner) decides
-    z_min: float = 0.1            # obstacle height band (floor at z = 0), as the collision model
-    z_max: float = 1.5
+    z_min: float = CollisionModel.z_min  # obstacle height band (floor at z = 0), the collision model's
+    z_max: float = CollisionModel.z_max
     cell_m: float = 0.05          # ground-plane cell of one obstacle point
     min_hits: int = 2             # points of one frame in a cell for it to count
     keep_s: float = 3.0           # forget frames older than this (graph seconds)

@@ -42,15 +42,16 @@ class LocalPlanner(Operator):
         """The A* search's settings (:class:`~operators.planner.local_planner.LocalPlannerConfig`)
         and the shell's own: collision model, tracking, scans, bumps, depth guard."""
 
-        r0: float = 0.1                    # robot radius in the collision model (paper: 0.7)
-        c: float = 1.5                     # inflation
-        delta: float = 1e-3                # chance-constraint tolerance
-        r_star_m: float = 5.0              # r* (paper: 5 m); 0: from the paper's bound per map update
+        # the collision model (defaults from CollisionModel, except the robot radius)
+        r0: float = 0.1                    # robot radius in the collision model (the paper's robot: 0.7)
+        c: float = CollisionModel.c                  # inflation
+        delta: float = CollisionModel.delta          # chance-constraint tolerance
+        r_star_m: float = CollisionModel.r_star      # r* (paper: 5 m); 0: from the paper's bound per map update
         rho: float = 1250.0                # Gaussian density for r* when computed (per m^3)
-        collision_mode: str = "max"        # max: each Gaussian <= delta | sum: union bound <= delta
-        z_min: float = 0.1                 # obstacle height band above the floor (z = 0)
-        z_max: float = 1.5
-        min_opacity: float = 0.0
+        collision_mode: str = CollisionModel.mode    # max: each Gaussian <= delta | sum: union bound <= delta
+        z_min: float = CollisionModel.z_min          # obstacle height band above the floor (z = 0)
+        z_max: float = CollisionModel.z_max
+        min_opacity: float = CollisionModel.min_opacity
         grid_resolution: float = 0.05      # safety-grid accelerator
         plan_period_s: float = 1.0
         replan_goal_shift_m: float = 1.0
@@ -70,11 +71,13 @@ class LocalPlanner(Operator):
                                            # an unseen obstacle ahead becomes a virtual one (0: off)
         bump_sigma: float = 0.03           # ... a Gaussian of this sigma at its safe distance ahead
         depth_guard: bool = True           # also avoid what the newest depth frames show (rgbd input)
-        depth_range_m: float = 3.0         # ... within this range (see depth_guard.py)
-        depth_keep_s: float = 3.0          # ... for this long after it left the view
-        depth_min_hits: int = 2            # ... pixels of one frame per 5 cm cell for an obstacle
-        depth_stride: int = 4
-        depth_sigma: float = 0.03
+        # ... within this range, for this long after it left the view, with this many pixels
+        # of one frame per 5 cm cell for an obstacle (defaults from DepthGuardConfig, depth_guard.py)
+        depth_range_m: float = DepthGuardConfig.max_range_m
+        depth_keep_s: float = DepthGuardConfig.keep_s
+        depth_min_hits: int = DepthGuardConfig.min_hits
+        depth_stride: int = DepthGuardConfig.stride
+        depth_sigma: float = DepthGuardConfig.sigma_m
 
     inputs = {"local_goal": LocalGoal, "odom": Odometry, "local_map": LocalMap, "coverage": Coverage,
               "rgbd": RGBD, "tick": Tick}

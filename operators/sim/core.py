@@ -38,23 +38,23 @@ class SimConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     camera_forward: float = 0.15
     view_range: float = 0.0               # 0: the world's default culling range
     render: bool = True                   # false: no camera (kinematics and odometry only)
-    # honest sensing (the mission graphs turn it on; the defaults are documented in
-    # operators/sim/odometry.py and operators/sim/depth_noise.py)
+    # honest sensing (the mission graphs turn it on). The defaults are the models' own, defined
+    # and sourced once in operators/sim/odometry.py (DriftParams) and depth_noise.py (StereoDepthParams)
     drift: bool = False                   # VIO-like drifting odometry (else ground-truth poses)
-    drift_v_scale_std: float = 0.01       # ~1 % of the distance travelled
-    drift_w_bias_std: float = 1e-4        # rad/s yaw-rate bias (~0.35 deg/min while moving)
-    drift_v_noise: float = 0.01
-    drift_w_noise: float = 0.001
+    drift_v_scale_std: float = DriftParams.v_scale_std   # ~1 % of the distance travelled
+    drift_w_bias_std: float = DriftParams.w_bias_std     # rad/s yaw-rate bias
+    drift_v_noise: float = DriftParams.v_noise
+    drift_w_noise: float = DriftParams.w_noise
     loop_closures: bool = True            # with drift: corrections when a place is revisited
-    loop_closure_prob: float = 0.7        # a revisit is recognised with this probability
-    loop_radius_m: float = 1.5
-    loop_min_travel_m: float = 10.0
+    loop_closure_prob: float = DriftParams.loop_closure_prob  # a revisit is recognised with this probability
+    loop_radius_m: float = DriftParams.loop_radius_m
+    loop_min_travel_m: float = DriftParams.loop_min_travel_m
     stereo_depth: bool = False            # stereo-like depth (noise ~ range^2, holes) else clean
-    stereo_baseline_m: float = 0.12
-    stereo_disparity_std_px: float = 0.15
-    stereo_min_depth: float = 0.3
-    stereo_texture_min: float = 1.0       # grey-level std below which a window has no texture
-    stereo_edge_rel: float = 0.05
+    stereo_baseline_m: float = StereoDepthParams.baseline_m
+    stereo_disparity_std_px: float = StereoDepthParams.disparity_std_px
+    stereo_min_depth: float = StereoDepthParams.min_depth
+    stereo_texture_min: float = StereoDepthParams.texture_min  # grey-level std below which a window has no texture
+    stereo_edge_rel: float = StereoDepthParams.edge_rel
 
     @property
     def drift_params(self) -> DriftParams:
