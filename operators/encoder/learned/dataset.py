@@ -73,14 +73,14 @@ class PoseSampler:
         return tuple(float(v) for v in w.start)
 
     def camera(self) -> tuple[np.ndarray, np.ndarray]:
-        from operators.sim.geometry import camera_pose
+        from operators.sim.offline import camera_pose
         x, y, th = self.base()
         return camera_pose(x, y, th, float(self.rng.uniform(0.6, 1.0)), math.radians(self.rng.uniform(0.0, 20.0)), 0.15)
 
 
 def world_for(seed: int, kind: str | None = None, scale: float | None = None):
     """The world of a dataset seed: kind alternates with the seed, scale drawn from it."""
-    from operators.sim.world import generate
+    from operators.sim.offline import generate
     rng = np.random.default_rng([int(seed), 424242])
     k = kind or ("indoor" if seed % 2 == 0 else "outdoor")
     s = float(rng.uniform(0.4, 1.0)) if scale is None else float(scale)
@@ -91,7 +91,7 @@ def render_frames(seeds: Iterable[int], frames_per_world: int, width: int = 320,
                   kind: str | None = None, scale: float | None = None, full_labels: bool = False,
                   max_depth: float = 5.0, log: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
     """Render ``frames_per_world`` frames from each seed's world into arrays."""
-    from operators.sim.render import Renderer
+    from operators.sim.offline import Renderer
     if width % 16 or height % 16:
         raise ValueError(f"frame size must be a multiple of 16, got {width}x{height}")
     rgb, depth, lab, full, R, t, kinds, wseeds = [], [], [], [], [], [], [], []

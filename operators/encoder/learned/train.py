@@ -66,7 +66,7 @@ class Targets:
 
 def build_targets(text_backend, mean: np.ndarray, components: np.ndarray) -> Targets:
     """Targets for the simulator's classes, embedded by a ``sim-labels`` backend's text model."""
-    from operators.sim.classes import CLASSES
+    from operators.sim.offline import CLASSES
     from ..vocabulary import SIM_CLASSES
     texts, owner = prompt_table(SIM_CLASSES, "train")
     vecs = text_backend.encode_text(texts).vectors
