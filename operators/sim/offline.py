@@ -23,7 +23,7 @@ from .classes import CLASSES
 from .geometry import camera_pose
 from .world import generate
 
-__all__ = ["CLASSES", "Renderer", "camera_pose", "generate"]
+__all__ = ["CLASSES", "camera_pose", "generate"]  # and Renderer, loaded on first use (below)
 
 
 def __getattr__(name: str) -> Any:
