@@ -40,3 +40,4 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip uninstall -y -q torchvision >/dev/null 2>&1 || true
   echo "$want" > "$stamp"
 fi
+.venv/bin/python -m operators.mapper.raster_native --build >/dev/null   # the mapper's C rasteriser (needs cc)

@@ -1,15 +1,18 @@
 #!/usr/bin/env python
 """Mapper benchmarks (CPU). Prints tables, writes PNG plots, optionally JSON.
 
-    python tools/bench_mapper.py [--quick] [--json out.json] [--plot-dir DIR] [--threads N]
+    python tools/bench_mapper.py [--quick] [--json out.json] [--plot-dir DIR] [--threads N] [--backends torch,native]
 
 (a) raster: forward+backward of 50k random Gaussians, 320x240, 28 channels, for the tile
     rasteriser's default settings and for the bounded prototype setting (16 px tiles, 32
-    Gaussians per tile, no deeper chunks).
+    Gaussians per tile, no deeper chunks), for each of the CPU tile backends (``--backends``,
+    default torch and native), with the ratio to the first.
 (b) update: time per mapping update (default ~10 iterations) on the ICL frames at 160x120
-    and 320x240, and, in the same run, one optimisation iteration of the naive dense
-    rasteriser (all visible Gaussians x all pixels) on the same map and keyframe, from which
-    the dense update time is extrapolated (densify render + iterations x dense step).
+    and 320x240 for each backend, with the final mapping loss and the PSNR of the final map
+    rendered at the keyframes (so a faster backend is seen to map as well), and, in the same
+    run, one optimisation iteration of the naive dense rasteriser (all visible Gaussians x all
+    pixels) on the same map and keyframe, from which the dense update time is extrapolated
+    (densify render + iterations x dense step).
 (c) memory: a synthetic world of 10 M Gaussians (1 M with --quick) streamed through the
     submap cache along a path that mostly explores and sometimes turns back (reloading
     submaps from disk); resident memory is printed as the stored map grows.
@@ -33,6 +36,7 @@ from operators.mapper.gaussians import GaussianSet
 from operators.mapper.geometry import invert, make_keyframe
 from operators.common.camera import PinholeCamera
 from operators.mapper.mapping import GaussianMapper, MapperConfig, _render_cam
+from operators.mapper.metrics import psnr
 from operators.mapper.operator import MapperParams
 from operators.mapper.raster import rasterize
 from operators.mapper.store import SubmapStore
@@ -58,7 +62,7 @@ def best_of(fn, reps: int) -> tuple[float, float]:
 
 # ------------------------------------------------------------------------------------ (a)
 
-def bench_raster(reps: int) -> list[dict]:
+def bench_raster(reps: int, backends: list[str]) -> list[dict]:
     cam = PinholeCamera(200.0, 200.0, 159.5, 119.5, 320, 240)
     g = torch.Generator().manual_seed(0)
     n = 50_000
@@ -70,15 +74,16 @@ def bench_raster(reps: int) -> list[dict]:
     rows = []
     for name, kw in [("tile 8, chunk 32, max_k 256 (default)", dict(tile=8, k=32, max_k=256)),
                      ("tile 16, k = max_k = 32 (bounded prototype)", dict(tile=16, k=32, max_k=32))]:
-        p = [t.clone().requires_grad_() for t in (m, s, o, ch)]
+        for backend in backends:
+            p = [t.clone().requires_grad_() for t in (m, s, o, ch)]
 
-        def step():
-            r = rasterize(*p, cam, **kw)
-            (r.image.sum() + r.alpha.sum()).backward()
-        lo, med = best_of(step, reps)
-        st = rasterize(m, s, o, ch, cam, **kw).stats
-        rows.append({"config": name, "fwd_bwd_s_min": lo, "fwd_bwd_s_median": med, "overflow_tiles": st["overflow_tiles"],
-                     "tiles": st["tiles"], "max_per_tile": st["max_per_tile"]})
+            def step():
+                r = rasterize(*p, cam, backend=backend, **kw)
+                (r.image.sum() + r.alpha.sum()).backward()
+            lo, med = best_of(step, reps)
+            st = rasterize(m, s, o, ch, cam, backend=backend, **kw).stats
+            rows.append({"config": name, "backend": backend, "fwd_bwd_s_min": lo, "fwd_bwd_s_median": med,
+                         "overflow_tiles": st["overflow_tiles"], "tiles": st["tiles"], "max_per_tile": st["max_per_tile"]})
     return rows
 
 
@@ -96,8 +101,8 @@ def keyframes(width: int, height: int, max_depth: float) -> list:
     return out
 
 
-def bench_update(width: int, height: int, iterations: int, dense: bool) -> dict:
-    cfg = MapperConfig(width=width, height=height, iterations=iterations)
+def bench_update(width: int, height: int, iterations: int, dense: bool, backend: str) -> dict:
+    cfg = MapperConfig(width=width, height=height, iterations=iterations, backend=backend)
     kfs = keyframes(width, height, cfg.max_depth)
     mapper = GaussianMapper(cfg)
     times, cpu = [], []
@@ -106,10 +111,17 @@ def bench_update(width: int, height: int, iterations: int, dense: bool) -> dict:
         r = mapper.update(kf)
         times.append(time.perf_counter() - t)
         cpu.append(time.process_time() - c)
-    res = {"resolution": f"{width}x{height}", "iterations": iterations, "gaussians": mapper.store.stats()["num_gaussians"],
+    res = {"resolution": f"{width}x{height}", "backend": backend, "iterations": iterations,
+           "gaussians": mapper.store.stats()["num_gaussians"],
            # the first update maps into an empty map: report the rest
            "update_s_mean": float(np.mean(times[1:])), "update_s_max": float(np.max(times[1:])),
-           "update_cpu_s_mean": float(np.mean(cpu[1:])), "optimised_last": r.optimised}
+           "update_cpu_s_mean": float(np.mean(cpu[1:])), "optimised_last": r.optimised,
+           "final_loss": r.losses[-1] if r.losses else float("nan")}
+    # quality of the final map: PSNR at the keyframes (depth-valid pixels), rendered with this backend
+    with torch.no_grad():
+        ps = [psnr(mapper.render(kf.T_wc, kf.cam, features=False, median=False)["color"].clamp(0, 1).numpy(),
+                   kf.rgb.numpy(), (kf.depth > 0).numpy()) for kf in kfs]
+    res["psnr_keyframes_db"] = float(np.mean(ps))
     # one optimisation iteration on the final map / last keyframe, tile vs dense
     kf = kfs[-1]
     g, _ = mapper.store.world_gaussians()
@@ -123,7 +135,7 @@ def bench_update(width: int, height: int, iterations: int, dense: bool) -> dict:
         r = _render_cam(mc.clone().requires_grad_(), leaves, kf.cam, False, {**cfg.raster_kwargs(), "backend": backend})
         mapper._loss(r, kf).backward()
     res["visible"] = int(vis.sum())
-    res["tile_iter_s"] = best_of(lambda: one("torch"), 3)[0]
+    res["tile_iter_s"] = best_of(lambda: one(backend), 3)[0]
     if dense:
         t = time.perf_counter()
         one("dense")
@@ -194,11 +206,12 @@ def plot(updates: list[dict], mem: dict, out_dir: Path) -> list[str]:
     files = []
     if updates:
         fig, ax = plt.subplots(figsize=(5, 3.5))
-        labels = [u["resolution"] for u in updates]
+        labels = [f"{u['resolution']}\n{u['backend']}" for u in updates]
         xs = np.arange(len(labels))
         ax.bar(xs - 0.2, [u["update_s_mean"] for u in updates], 0.4, label="tile rasteriser (measured)")
-        if all("dense_update_s_est" in u for u in updates):
-            ax.bar(xs + 0.2, [u["dense_update_s_est"] for u in updates], 0.4, label="dense (extrapolated)")
+        dense = [(x, u["dense_update_s_est"]) for x, u in zip(xs, updates) if "dense_update_s_est" in u]
+        if dense:
+            ax.bar([x + 0.2 for x, _ in dense], [d for _, d in dense], 0.4, label="dense (extrapolated)")
             ax.set_yscale("log")
         ax.axhline(1.0, color="k", ls="--", lw=0.8, label="target 1 s")
         ax.set_xticks(xs, labels)
@@ -229,20 +242,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")
     ap.add_argument("--iterations", type=int, default=MapperConfig().iterations)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: raster,update,memory")
+    ap.add_argument("--backends", default="torch,native", help="comma list of CPU rasteriser backends (a) and (b) compare")
     ap.add_argument("--json", help="write all results here")
     ap.add_argument("--plot-dir", default=".", help="where the PNG plots go")
     a = ap.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
     skip = set(filter(None, a.skip.split(",")))
+    backends = list(filter(None, a.backends.split(",")))
     out: dict = {"threads": torch.get_num_threads(), "quick": a.quick}
     print(f"mapper benchmarks, torch {torch.__version__}, {torch.get_num_threads()} threads, "
           f"{psutil.cpu_count()} CPUs{' (quick)' if a.quick else ''}")
     if "raster" not in skip:
         print("\n(a) rasteriser forward+backward, 50k Gaussians, 320x240, 28 channels")
-        out["raster"] = bench_raster(2 if a.quick else 5)
+        out["raster"] = bench_raster(2 if a.quick else 5, backends)
         for r in out["raster"]:
-            print(f"  {r['config']:45s} {r['fwd_bwd_s_min']:.3f} s (median {r['fwd_bwd_s_median']:.3f})  "
+            base = next(b for b in out["raster"] if b["config"] == r["config"])
+            print(f"  {r['config']:45s} {r['backend']:7s} {r['fwd_bwd_s_min']:.3f} s (median {r['fwd_bwd_s_median']:.3f}, "
+                  f"{base['fwd_bwd_s_min'] / r['fwd_bwd_s_min']:.2f}x {base['backend']})  "
                   f"tiles over bound {r['overflow_tiles']}/{r['tiles']}, max per tile {r['max_per_tile']}")
     updates = []
     if "update" not in skip:
@@ -251,15 +268,21 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"\n(b) mapping update, ICL frames, {a.iterations} iterations")
             for w, h in [(160, 120), (320, 240)]:
-                u = bench_update(w, h, a.iterations, dense=not (a.quick and w > 160))
-                updates.append(u)
-                line = (f"  {u['resolution']:8s} update {u['update_s_mean']:.2f} s mean (cpu {u['update_cpu_s_mean']:.2f} s, "
-                        f"max {u['update_s_max']:.2f})  {u['gaussians']} Gaussians, {u['visible']} visible; "
-                        f"one iteration: tile {u['tile_iter_s']:.3f} s")
-                if "dense_iter_s" in u:
-                    line += (f", dense {u['dense_iter_s']:.2f} s -> dense update ~{u['dense_update_s_est']:.1f} s "
-                             f"({u['speedup_vs_dense']:.0f}x)")
-                print(line, flush=True)
+                base = None
+                for i, backend in enumerate(backends):
+                    # the dense extrapolation once per resolution (it does not depend on the tile backend)
+                    u = bench_update(w, h, a.iterations, dense=i == 0 and not (a.quick and w > 160), backend=backend)
+                    updates.append(u)
+                    base = base or u
+                    line = (f"  {u['resolution']:8s} {backend:7s} update {u['update_s_mean']:.2f} s mean "
+                            f"(cpu {u['update_cpu_s_mean']:.2f} s, max {u['update_s_max']:.2f}, "
+                            f"{base['update_cpu_s_mean'] / u['update_cpu_s_mean']:.2f}x {base['backend']} in cpu)  "
+                            f"{u['gaussians']} Gaussians, {u['visible']} visible; one iteration {u['tile_iter_s']:.3f} s; "
+                            f"final loss {u['final_loss']:.4f}, keyframe PSNR {u['psnr_keyframes_db']:.2f} dB")
+                    if "dense_iter_s" in u:
+                        line += (f"; dense {u['dense_iter_s']:.2f} s -> dense update ~{u['dense_update_s_est']:.1f} s "
+                                 f"({u['speedup_vs_dense']:.0f}x)")
+                    print(line, flush=True)
             out["update"] = updates
     mem = {}
     if "memory" not in skip:

@@ -115,7 +115,7 @@ def render_gaussians(g: GaussianSet, T_cw: np.ndarray | Tensor, cam: PinholeCame
 def _render_cam(means_cam: Tensor, g: GaussianSet, cam: PinholeCamera, features: bool, raster_kwargs: dict,
                 median: bool = False) -> dict[str, Tensor]:
     parts = [g.colors, means_cam[:, 2:3]] + ([g.features] if features else [])
-    extra = {"median_of": 3} if median and raster_kwargs.get("backend", "torch") == "torch" else {}
+    extra = {"median_of": 3} if median and raster_kwargs.get("backend", "torch") in ("torch", "native") else {}
     r = rasterize(means_cam, g.sigma(), g.opacity(), torch.cat(parts, 1), cam, **raster_kwargs, **extra)
     img, sil = r.image, r.alpha
     depth = img[..., 3]

@@ -50,7 +50,7 @@ from operators.common.camera import PinholeCamera
 
 from .raster_base import MAX_ALPHA, Raster, check_camera, focal
 
-BACKENDS = ("torch", "dense", "gsplat")
+BACKENDS = ("torch", "dense", "gsplat", "native")
 
 
 def project(means_cam: Tensor, sigma: Tensor, cam: PinholeCamera, near: float = 0.05) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -93,6 +93,10 @@ def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tenso
     if backend == "gsplat":
         from .raster_gsplat import rasterize_gsplat
         return rasterize_gsplat(means_cam, sigma, opacity, channels, cam, tile=tile, near=near)
+    if backend == "native":
+        from .raster_native import rasterize_native
+        return rasterize_native(means_cam, sigma, opacity, channels, cam, tile=tile, max_k=max_k, t_min=t_min,
+                                cutoff=cutoff, near=near, median_of=median_of)
     raise ValueError(f"unknown rasteriser backend {backend!r} (one of {', '.join(BACKENDS)})")
 
 
