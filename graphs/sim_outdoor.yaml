@@ -40,6 +40,7 @@ nodes:
 
   - id: sim
     operator: operators.sim.operator:Sim
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # resumes sim time and the robot from <run dir>/sim-checkpoint.json
     params:
       world: outdoor
       seed: 1

@@ -3,6 +3,7 @@ what the runtime and the operators make of it.
 
     .venv/bin/python tools/chaos.py --json runs/chaos.json                 # every node + the recorder
     .venv/bin/python tools/chaos.py --nodes mapper,_recorder --quick --seed 3
+    .venv/bin/python tools/chaos.py --quick --preset oracle --json runs/chaos.json  # a mission that succeeds unharmed
 
 For each victim it runs the mission graph (its own zenoh ports, headless), waits until the robot
 is under way and the sim clock passes a moment drawn from ``--seed`` (``--kill-after`` range),
@@ -194,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kill-after", default="8,20", help="sim-second range the kill moment is drawn from")
     ap.add_argument("--quick", action="store_true", help="CI-sized mission (160×120, 3 mapper iterations)")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
+    ap.add_argument("--preset", help="sensing preset, e.g. oracle (ground-truth poses and labels: a mission that "
+                    "succeeds without kills, so that a failure after a kill is the kill's doing)")
     ap.add_argument("--timeout", type=float, default=900.0, help="wall seconds per mission")
     ap.add_argument("--out", default=str(ROOT / "runs" / f"chaos-{time.strftime('%Y%m%d-%H%M%S')}"))
     ap.add_argument("--json", help="write the results here")
@@ -210,7 +213,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     lo, hi = (float(x) for x in args.kill_after.split(","))
     rng = random.Random(args.seed)
-    sets = (QUICK_SETS if args.quick else []) + args.set
+    from operators.mission.graphs import PRESETS, preset_overrides
+
+    if args.preset and args.preset not in PRESETS:
+        print(f"chaos: unknown preset {args.preset!r} (presets: {', '.join(PRESETS)})", file=sys.stderr)
+        return 2
+    sets = (QUICK_SETS if args.quick else []) + preset_overrides(args.preset) + args.set
     from operators.mission.run import exit_code_after_signal, interrupted, stop_on_signals
 
     kills, recorder = [], None
@@ -230,8 +238,8 @@ def main(argv: list[str] | None = None) -> int:
                                                   "lost_s", "file", "mission_success", "restart_s")}
             if args.json:
                 Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-                Path(args.json).write_text(json.dumps({"graph": args.graph, "seed": args.seed, "kills": kills,
-                                                       "recorder": recorder}, indent=1))
+                Path(args.json).write_text(json.dumps({"graph": args.graph, "seed": args.seed, "preset": args.preset,
+                                                       "sets": sets, "kills": kills, "recorder": recorder}, indent=1))
     _table(kills, recorder)
     return exit_code_after_signal(0)
 

@@ -28,6 +28,7 @@ from atlas_flow.operator import Operator
 from operators.common.geometry import matrix_to_quat, yaw_quat
 from operators.msgs import RGBD, Collisions, Odometry, Pose, PoseCorrection, Twist
 
+from . import checkpoint as ck
 from .classes import CLASSES
 from .core import SimConfig, SimCore
 from .world import generate
@@ -50,6 +51,8 @@ class Sim(Operator):
         pace_timeout_s: float = 300.0         # ... unless `pace` has been silent this long (wall s)
         pace_resend_s: float = 10.0           # `pace` silent this long (wall s): send the newest camera frame again
                                               # (a restarted mapper lost the frames it was owed; 0: never)
+        checkpoint: str = "auto"              # auto: <run dir>/sim-checkpoint.json when the launcher gives one; "": off
+        checkpoint_every_s: float = 0.5       # sim seconds between checkpoints (a restart goes back at most this much)
 
     inputs = {"cmd_vel": Twist, "tick": Tick, "pace": Message}
     outputs = {"rgbd": RGBD, "odom": Odometry, "clock": Clock, "collisions": Collisions,
@@ -83,6 +86,9 @@ class Sim(Operator):
         self._pace_lost = False                   # timed out: run free until `pace` speaks again
         self.pace_waits_s = 0.0                   # wall time spent waiting for `pace`
         self._last_rgbd: RGBD | None = None
+        self._checkpoint = ck.checkpoint_path(p.checkpoint)
+        self._world_id = {"world": p.world, "seed": p.seed, "scale": p.scale}
+        self._checkpoint_ns = 0  # sim time of the newest checkpoint
         self.frames_resent = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -104,6 +110,35 @@ class Sim(Operator):
         self.core = SimCore(self.world, self._cfg, self._start)
         k = self.core.intrinsics
         self._intr = k.msg()
+        if self._checkpoint is None:
+            return
+        try:
+            state = ck.load(self._checkpoint, self._world_id)
+        except ck.CheckpointError as e:
+            self.log.warning("%s", e)
+            return
+        if state is not None:  # a restart: go on where the previous process was
+            ck.restore(self.core, state)
+            # how far the pace source got while this sim was down is unknown (its newest stamp
+            # may be lost with the old process, and it may wait for a tick of this very clock):
+            # run free until it speaks again
+            self._pace_ns = state.get("pace_ns")
+            self._pace_lost = self.params.pace_lead_s > 0
+            self._checkpoint_ns = self.core.t_ns
+            self.log.info("restored from checkpoint %s: %s", self._checkpoint, ck.describe(state))
+
+    def _save_checkpoint(self, now_ns: int) -> None:
+        if self._checkpoint is None or now_ns - self._checkpoint_ns < self.params.checkpoint_every_s * 1e9:
+            return
+        self._checkpoint_ns = now_ns
+        with self._paced:
+            pace = self._pace_ns
+        try:
+            with self._lock:
+                state = ck.capture(self.core, self._world_id, pace)
+            ck.save(self._checkpoint, state)
+        except OSError as e:  # a full disk must not stop the robot's world
+            self.log.warning("sim checkpoint %s not written: %s", self._checkpoint, e)
 
     def on_input(self, name: str, msg) -> None:
         if name == "cmd_vel":
@@ -159,6 +194,7 @@ class Sim(Operator):
             out = self.core.advance(n)
             now = self.core.t_ns
         self._publish(out, now)
+        self._save_checkpoint(now)
         if self.params.max_sim_s > 0 and now >= self.params.max_sim_s * 1e9:
             self.log.info("sim reached max_sim_s=%.1f s; stopping", self.params.max_sim_s)
             self._stop.set()
