@@ -2,10 +2,12 @@
 and is evaluated on. Training seeds are 1000–1999 (:data:`TRAIN_SEEDS`); every evaluation seed
 lies outside that range (a check refuses an overlap).
 
-A world is drawn from its seed (kind alternating indoor / outdoor, scale in [0.4, 1.0]); camera
-poses are free base poses, half of them picked near an object (a random instance, 1–4 m away,
-facing it give or take 20°) so that small classes are seen, half anywhere free; the camera
+A world is drawn from its seed (kind alternating indoor / outdoor, scale in [0.4, 1.0]).
+Evaluation views (``PoseSampler``) are free base poses, half of them picked near an object (a
+random instance, 1–4 m away, facing it give or take 20°), half anywhere free; the camera
 height (0.6–1.0 m) and pitch (0–20° down) vary around the robot's mount (0.8 m, 10°).
+Training frames use ``poses.TrainPoseSampler`` (indoor views mostly inside the rooms, more of
+them aimed at small objects); see there.
 
 Stored per frame: RGB (uint8), depth (uint16 mm, 0 = none, beyond 5 m zero as on the robot),
 labels at the network's output grid (the majority class of each 4×4 cell, as ``sim-labels``
@@ -89,9 +91,17 @@ def world_for(seed: int, kind: str | None = None, scale: float | None = None):
 
 def render_frames(seeds: Iterable[int], frames_per_world: int, width: int = 320, height: int = 240,
                   kind: str | None = None, scale: float | None = None, full_labels: bool = False,
-                  max_depth: float = 5.0, log: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
-    """Render ``frames_per_world`` frames from each seed's world into arrays."""
+                  max_depth: float = 5.0, log: Callable[[str], None] | None = None,
+                  poses: str = "train") -> dict[str, np.ndarray]:
+    """Render ``frames_per_world`` frames from each seed's world into arrays.
+
+    ``poses``: "train" (``poses.TrainPoseSampler``: indoor views inside the rooms, aimed at
+    small objects) or "uniform" (``PoseSampler``, as the evaluation draws its views)."""
     from operators.sim.offline import Renderer
+
+    from .poses import TrainPoseSampler
+    if poses not in ("train", "uniform"):
+        raise ValueError(f"poses must be 'train' or 'uniform', got {poses!r}")
     if width % 16 or height % 16:
         raise ValueError(f"frame size must be a multiple of 16, got {width}x{height}")
     rgb, depth, lab, full, R, t, kinds, wseeds = [], [], [], [], [], [], [], []
@@ -99,7 +109,8 @@ def render_frames(seeds: Iterable[int], frames_per_world: int, width: int = 320,
     seeds = list(seeds)
     for n, seed in enumerate(seeds):
         w = world_for(seed, kind, scale)
-        sampler = PoseSampler(w, np.random.default_rng([int(seed), 77]))
+        rng = np.random.default_rng([int(seed), 77])
+        sampler = TrainPoseSampler(w, rng) if poses == "train" else PoseSampler(w, rng)
         with Renderer(w, width, height, 60.0, max_depth) as r:
             for _ in range(frames_per_world):
                 Rc, tc = sampler.camera()

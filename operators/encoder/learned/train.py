@@ -6,7 +6,9 @@ logits = cos / τ; the loss is the cross-entropy of the pixel's class, whose pro
 the sum over that class's prompts (several positives per class). A second term pulls f
 towards the class's ``sim-labels`` embedding (the normalised mean of its descriptions), so the
 relevance thresholds tuned on the oracle keep their meaning. Classes are weighted by
-(frequency)^-1/2, clipped to [0.2, 5]. Every product is taken in the d-dimensional code space
+(frequency / mean frequency)^-p, clipped (``TrainConfig.weight_power``, ``weight_clip``; p = 0.7,
+[0.2, 10]: with p = 1/2 and a cap of 5 the first runs learned the large surfaces and missed
+cushions, lamps and counters entirely). Every product is taken in the d-dimensional code space
 (C orthonormal): f·t = (z·Ct + μ·t) / |z·C + μ|.
 """
 from __future__ import annotations
@@ -100,13 +102,15 @@ def lseg_loss(codes: torch.Tensor, labels: torch.Tensor, tg: Targets, temperatur
     return ce + distill * dl, {"ce": float(ce.detach()), "distill": float(dl.detach()), "acc": acc}
 
 
-def class_weights(labels: np.ndarray, label_map: np.ndarray, n_classes: int) -> np.ndarray:
+def class_weights(labels: np.ndarray, label_map: np.ndarray, n_classes: int, power: float = 0.7,
+                  clip: tuple[float, float] = (0.2, 10.0)) -> np.ndarray:
+    """(frequency / mean frequency of the present classes)^-power, clipped; absent classes 1."""
     cls = label_map[labels.reshape(-1)]
     cls = cls[cls >= 0]
     freq = np.bincount(cls, minlength=n_classes).astype(np.float64)
     present = freq > 0
     f = freq / freq[present].mean()
-    w = np.where(present, np.clip(np.power(np.maximum(f, 1e-12), -0.5), 0.2, 5.0), 1.0)
+    w = np.where(present, np.clip(np.power(np.maximum(f, 1e-12), -power), *clip), 1.0)
     return w.astype(np.float32)
 
 
@@ -119,6 +123,8 @@ class TrainConfig:
     weight_decay: float = 1e-4
     temperature: float = 0.07
     distill: float = 0.5
+    weight_power: float = 0.7
+    weight_clip: tuple[float, float] = (0.2, 10.0)
     seed: int = 0
     log_every: int = 50
     time_budget_s: float = 0.0             # > 0: stop when spent; the schedule follows max(step, time) progress
@@ -182,7 +188,8 @@ def train(data: dict[str, np.ndarray], tg: Targets, net_cfg: NetConfig, cfg: Tra
 
     def lr_at(step: int) -> float:
         return cfg.lr * min(1.0, (step + 1) / warm) * 0.5 * (1 + math.cos(math.pi * progress(step)))
-    w = torch.from_numpy(class_weights(data["labels"], tg.label_map, len(tg.classes)))
+    w = torch.from_numpy(class_weights(data["labels"], tg.label_map, len(tg.classes), cfg.weight_power,
+                                       cfg.weight_clip))
     history: list[dict] = []
     it = batches(data, tg, cfg, g, rng)
     run = {"loss": 0.0, "acc": 0.0, "n": 0}
