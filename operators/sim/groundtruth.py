@@ -2,8 +2,9 @@
 
 For evaluation code only — never for the robot. This module is the sim's declared evaluation
 interface: the mission node's scoring, the judge's ``sim-oracle`` backend, the teleop that builds
-maps and the ``eval_*`` tools read ground truth through it (:func:`world_for` gives the world the
-sim operator generates), never through the sim's other modules. A *target* is a class name (every instance of
+maps, the viewer's evaluation-only plot and the ``eval_*`` tools read ground truth through it
+(:func:`world_for` gives the world the sim operator generates, :func:`sim_world_from_params` and
+its kin the world a recorded run's sim ran with), never through the sim's other modules. A *target* is a class name (every instance of
 it counts) or a region name of the world ("outside", "parking lot", a room kind, ...). A
 target is reached from any cell within ``reach`` of its footprint (inside counts as 0).
 
@@ -505,3 +506,89 @@ def nearest_inside(world: World, region: TargetRegion, xy) -> tuple[float, float
     py = spec.origin[1] + (rr + 0.5) * spec.resolution
     k = int(np.argmin((px - xy[0]) ** 2 + (py - xy[1]) ** 2))
     return float(px[k]), float(py[k])
+
+
+# ---------------------------------------------------------------- the world a run's sim ran with
+# For evaluation code that holds a run (a recording, its logs, its graph file) rather than a
+# world: the viewer's ``plots/eval/distance_to_target`` (``atlas-flow view RUN/mission.mcap``).
+
+SIM_OPERATOR = "operators.sim.operator:Sim"   # the sim node's ``operator:`` in a graph file
+
+
+def sim_world_from_params(p: dict) -> dict:
+    """The world of a sim node's params (``world``/``seed``/``scale``, the sim's defaults where unset)."""
+    from .operator import Sim   # its Params hold the defaults; loaded only here (it pulls in the sim)
+
+    d = Sim.Params()
+    return {"kind": str(p.get("world", d.world)), "seed": int(p.get("seed", d.seed)),
+            "scale": float(p.get("scale", d.scale))}
+
+
+def sim_world_from_log(text: str) -> dict | None:
+    """The world a sim process generated, from its own log line ``sim world {...}`` (the
+    parameters it really ran with, ``--set`` overrides included); None without one."""
+    pat = re.compile(r"sim world \{.*?'kind': '(\w+)', 'seed': (-?\d+), 'scale': ([-+.\deE]+)")
+    for line in text.splitlines():
+        m = pat.search(line)
+        if m:
+            return {"kind": m.group(1), "seed": int(m.group(2)), "scale": float(m.group(3))}
+    return None
+
+
+def sim_node(graph_text: str) -> dict | None:
+    """The graph file's (first) sim node as written, ``id`` and ``params`` included; None when
+    the text is no graph or has no sim node."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(graph_text) or {}
+    except yaml.YAMLError:
+        return None
+    for node in (doc.get("nodes") or []) if isinstance(doc, dict) else []:
+        if isinstance(node, dict) and node.get("operator") == SIM_OPERATOR:
+            return node
+    return None
+
+
+def sim_world_from_graph(graph_text: str) -> dict | None:
+    """The world of the graph file's sim node (its ``world``/``seed``/``scale`` params, defaults
+    where unset); None when the graph has no sim node. ``--set`` overrides are not in the file."""
+    node = sim_node(graph_text)
+    return None if node is None else sim_world_from_params(node.get("params") or {})
+
+
+class TargetDistance:
+    """The distance from the robot's TRUE position (the simulator's ``Odometry.true_x/true_y``)
+    to the nearest target of the current task in the simulator's world. Scoring code, like the
+    mission node's; never fed to the robot."""
+
+    def __init__(self, world_kind: str, seed: int, scale: float) -> None:
+        self.world = world_for(world_kind, seed, scale=scale)
+        self.label = f"{world_kind} seed {seed} scale {scale:g}"
+        self.targets: tuple[str, ...] = ()
+
+    def set_task(self, prompt: str) -> bool:
+        """Targets of ``prompt`` (or of its first part, for ``a -> b``); False when none is known."""
+        try:
+            self.targets = tuple(targets_for(prompt.split(" -> ")[0]))
+        except (KeyError, ValueError):
+            self.targets = ()
+        return bool(self.targets)
+
+    def __call__(self, x: float, y: float) -> float:
+        return distance_to_target(self.world, (x, y), self.targets) if self.targets else float("nan")
+
+    def fits(self, path_xy: list[tuple[float, float]], max_blocked: float = 0.1) -> bool:
+        """Whether a recorded true path fits this world: inside its grid and (nearly) never in an
+        occupied cell. A wrong world (another seed) fails this, so its distances are not shown."""
+        if not path_xy:
+            return False
+        spec = self.world.grid
+        occ = np.asarray(self.world.occupancy)
+        blocked = 0
+        for x, y in path_xy:
+            r, c = spec.cell_of(float(x), float(y))
+            if not spec.inside(r, c):
+                return False
+            blocked += bool(occ[r, c] > 0.5)
+        return blocked <= max_blocked * len(path_xy)

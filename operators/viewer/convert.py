@@ -2,8 +2,8 @@
 
 Besides what the robot saw and did, a recording of a simulated run gets one evaluation-only
 series, ``plots/eval/distance_to_target``: the distance from the robot's true position to the
-task's nearest target, computed here by scoring code (:class:`operators.mission.summary.TargetDistance`)
-from the simulator's ground-truth world. The world is the one the sim process ran with: its
+task's nearest target, computed here by scoring code (:class:`operators.sim.groundtruth.TargetDistance`,
+the sim's declared evaluation interface) from the simulator's ground-truth world. The world is the one the sim process ran with: its
 effective params in its recorded input trace (``--set`` overrides included), else its log line
 beside the recording (``logs/<sim>.log``), else the recorded graph file's sim params; either way it is checked against the recorded true path, and left out
 (with a one-line note) when it does not fit or is not there.
@@ -22,8 +22,8 @@ from atlas_flow.lockstep import InputTrace
 from atlas_flow.mcapio import META_RUN, McapReader
 from atlas_flow.messages import decode, parse_attachment, resolve_type, schema_hash
 
-from operators.mission.summary import SIM_OPERATOR
 from operators.msgs import Odometry, TaskPrompt
+from operators.sim.groundtruth import SIM_OPERATOR
 
 from .operator import open_stream
 from .rerun_log import RerunLogger
@@ -102,7 +102,7 @@ def _log_target_distance(logger: RerunLogger, mcap_path: str, run: dict[str, Any
                          sim_params: dict | None = None, every_ns: int = 250_000_000) -> str:
     """Evaluation only: log ``plots/eval/distance_to_target`` from the simulator's ground truth
     (never part of what the robot sees). Returns the one-line note for the status panel."""
-    from operators.mission.summary import TargetDistance, sim_world_from_graph, sim_world_from_log, sim_world_from_params
+    from operators.sim.groundtruth import TargetDistance, sim_world_from_graph, sim_world_from_log, sim_world_from_params
 
     if not true_path:
         return "distance to target: not shown (no ground-truth positions in this recording)"
@@ -144,15 +144,8 @@ def _log_target_distance(logger: RerunLogger, mcap_path: str, run: dict[str, Any
 
 
 def _sim_node_id(graph_text: str) -> str:
-    import yaml
+    """The id of the graph's sim node (its log file is ``logs/<id>.log``); "sim" by default."""
+    from operators.sim.groundtruth import sim_node
 
-    from operators.mission.summary import SIM_OPERATOR
-
-    try:
-        doc = yaml.safe_load(graph_text) or {}
-    except yaml.YAMLError:
-        return "sim"
-    for node in (doc.get("nodes") or []) if isinstance(doc, dict) else []:
-        if isinstance(node, dict) and node.get("operator") == SIM_OPERATOR and node.get("id"):
-            return str(node["id"])
-    return "sim"
+    node = sim_node(graph_text)
+    return str(node["id"]) if node is not None and node.get("id") else "sim"

@@ -359,7 +359,7 @@ class RerunLogger:
 
     def eval_distance(self, metres: float) -> None:
         """Distance from the robot's true position to the task's nearest target. Evaluation only:
-        computed by scoring code from the simulator's ground truth (:mod:`operators.mission.summary`),
+        computed by scoring code from the simulator's ground truth (:mod:`operators.sim.groundtruth`),
         never by, or for, the robot."""
         if math.isfinite(metres):
             self.rec.log("plots/eval/distance_to_target", rr.Scalars(float(metres)))

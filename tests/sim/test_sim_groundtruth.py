@@ -117,3 +117,16 @@ def test_region_names_known_to_the_generators():
     assert names <= gt.REGION_NAMES
     w = yard()
     assert math.isinf(gt.distance_to_target(w, (1, 1), ("kitchen",)))     # known, absent here
+
+
+def test_the_world_of_a_sim_node_takes_the_sims_own_defaults():
+    from operators.sim.operator import Sim
+
+    assert gt.SIM_OPERATOR == f"{Sim.__module__}:{Sim.__qualname__}"
+    d = Sim.Params()
+    assert gt.sim_world_from_params({}) == {"kind": d.world, "seed": d.seed, "scale": d.scale}
+    assert gt.sim_world_from_params({"seed": 3, "scale": 0.5}) == {"kind": d.world, "seed": 3, "scale": 0.5}
+    g = "name: g\nnodes:\n  - id: a\n    operator: x:Y\n  - id: world\n    operator: operators.sim.operator:Sim\n"
+    assert gt.sim_node(g)["id"] == "world"
+    assert gt.sim_world_from_graph(g) == gt.sim_world_from_params({})
+    assert gt.sim_node("nodes: [{id: a, operator: x:Y}]") is None and gt.sim_node(":\n  - [") is None

@@ -236,10 +236,9 @@ nodes:
 
 
 def test_view_plots_node_cpu_and_the_evaluation_only_distance_to_target(tmp_path):
-    from operators.mission.summary import TargetDistance
     from operators.sim import groundtruth as gt
 
-    gtd = TargetDistance("indoor", 0, 0.4)
+    gtd = gt.TargetDistance("indoor", 0, 0.4)
     world = gtd.world
     path = gt.shortest_path(world, world.start[:2], gt.targets_for("find cushions"))
     pts = np.asarray(path.points)[:, :2]
@@ -300,7 +299,7 @@ def test_view_without_ground_truth_still_opens_with_a_note(tmp_path, capsys):
 
 
 def test_sim_world_from_log_and_graph():
-    from operators.mission.summary import sim_world_from_graph, sim_world_from_log
+    from operators.sim.groundtruth import sim_world_from_graph, sim_world_from_log
 
     line = ("INFO sim: sim world {'kind': 'indoor', 'seed': 6, 'scale': 1.0, 'geoms': 963, "
             "'building_m': (49.1, 20.2)}")
