@@ -98,19 +98,9 @@ def test_deterministic_with_the_runtime_runner_on_a_sim_clock(tmp_path):
     assert [t.w for t in twist] == sorted(t.w for t in twist)
 
 
-def _record_wired() -> bool:
-    from atlas_flow.cli import build_parser
-
-    ap = build_parser()
-    sub = next(a for a in ap._actions if a.__class__.__name__ == "_SubParsersAction")
-    return "record" in sub.choices
-
-
 def test_graph_record_section_records_the_run(tmp_path):
     """`record:` in the graph file: the launcher runs `atlas-flow record --graph ...` beside
     the operators and stops it last."""
-    if not _record_wired():
-        pytest.skip("atlas-flow record is not wired into atlas_flow.cli yet")
     text = H.chain_graph("recplay", H.free_port(), limit=40, delay_s=1.5)
     text += f"record: {{path: '{tmp_path}/{{name}}-{{stamp}}.mcap', topics: ['src/*', 'double/*'], compression: lz4}}\n"
     g = H.write(str(tmp_path / "g.yaml"), text)
