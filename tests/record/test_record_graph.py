@@ -83,7 +83,7 @@ def test_deterministic_twice_identical_changed_operator_differs(tmp_path):
 
 
 def test_deterministic_with_the_runtime_runner_on_a_sim_clock(tmp_path):
-    """The lead's runner (cascade lockstep) on a chain without merges, fed the recorded sim clock."""
+    """The runtime's own runner (cascade lockstep) on a chain without merges, fed the recorded sim clock."""
     g = _graph(tmp_path, clock="sim", mix=False)
     a, b = str(tmp_path / "a.mcap"), str(tmp_path / "b.mcap")
     plan, sa, _ = _run(tmp_path, SIM, g, a, deterministic=True, replace=("src", "clk"))
