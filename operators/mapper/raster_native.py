@@ -40,9 +40,12 @@ from .raster import project
 from .raster_base import MAX_ALPHA, Raster
 
 SOURCES = [Path(__file__).with_name("csrc") / "raster.c", Path(__file__).with_name("csrc") / "raster_impl.h"]
-# no -ffast-math: the visibility test relies on NaN comparisons and the parity tests on IEEE rounding
-FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-fopenmp-simd"] + (["-march=x86-64-v2"] if platform.machine() in ("x86_64", "AMD64") else [])
+# no -ffast-math: the visibility test relies on NaN comparisons and the parity tests on IEEE rounding.
+# -fno-trapping-math (we never trap on FP exceptions) lets the exp's clamp vectorise; -fopenmp-simd
+# only enables the channel dot product's `omp simd` reduction (no OpenMP runtime).
+FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-fno-trapping-math", "-fopenmp-simd"] + (["-march=x86-64-v2"] if platform.machine() in ("x86_64", "AMD64") else [])
 
+MAX_TILE = 32                            # as csrc/raster.c: the per-Gaussian factor rows are sized by it
 _lib: ctypes.CDLL | None = None
 
 
@@ -176,8 +179,8 @@ def rasterize_native(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels
                      tile: int = 8, max_k: int = 256, t_min: float = 1e-3, cutoff: float = 3.0, near: float = 0.05,
                      median_of: int | None = None) -> Raster:
     """The tile rasteriser in C; arguments as :func:`operators.mapper.raster.rasterize` (``k`` has no role)."""
-    if tile < 1 or max_k < 1:
-        raise ValueError(f"tile and max_k must be >= 1 (got {tile}, {max_k})")
+    if not 1 <= tile <= MAX_TILE or max_k < 1:
+        raise ValueError(f"native rasteriser: tile must be in 1..{MAX_TILE} and max_k >= 1 (got {tile}, {max_k})")
     for t in (means_cam, sigma, opacity, channels):
         if t.device.type != "cpu":
             raise RuntimeError("the native rasteriser runs on CPU tensors (use backend='gsplat' or 'torch' on CUDA)")

@@ -7,9 +7,32 @@
 #include <stdlib.h>
 #include <string.h>
 
+#define MAX_TILE 32
+
+/* exp(x) for x <= 0 (the footprint's -dx^2/2), branch-free so the factor loops vectorise:
+ * 2^k e^r with |r| <= ln2/2 and a degree-6 Taylor polynomial for e^r (error ~1e-7 relative,
+ * a few ulp); x is clamped at -87, where exp is ~1e-38 (the result is then that, not smaller).
+ * The clamp only becomes a vector max under -fno-trapping-math (raster_native.FLAGS). */
+static inline float exp_neg_f32(float x) {
+    x = x > -87.0f ? x : -87.0f;
+    float k = (x * 1.44269504088896341f + 12582912.0f) - 12582912.0f;   /* round to nearest: 1.5 * 2^23 */
+    float r = x - k * 0.693359375f + k * 2.12194440e-4f;   /* ln2 in two parts, so r is exact */
+    float p = 1.0f / 720;
+    p = p * r + 1.0f / 120;
+    p = p * r + 1.0f / 24;
+    p = p * r + 1.0f / 6;
+    p = p * r + 0.5f;
+    p = p * r + 1.0f;
+    p = p * r + 1.0f;
+    int32_t bits = ((int32_t)k + 127) << 23;
+    float scale;
+    memcpy(&scale, &bits, sizeof scale);
+    return p * scale;
+}
+
 #define real float
 #define FN(name) raster_##name##_f32
-#define EXP expf
+#define EXP exp_neg_f32
 #define FABS fabsf
 #define CEIL ceilf
 #define FLOOR floorf

@@ -9,7 +9,10 @@
  * this one stops each pixel (as 3DGS's kernels do): the result is exact to within t_min.
  *
  * The footprint is separable, so per tile and Gaussian only tile + tile exponentials are taken
- * (one per column, one per row) instead of one per pixel. */
+ * (one per column, one per row) instead of one per pixel.
+ *
+ * Needs from the includer: real, FN(name), EXP (vectorisable where it can be), FABS, CEIL, FLOOR,
+ * and MAX_TILE (the largest tile side; the per-Gaussian factor rows are sized by it). */
 
 /* Pass 1 of the binning: for the Gaussians in depth order, the tile box each one covers (or
  * tx0 = -1 when it is not visible) and the uncapped count of Gaussians per tile. Returns how
@@ -53,28 +56,39 @@ void FN(bin_fill)(int64_t n, const int64_t *order, const int32_t *box, int ntx, 
     }
 }
 
-/* Per tile, the separable footprint factors of its list, laid out [column or row][list index]
- * (gxT[i * L + j]), plus the range of tile columns and rows each Gaussian covers (lo0..hi0 in x,
- * lo1..hi1 in y; empty when hi < lo). The cover test |dx| <= cutoff is the torch path's mask and
- * picks a contiguous range. With o_in_gy the opacity is folded into the row factor (forward);
- * without it the backward keeps them apart and also wants dx, dy. */
+/* Per tile, the separable footprint factors of its list, [list index][column or row]
+ * (gx[j * tile + i]), and the range of tile columns and rows each Gaussian covers (rng[4j..]:
+ * x from, x to, y from, y to; empty when to < from). The cover test |dx| <= cutoff is the torch
+ * path's mask and picks a contiguous range. The row factor carries the opacity (a = gy * gx);
+ * dx, dy are kept when asked (the backward). */
 static void FN(factors)(int L, const int32_t *ids, const real *u, const real *v, const real *inv, const real *o,
-                        int x_start, int y_start, int tile, real cutoff, int o_in_gy, real *gxT, real *gyT,
-                        real *dxT, real *dyT, int16_t *rng) {
+                        int x_start, int y_start, int tile, real cutoff, real *gx, real *gy, real *dxs, real *dys,
+                        int16_t *rng) {
+    real dx[MAX_TILE], dy[MAX_TILE], ex[MAX_TILE], ey[MAX_TILE];
     for (int j = 0; j < L; j++) {
         int g = ids[j];
-        real uj = u[g], vj = v[g], ij = inv[g], oj = o_in_gy ? o[g] : (real)1;
+        real uj = u[g], vj = v[g], ij = inv[g], oj = o[g];
+        for (int i = 0; i < tile; i++) {
+            dx[i] = ((real)(x_start + i) - uj) * ij;
+            dy[i] = ((real)(y_start + i) - vj) * ij;
+        }
+        for (int i = 0; i < tile; i++) {                 /* separate loop: vectorises with a vector EXP */
+            ex[i] = EXP((real)-0.5 * dx[i] * dx[i]);
+            ey[i] = EXP((real)-0.5 * dy[i] * dy[i]);
+        }
         int16_t *b = rng + 4 * j;
         b[0] = b[2] = (int16_t)tile; b[1] = b[3] = -1;
+        real *gxj = gx + (size_t)j * tile, *gyj = gy + (size_t)j * tile;
         for (int i = 0; i < tile; i++) {
-            real dx = ((real)(x_start + i) - uj) * ij;
-            real dy = ((real)(y_start + i) - vj) * ij;
-            int inx = FABS(dx) <= cutoff, iny = FABS(dy) <= cutoff;
-            gxT[i * L + j] = inx ? EXP((real)-0.5 * dx * dx) : (real)0;
-            gyT[i * L + j] = iny ? EXP((real)-0.5 * dy * dy) * oj : (real)0;
+            int inx = FABS(dx[i]) <= cutoff, iny = FABS(dy[i]) <= cutoff;
+            gxj[i] = inx ? ex[i] : (real)0;
+            gyj[i] = iny ? ey[i] * oj : (real)0;
             if (inx) { if (i < b[0]) b[0] = (int16_t)i; b[1] = (int16_t)i; }
             if (iny) { if (i < b[2]) b[2] = (int16_t)i; b[3] = (int16_t)i; }
-            if (dxT) { dxT[i * L + j] = dx; dyT[i * L + j] = dy; }
+        }
+        if (dxs) {
+            memcpy(dxs + (size_t)j * tile, dx, sizeof(real) * tile);
+            memcpy(dys + (size_t)j * tile, dy, sizeof(real) * tile);
         }
     }
 }
@@ -85,24 +99,58 @@ static int FN(max_count)(int nt, const int32_t *counts) {
     return m;
 }
 
+/* One tile of the forward, written for a channel count C that the callers below make a
+ * compile-time constant where they can (always_inline + a switch), so the per-pair channel
+ * loops are unrolled. acc (P*C), T, m (P) and nd (P) are the tile's pixel state. */
+static inline __attribute__((always_inline)) void FN(fwd_tile)(
+        int L, const int32_t *ids, const real *gx, const real *gy, const int16_t *rng, const real *ch, const int C,
+        int tile, int pw, int ph, real t_min, int median_ch, real *restrict acc, real *restrict T,
+        real *restrict m, int32_t *restrict nd) {
+    int live = t_min < 1 ? pw * ph : 0;                 /* pixels still compositing */
+    for (int j = 0; j < L && live > 0; j++) {
+        const int16_t *b = rng + 4 * j;
+        int x1 = b[1] < pw ? b[1] : pw - 1, y1 = b[3] < ph ? b[3] : ph - 1;
+        const real *restrict cj = ch + (size_t)ids[j] * C;
+        const real *gxj = gx + (size_t)j * tile;
+        for (int py = b[2]; py <= y1; py++) {
+            real gyv = gy[(size_t)j * tile + py];
+            for (int px = b[0]; px <= x1; px++) {
+                int p = py * tile + px;
+                if (nd[p] < L) continue;                   /* this pixel has stopped */
+                real a = gyv * gxj[px];
+                if (a == 0) continue;
+                real Tp = T[p], w = a * Tp;
+                real *restrict out = acc + (size_t)p * C;
+                for (int c = 0; c < C; c++) out[c] += w * cj[c];
+                real Tn = Tp * ((real)1 - a);
+                if (median_ch >= 0 && Tp >= (real)0.5 && Tn < (real)0.5) m[p] = cj[median_ch];
+                T[p] = Tn;
+                if (Tn <= t_min) { nd[p] = j + 1; live--; }
+            }
+        }
+    }
+}
+
 /* Forward. img H*W*C, t_end H*W (final transmittance), n_done H*W (how far down its tile's list
  * the pixel got: the backward redoes the walk up to there), med H*W (if median_ch >= 0: that
  * channel of the Gaussian at which the transmittance first falls below 0.5, else untouched).
  * Each tile goes Gaussian by Gaussian over just the pixels it covers (the pixels' running state
  * is the tile's, in cache), which does per pixel exactly the front-to-back walk of the model:
  *     out += a T c,  T *= 1 - a,  until T <= t_min.
- * Returns 0, or -1 when the work buffers cannot be allocated. */
+ * Returns 0, or -1 when the work buffers cannot be allocated or tile > MAX_TILE. */
 int FN(forward)(int W, int H, int tile, int ntx, int nty, const int64_t *offsets, const int32_t *counts,
                 const int32_t *list, const real *u, const real *v, const real *inv, const real *o, const real *ch,
                 int C, double cutoff_, double t_min_, int median_ch, real *img, real *t_end, int32_t *n_done,
                 real *med) {
+    if (tile > MAX_TILE) return -1;
     const real cutoff = (real)cutoff_, t_min = (real)t_min_;
     const int P = tile * tile, Lmax = FN(max_count)(ntx * nty, counts);
-    real *gxT = malloc(sizeof(real) * (size_t)Lmax * tile), *gyT = malloc(sizeof(real) * (size_t)Lmax * tile);
-    real *T = malloc(sizeof(real) * P), *m = malloc(sizeof(real) * P);
+    const size_t Cc = C > 0 ? C : 1;
+    real *gx = malloc(sizeof(real) * (size_t)Lmax * tile), *gy = malloc(sizeof(real) * (size_t)Lmax * tile);
+    real *acc = malloc(sizeof(real) * P * Cc), *T = malloc(sizeof(real) * P), *m = malloc(sizeof(real) * P);
     int32_t *nd = malloc(sizeof(int32_t) * P);
     int16_t *rng = malloc(sizeof(int16_t) * 4 * (size_t)Lmax);
-    int ok = gxT && gyT && T && m && nd && rng;
+    int ok = gx && gy && acc && T && m && nd && rng;
     if (ok)
         for (int ty = 0; ty < nty; ty++)
             for (int tx = 0; tx < ntx; tx++) {
@@ -110,49 +158,66 @@ int FN(forward)(int W, int H, int tile, int ntx, int nty, const int64_t *offsets
                 const int32_t *ids = list + offsets[t];
                 int x_start = tx * tile, y_start = ty * tile;
                 int pw = W - x_start < tile ? W - x_start : tile, ph = H - y_start < tile ? H - y_start : tile;
-                FN(factors)(L, ids, u, v, inv, o, x_start, y_start, tile, cutoff, 1, gxT, gyT, NULL, NULL, rng);
-                for (int py = 0; py < ph; py++)
+                FN(factors)(L, ids, u, v, inv, o, x_start, y_start, tile, cutoff, gx, gy, NULL, NULL, rng);
+                memset(acc, 0, sizeof(real) * P * Cc);
+                for (int p = 0; p < P; p++) { T[p] = 1; m[p] = 0; nd[p] = L; }
+                switch (C) {                               /* the mapper's: colour + depth, and + 24 features */
+                case 4: FN(fwd_tile)(L, ids, gx, gy, rng, ch, 4, tile, pw, ph, t_min, median_ch, acc, T, m, nd); break;
+                case 28: FN(fwd_tile)(L, ids, gx, gy, rng, ch, 28, tile, pw, ph, t_min, median_ch, acc, T, m, nd); break;
+                default: FN(fwd_tile)(L, ids, gx, gy, rng, ch, C, tile, pw, ph, t_min, median_ch, acc, T, m, nd);
+                }
+                for (int py = 0; py < ph; py++) {
+                    size_t row = (size_t)(y_start + py) * W + x_start;
+                    memcpy(img + row * C, acc + (size_t)py * tile * C, sizeof(real) * pw * C);
                     for (int px = 0; px < pw; px++) {
-                        memset(img + ((size_t)(y_start + py) * W + x_start + px) * C, 0, sizeof(real) * C);
-                        T[py * tile + px] = 1; m[py * tile + px] = 0;
-                        nd[py * tile + px] = L;
-                    }
-                int live = t_min < 1 ? pw * ph : 0;         /* pixels still compositing */
-                for (int j = 0; j < L && live > 0; j++) {
-                    const int16_t *b = rng + 4 * j;
-                    int x1 = b[1] < pw ? b[1] : pw - 1, y1 = b[3] < ph ? b[3] : ph - 1;
-                    const real *restrict cj = ch + (size_t)ids[j] * C;
-                    for (int py = b[2]; py <= y1; py++) {
-                        real gy = gyT[py * L + j];
-                        for (int px = b[0]; px <= x1; px++) {
-                            int p = py * tile + px;
-                            if (nd[p] < L) continue;           /* this pixel has stopped */
-                            real a = gy * gxT[px * L + j];
-                            if (a == 0) continue;
-                            real Tp = T[p], w = a * Tp;
-                            real *restrict out = img + ((size_t)(y_start + py) * W + x_start + px) * C;
-                            for (int c = 0; c < C; c++) out[c] += w * cj[c];
-                            real Tn = Tp * ((real)1 - a);
-                            if (median_ch >= 0 && Tp >= (real)0.5 && Tn < (real)0.5) m[p] = cj[median_ch];
-                            T[p] = Tn;
-                            if (Tn <= t_min) { nd[p] = j + 1; live--; }
-                        }
+                        int p = py * tile + px;
+                        t_end[row + px] = T[p];
+                        n_done[row + px] = t_min < 1 ? nd[p] : 0;
+                        if (median_ch >= 0) med[row + px] = m[p];
                     }
                 }
-                for (int py = 0; py < ph; py++)
-                    for (int px = 0; px < pw; px++) {
-                        size_t pix = (size_t)(y_start + py) * W + x_start + px;
-                        t_end[pix] = T[py * tile + px];
-                        n_done[pix] = t_min < 1 ? nd[py * tile + px] : 0;
-                        if (median_ch >= 0) med[pix] = m[py * tile + px];
-                    }
             }
-    free(gxT); free(gyT); free(T); free(m); free(nd); free(rng);
+    free(gx); free(gy); free(acc); free(T); free(m); free(nd); free(rng);
     return ok ? 0 : -1;
 }
 
 /* One touched (Gaussian, pixel) pair of the backward's redone forward walk. */
 typedef struct { int32_t j; real a, T; } FN(touch);
+
+/* The per-pixel reverse walk of one tile (C as in fwd_tile): for each pixel its touched pairs
+ * back to front, adding to the tile's per-Gaussian sums lu, lv, lq, lo (u, v, inv, o before
+ * their chain factors) and lch (channels). */
+static inline __attribute__((always_inline)) void FN(bwd_tile)(
+        const int32_t *ids, const real *dxs, const real *dys,
+        const FN(touch) *buf, const int32_t *cnt, size_t stride, const real *T, const real *ch, const int C,
+        int tile, int pw, int ph, int W, int x_start, int y_start, const real *g_img, const real *g_acc,
+        real *restrict lu, real *restrict lv, real *restrict lq, real *restrict lo, real *restrict lch) {
+    for (int py = 0; py < ph; py++)
+        for (int px = 0; px < pw; px++) {
+            int p = py * tile + px;
+            size_t pix = (size_t)(y_start + py) * W + x_start + px;
+            const real *restrict g = g_img + pix * C;
+            real rest = g_acc[pix] * T[p], S = 0;          /* rest = g_acc T_end */
+            const FN(touch) *first = buf + (size_t)p * stride;
+            for (const FN(touch) *e = first + cnt[p] - 1; e >= first; e--) {
+                int j = e->j;
+                real a = e->a, Ti = e->T, w = a * Ti, gc = 0;
+                const real *restrict cj = ch + (size_t)ids[j] * C;
+                real *restrict lc = lch + (size_t)j * C;
+#pragma omp simd reduction(+ : gc)
+                for (int c = 0; c < C; c++) gc += g[c] * cj[c];
+                for (int c = 0; c < C; c++) lc[c] += w * g[c];
+                real g_a = Ti * gc + (rest - S) / ((real)1 - a);
+                S += w * gc;
+                size_t jx = (size_t)j * tile + px, jy = (size_t)j * tile + py;
+                real ta = g_a * a, dx = dxs[jx], dy = dys[jy];
+                lo[j] += ta;                                   /* da/do = a / o: divided per tile */
+                lu[j] += ta * dx;
+                lv[j] += ta * dy;
+                lq[j] += ta * (dx * dx + dy * dy);
+            }
+        }
+}
 
 /* Backward: gradients w.r.t. u, v, inv, o (N) and ch (N*C), accumulated (+=) into the given
  * arrays. Per tile the forward walk is redone over each pixel's first n_done entries, keeping
@@ -161,16 +226,18 @@ typedef struct { int32_t j; real a, T; } FN(touch);
  * its pairs back:
  *   dL/dc_i = a_i T_i g,   dL/da_i = T_i (g.c_i) + (g_acc T_end - S_i) / (1 - a_i),
  * with S_i = sum over the later pairs j of a_j T_j (g.c_j). The sums per Gaussian are kept per
- * tile and added to the outputs once per tile. Returns 0, or -1 when buffers cannot be allocated. */
+ * tile and added to the outputs once per tile. Returns 0, or -1 when buffers cannot be allocated
+ * or tile > MAX_TILE. */
 int FN(backward)(int W, int H, int tile, int ntx, int nty, const int64_t *offsets, const int32_t *counts,
                  const int32_t *list, const real *u, const real *v, const real *inv, const real *o, const real *ch,
                  int C, double cutoff_, const int32_t *n_done, const real *g_img, const real *g_acc,
                  real *gu, real *gv, real *ginv, real *go, real *gch) {
+    if (tile > MAX_TILE) return -1;
     const real cutoff = (real)cutoff_;
     const int P = tile * tile, Lmax = FN(max_count)(ntx * nty, counts);
     size_t Lt = (size_t)Lmax * tile, Cc = C > 0 ? C : 1;
-    real *gxT = malloc(sizeof(real) * Lt), *gyT = malloc(sizeof(real) * Lt);
-    real *dxT = malloc(sizeof(real) * Lt), *dyT = malloc(sizeof(real) * Lt);
+    real *gx = malloc(sizeof(real) * Lt), *gy = malloc(sizeof(real) * Lt);
+    real *dxs = malloc(sizeof(real) * Lt), *dys = malloc(sizeof(real) * Lt);
     real *lch = malloc(sizeof(real) * Lmax * Cc), *ol = malloc(sizeof(real) * Lmax);
     real *lu = malloc(sizeof(real) * Lmax), *lv = malloc(sizeof(real) * Lmax);
     real *lq = malloc(sizeof(real) * Lmax), *lo = malloc(sizeof(real) * Lmax);
@@ -178,7 +245,7 @@ int FN(backward)(int W, int H, int tile, int ntx, int nty, const int64_t *offset
     int32_t *cnt = malloc(sizeof(int32_t) * P);
     int16_t *rng = malloc(sizeof(int16_t) * 4 * (size_t)Lmax);
     FN(touch) *buf = malloc(sizeof(FN(touch)) * (size_t)P * Lmax);
-    int ok = gxT && gyT && dxT && dyT && lch && ol && lu && lv && lq && lo && T && cnt && rng && buf;
+    int ok = gx && gy && dxs && dys && lch && ol && lu && lv && lq && lo && T && cnt && rng && buf;
     if (ok)
         for (int ty = 0; ty < nty; ty++)
             for (int tx = 0; tx < ntx; tx++) {
@@ -187,19 +254,20 @@ int FN(backward)(int W, int H, int tile, int ntx, int nty, const int64_t *offset
                 const int32_t *ids = list + offsets[t];
                 int x_start = tx * tile, y_start = ty * tile;
                 int pw = W - x_start < tile ? W - x_start : tile, ph = H - y_start < tile ? H - y_start : tile;
-                FN(factors)(L, ids, u, v, inv, o, x_start, y_start, tile, cutoff, 0, gxT, gyT, dxT, dyT, rng);
+                FN(factors)(L, ids, u, v, inv, o, x_start, y_start, tile, cutoff, gx, gy, dxs, dys, rng);
                 for (int j = 0; j < L; j++) { ol[j] = o[ids[j]]; lu[j] = lv[j] = lq[j] = lo[j] = 0; }
                 memset(lch, 0, sizeof(real) * L * Cc);
                 for (int p = 0; p < P; p++) { T[p] = 1; cnt[p] = 0; }
-                for (int j = 0; j < L; j++) {
+                for (int j = 0; j < L; j++) {              /* the forward walk again, Gaussian by Gaussian */
                     const int16_t *b = rng + 4 * j;
                     int x1 = b[1] < pw ? b[1] : pw - 1, y1 = b[3] < ph ? b[3] : ph - 1;
+                    const real *gxj = gx + (size_t)j * tile;
                     for (int py = b[2]; py <= y1; py++) {
-                        real ogy = ol[j] * gyT[py * L + j];
+                        real gyv = gy[(size_t)j * tile + py];
                         const int32_t *ndr = n_done + (size_t)(y_start + py) * W + x_start;
                         for (int px = b[0]; px <= x1; px++) {
                             if (j >= ndr[px]) continue;
-                            real a = ogy * gxT[px * L + j];
+                            real a = gyv * gxj[px];
                             if (a == 0) continue;
                             int p = py * tile + px;
                             FN(touch) *e = buf + (size_t)p * Lmax + cnt[p]++;
@@ -208,44 +276,27 @@ int FN(backward)(int W, int H, int tile, int ntx, int nty, const int64_t *offset
                         }
                     }
                 }
-                for (int py = 0; py < ph; py++)
-                    for (int px = 0; px < pw; px++) {
-                        int p = py * tile + px;
-                        size_t pix = (size_t)(y_start + py) * W + x_start + px;
-                        const real *restrict g = g_img + pix * C;
-                        real rest = g_acc[pix] * T[p], S = 0;  /* rest = g_acc T_end */
-                        const real *dxr = dxT + (size_t)px * L, *dyr = dyT + (size_t)py * L;
-                        const real *gxr = gxT + (size_t)px * L, *gyr = gyT + (size_t)py * L;
-                        for (const FN(touch) *e = buf + (size_t)p * Lmax + cnt[p] - 1; e >= buf + (size_t)p * Lmax; e--) {
-                            int j = e->j;
-                            real a = e->a, Ti = e->T, w = a * Ti, gc = 0;
-                            const real *restrict cj = ch + (size_t)ids[j] * C;
-                            real *restrict lc = lch + (size_t)j * C;
-#pragma omp simd reduction(+ : gc)
-                            for (int c = 0; c < C; c++) gc += g[c] * cj[c];
-                            for (int c = 0; c < C; c++) lc[c] += w * g[c];
-                            real g_a = Ti * gc + (rest - S) / ((real)1 - a);
-                            S += w * gc;
-                            real ta = g_a * a, dx = dxr[j], dy = dyr[j];
-                            lo[j] += g_a * gyr[j] * gxr[j];    /* da/do = a / o */
-                            lu[j] += ta * dx;
-                            lv[j] += ta * dy;
-                            lq[j] += ta * (dx * dx + dy * dy);
-                        }
-                    }
+                switch (C) {
+                case 4: FN(bwd_tile)(ids, dxs, dys, buf, cnt, Lmax, T, ch, 4, tile, pw, ph, W, x_start,
+                                     y_start, g_img, g_acc, lu, lv, lq, lo, lch); break;
+                case 28: FN(bwd_tile)(ids, dxs, dys, buf, cnt, Lmax, T, ch, 28, tile, pw, ph, W, x_start,
+                                      y_start, g_img, g_acc, lu, lv, lq, lo, lch); break;
+                default: FN(bwd_tile)(ids, dxs, dys, buf, cnt, Lmax, T, ch, C, tile, pw, ph, W, x_start,
+                                      y_start, g_img, g_acc, lu, lv, lq, lo, lch);
+                }
                 for (int j = 0; j < L; j++) {
                     int gi = ids[j];
                     real ij = inv[gi];
                     gu[gi] += lu[j] * ij;                    /* da/du = a dx inv */
                     gv[gi] += lv[j] * ij;
                     ginv[gi] -= lq[j] / ij;                  /* da/dinv = -a (dx^2 + dy^2) / inv */
-                    go[gi] += lo[j];
+                    go[gi] += lo[j] / ol[j];                 /* ol > 0: a pair with o = 0 has a = 0, untouched */
                     real *restrict dst = gch + (size_t)gi * C;
                     const real *restrict src = lch + (size_t)j * C;
                     for (int c = 0; c < C; c++) dst[c] += src[c];
                 }
             }
-    free(gxT); free(gyT); free(dxT); free(dyT); free(lch); free(ol); free(lu); free(lv); free(lq); free(lo);
+    free(gx); free(gy); free(dxs); free(dys); free(lch); free(ol); free(lu); free(lv); free(lq); free(lo);
     free(T); free(cnt); free(rng); free(buf);
     return ok ? 0 : -1;
 }
