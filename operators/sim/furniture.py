@@ -1,8 +1,9 @@
 """Furniture and street objects as groups of geoms in a local frame.
 
 Every object is built in its own frame: x along its width, y pointing out of its front, the
-origin at the centre of its footprint, z up from the floor. ``Frame`` maps that frame into
-the world so the object functions never deal with rotations themselves.
+origin at the centre of its footprint, z up from the floor. A ``Placement`` (where an object
+stands and which way it faces) maps that frame into the world, so the object functions never
+deal with rotations themselves.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ CAR_PAINTS = [(0.6, 0.1, 0.1), (0.15, 0.2, 0.45), (0.2, 0.2, 0.22), (0.55, 0.55,
 
 
 @dataclass(frozen=True)
-class Frame:
+class Placement:
     x: float
     y: float
     yaw: float
@@ -50,7 +51,7 @@ def _pick(rng: np.random.Generator, options):
 
 # ---------------------------------------------------------------- indoor
 
-def couch(b: Builder, f: Frame, rng, w: float = 2.0, d: float = 0.9, label: str = "",
+def couch(b: Builder, f: Placement, rng, w: float = 2.0, d: float = 0.9, label: str = "",
           cls: str = "couch", n_cushions: int | None = None) -> list[int]:
     """A couch (or an armchair with ``cls="chair"``) with cushions on the seat; returns the ids."""
     inst = b.instance(cls, label)
@@ -70,7 +71,7 @@ def couch(b: Builder, f: Frame, rng, w: float = 2.0, d: float = 0.9, label: str 
     return ids
 
 
-def chair(b: Builder, f: Frame, rng, label: str = "", mat: str | None = None) -> int:
+def chair(b: Builder, f: Placement, rng, label: str = "", mat: str | None = None) -> int:
     inst = b.instance("chair", label)
     m = mat or b.material("wood", _pick(rng, WOODS) + (1,))
     f.box(b, inst, 0, 0, 0.45, 0.22, 0.22, 0.03, m)
@@ -81,7 +82,7 @@ def chair(b: Builder, f: Frame, rng, label: str = "", mat: str | None = None) ->
     return inst
 
 
-def table(b: Builder, f: Frame, rng, w: float, d: float, h: float = 0.75, label: str = "") -> int:
+def table(b: Builder, f: Placement, rng, w: float, d: float, h: float = 0.75, label: str = "") -> int:
     inst = b.instance("table", label)
     m = b.material("wood", _pick(rng, WOODS) + (1,))
     f.box(b, inst, 0, 0, h - 0.02, w / 2, d / 2, 0.02, m)
@@ -92,7 +93,7 @@ def table(b: Builder, f: Frame, rng, w: float, d: float, h: float = 0.75, label:
     return inst
 
 
-def plant(b: Builder, f: Frame, rng, label: str = "", big: bool | None = None) -> int:
+def plant(b: Builder, f: Placement, rng, label: str = "", big: bool | None = None) -> int:
     inst = b.instance("plant", label)
     big = bool(rng.random() < 0.5) if big is None else big
     pot = b.material("granite", (0.75, 0.45, 0.3, 1))
@@ -105,7 +106,7 @@ def plant(b: Builder, f: Frame, rng, label: str = "", big: bool | None = None) -
     return inst
 
 
-def tv_on_stand(b: Builder, f: Frame, rng, label: str = "") -> list[int]:
+def tv_on_stand(b: Builder, f: Placement, rng, label: str = "") -> list[int]:
     stand = b.instance("shelf", label)
     f.box(b, stand, 0, 0, 0.25, 0.7, 0.22, 0.25, b.material("wood", _pick(rng, WOODS) + (1,)))
     tv = b.instance("tv", label)
@@ -115,7 +116,7 @@ def tv_on_stand(b: Builder, f: Frame, rng, label: str = "") -> list[int]:
     return [stand, tv]
 
 
-def refrigerator(b: Builder, f: Frame, rng, label: str = "") -> int:
+def refrigerator(b: Builder, f: Placement, rng, label: str = "") -> int:
     inst = b.instance("refrigerator", label)
     body = b.material("metal", _pick(rng, [(0.92, 0.92, 0.92), (0.75, 0.77, 0.8), (0.3, 0.3, 0.32)]) + (1,),
                       specular=0.4, shininess=0.5)
@@ -126,7 +127,7 @@ def refrigerator(b: Builder, f: Frame, rng, label: str = "") -> int:
     return inst
 
 
-def bed(b: Builder, f: Frame, rng, w: float = 1.6, d: float = 2.1, label: str = "") -> list[int]:
+def bed(b: Builder, f: Placement, rng, w: float = 1.6, d: float = 2.1, label: str = "") -> list[int]:
     inst = b.instance("bed", label)
     wood = b.material("wood", _pick(rng, WOODS) + (1,))
     f.box(b, inst, 0, 0, 0.2, w / 2, d / 2, 0.2, wood)
@@ -144,7 +145,7 @@ def bed(b: Builder, f: Frame, rng, w: float = 1.6, d: float = 2.1, label: str = 
     return ids
 
 
-def shelf(b: Builder, f: Frame, rng, w: float = 1.0, d: float = 0.36, h: float = 1.8, label: str = "") -> int:
+def shelf(b: Builder, f: Placement, rng, w: float = 1.0, d: float = 0.36, h: float = 1.8, label: str = "") -> int:
     inst = b.instance("shelf", label)
     m = b.material("wood", _pick(rng, WOODS) + (1,))
     for sx in (-1, 1):
@@ -158,21 +159,21 @@ def shelf(b: Builder, f: Frame, rng, w: float = 1.0, d: float = 0.36, h: float =
     return inst
 
 
-def counter(b: Builder, f: Frame, rng, w: float, label: str = "") -> int:
+def counter(b: Builder, f: Placement, rng, w: float, label: str = "") -> int:
     inst = b.instance("counter", label)
     f.box(b, inst, 0, 0, 0.43, w / 2, 0.3, 0.43, b.material("paint", _pick(rng, [(0.9, 0.9, 0.88), (0.4, 0.45, 0.5)]) + (1,)))
     f.box(b, inst, 0, 0.0, 0.88, w / 2 + 0.01, 0.32, 0.02, b.material("granite", (1, 1, 1, 1)))
     return inst
 
 
-def rug(b: Builder, f: Frame, rng, w: float, d: float, label: str = "") -> int:
+def rug(b: Builder, f: Placement, rng, w: float, d: float, label: str = "") -> int:
     inst = b.instance("rug", label)
     f.box(b, inst, 0, 0, 0.004, w / 2, d / 2, 0.004, b.material("rug", _pick(rng, FABRICS) + (1,), uniform=False),
           kind="ground")
     return inst
 
 
-def lamp(b: Builder, f: Frame, rng, label: str = "") -> int:
+def lamp(b: Builder, f: Placement, rng, label: str = "") -> int:
     inst = b.instance("lamp", label)
     metal = b.material("metal", (0.3, 0.3, 0.3, 1))
     f.cyl(b, inst, 0, 0, 0.02, 0.16, 0.02, metal)
@@ -204,7 +205,7 @@ def bush(b: Builder, x: float, y: float, rng, label: str = "") -> int:
     return inst
 
 
-def bench(b: Builder, f: Frame, rng, label: str = "") -> int:
+def bench(b: Builder, f: Placement, rng, label: str = "") -> int:
     inst = b.instance("bench", label)
     wood = b.material("slats", (0.8, 0.65, 0.45, 1))
     metal = b.material("metal", (0.25, 0.25, 0.27, 1))
@@ -215,7 +216,7 @@ def bench(b: Builder, f: Frame, rng, label: str = "") -> int:
     return inst
 
 
-def car(b: Builder, f: Frame, rng, minivan: bool = False, label: str = "") -> int:
+def car(b: Builder, f: Placement, rng, minivan: bool = False, label: str = "") -> int:
     """A car along local x (its length), or a taller white minivan."""
     inst = b.instance("minivan" if minivan else "car", label)
     paint = (0.95, 0.95, 0.95) if minivan else _pick(rng, CAR_PAINTS)
@@ -245,7 +246,7 @@ def traffic_cone(b: Builder, x: float, y: float, label: str = "") -> int:
     return inst
 
 
-def barrier(b: Builder, f: Frame, rng, w: float = 2.0, label: str = "") -> int:
+def barrier(b: Builder, f: Placement, rng, w: float = 2.0, label: str = "") -> int:
     inst = b.instance("barrier", label)
     stripe = b.material("hazard", (1, 1, 1, 1), uniform=False)
     f.box(b, inst, 0, 0, 0.85, w / 2, 0.04, 0.15, stripe)

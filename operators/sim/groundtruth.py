@@ -47,34 +47,36 @@ REGION_NAMES = frozenset({
 # ---------------------------------------------------------------- task catalogue
 
 @dataclass(frozen=True)
-class Task:
+class CatalogueTask:
+    """One task of the catalogue: its prompt, what counts as its target, the worlds it is set in."""
+
     prompt: str
     targets: tuple[str, ...]
     worlds: tuple[str, ...]
     success_radius: float = 1.5      # metres from the target's footprint
 
 
-TASKS: tuple[Task, ...] = (
-    Task("find cushions", ("cushion",), ("indoor",)),
-    Task("find plants", ("plant",), ("indoor",)),
-    Task("exit the building", ("outside",), ("indoor",), 0.0),
-    Task("find the tv", ("tv",), ("indoor",)),
-    Task("find the refrigerator", ("refrigerator",), ("indoor",)),
-    Task("find a bed", ("bed",), ("indoor",)),
-    Task("find a couch", ("couch",), ("indoor",)),
-    Task("find a chair", ("chair",), ("indoor",)),
-    Task("find a table", ("table",), ("indoor",)),
-    Task("find a shelf", ("shelf",), ("indoor",)),
-    Task("find the kitchen", ("kitchen",), ("indoor",), 0.0),
-    Task("find the parking lot", ("parking lot",), ("outdoor",), 0.0),
-    Task("navigate to the entrance of the pier", ("pier entrance",), ("outdoor",)),
-    Task("inspect road blockage", ("traffic cone", "barrier"), ("outdoor",), 2.0),
-    Task("find white minivan", ("minivan",), ("outdoor",), 2.0),
-    Task("find river near road", ("river",), ("outdoor",), 2.0),
-    Task("find boardwalk near road", ("boardwalk",), ("outdoor",), 0.0),
-    Task("find a bench", ("bench",), ("outdoor",)),
-    Task("find the entrance of a building", ("entrance",), ("outdoor",), 2.0),
-    Task("find a tree", ("tree",), ("outdoor",)),
+TASKS: tuple[CatalogueTask, ...] = (
+    CatalogueTask("find cushions", ("cushion",), ("indoor",)),
+    CatalogueTask("find plants", ("plant",), ("indoor",)),
+    CatalogueTask("exit the building", ("outside",), ("indoor",), 0.0),
+    CatalogueTask("find the tv", ("tv",), ("indoor",)),
+    CatalogueTask("find the refrigerator", ("refrigerator",), ("indoor",)),
+    CatalogueTask("find a bed", ("bed",), ("indoor",)),
+    CatalogueTask("find a couch", ("couch",), ("indoor",)),
+    CatalogueTask("find a chair", ("chair",), ("indoor",)),
+    CatalogueTask("find a table", ("table",), ("indoor",)),
+    CatalogueTask("find a shelf", ("shelf",), ("indoor",)),
+    CatalogueTask("find the kitchen", ("kitchen",), ("indoor",), 0.0),
+    CatalogueTask("find the parking lot", ("parking lot",), ("outdoor",), 0.0),
+    CatalogueTask("navigate to the entrance of the pier", ("pier entrance",), ("outdoor",)),
+    CatalogueTask("inspect road blockage", ("traffic cone", "barrier"), ("outdoor",), 2.0),
+    CatalogueTask("find white minivan", ("minivan",), ("outdoor",), 2.0),
+    CatalogueTask("find river near road", ("river",), ("outdoor",), 2.0),
+    CatalogueTask("find boardwalk near road", ("boardwalk",), ("outdoor",), 0.0),
+    CatalogueTask("find a bench", ("bench",), ("outdoor",)),
+    CatalogueTask("find the entrance of a building", ("entrance",), ("outdoor",), 2.0),
+    CatalogueTask("find a tree", ("tree",), ("outdoor",)),
 )
 
 SYNONYMS: dict[str, str] = {
@@ -103,7 +105,7 @@ def normalize_prompt(text: str) -> str:
 _BY_PROMPT = {normalize_prompt(t.prompt): t for t in TASKS}
 
 
-def task_for(prompt: str) -> Task | None:
+def task_for(prompt: str) -> CatalogueTask | None:
     return _BY_PROMPT.get(normalize_prompt(prompt))
 
 
@@ -454,7 +456,7 @@ class TargetRegion:
 def task_radius(prompt: str) -> float:
     """The catalogue's success radius of a task (metres from the target's footprint)."""
     task = task_for(prompt)
-    return task.success_radius if task is not None else Task("", (), ()).success_radius
+    return task.success_radius if task is not None else CatalogueTask("", (), ()).success_radius
 
 
 def target_region(world: World, prompt: str, robot_radius: float = 0.3,

@@ -20,7 +20,7 @@ from scipy import ndimage
 from . import furniture as fu
 from .builder import Builder
 from .footprint import GridSpec, Shapes
-from .furniture import Frame
+from .furniture import Placement
 
 WALL_T = 0.15
 WALL_H = 2.8
@@ -148,7 +148,7 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
     # ---- furniture, room by room
     for r in rooms:
         _furnish(b, rng, r)
-    corner = Frame(0.5, yc1 - WALL_T / 2 - 0.45, math.pi)
+    corner = Placement(0.5, yc1 - WALL_T / 2 - 0.45, math.pi)
     fu.plant(b, corner, rng, "corridor", big=True)
 
     start_x = float(rng.uniform(1.8, max(2.0, 0.35 * length)))
@@ -235,7 +235,7 @@ def _yard_scenery(b: Builder, rng, length: float, height: float) -> None:
             fu.bush(b, x, y, rng, "yard")
         else:
             fu.tree(b, x, y, rng, "yard")
-    bench_f = Frame(length + 5.0, height / 2 + 3.0, math.pi / 2)
+    bench_f = Placement(length + 5.0, height / 2 + 3.0, math.pi / 2)
     fu.bench(b, bench_f, rng, "yard")
 
 
@@ -273,19 +273,19 @@ class RoomPlacer:
         self.near: list[np.ndarray] = []
 
     # frames for an object of width w (along the wall) and depth d, its back on a wall
-    def wall_frame(self, wall: str, along: float, w: float, d: float) -> tuple[Frame, tuple]:
+    def wall_frame(self, wall: str, along: float, w: float, d: float) -> tuple[Placement, tuple]:
         g = 0.03
         if wall == "s":
-            f = Frame(along, self.iy0 + g + d / 2, 0.0)
+            f = Placement(along, self.iy0 + g + d / 2, 0.0)
             box = (along - w / 2, self.iy0 + g, along + w / 2, self.iy0 + g + d)
         elif wall == "n":
-            f = Frame(along, self.iy1 - g - d / 2, math.pi)
+            f = Placement(along, self.iy1 - g - d / 2, math.pi)
             box = (along - w / 2, self.iy1 - g - d, along + w / 2, self.iy1 - g)
         elif wall == "w":
-            f = Frame(self.ix0 + g + d / 2, along, -math.pi / 2)
+            f = Placement(self.ix0 + g + d / 2, along, -math.pi / 2)
             box = (self.ix0 + g, along - w / 2, self.ix0 + g + d, along + w / 2)
         else:
-            f = Frame(self.ix1 - g - d / 2, along, math.pi / 2)
+            f = Placement(self.ix1 - g - d / 2, along, math.pi / 2)
             box = (self.ix1 - g - d, along - w / 2, self.ix1 - g, along + w / 2)
         return f, box
 
@@ -298,8 +298,8 @@ class RoomPlacer:
                 return False
         return True
 
-    def on_wall(self, w: float, d: float, make: Callable[[Frame], list[int] | int], wall: str | None = None,
-                along: float | None = None, tries: int = 25) -> Frame | None:
+    def on_wall(self, w: float, d: float, make: Callable[[Placement], list[int] | int], wall: str | None = None,
+                along: float | None = None, tries: int = 25) -> Placement | None:
         for t in range(tries):
             wl = wall or "snwe"[int(self.rng.integers(4))]
             lo, hi = (self.ix0, self.ix1) if wl in "sn" else (self.iy0, self.iy1)
@@ -314,25 +314,25 @@ class RoomPlacer:
                 return f
         return None
 
-    def at(self, f: Frame, w: float, d: float, make) -> bool:
+    def at(self, f: Placement, w: float, d: float, make) -> bool:
         """Place at a given frame (footprint w × d, yaw a multiple of 90°)."""
         c, s = abs(math.cos(f.yaw)), abs(math.sin(f.yaw))
         ex, ey = (w * c + d * s) / 2, (w * s + d * c) / 2
         box = (f.x - ex, f.y - ey, f.x + ex, f.y + ey)
         return self.free(box) and self._commit(f, box, make)
 
-    def in_middle(self, w: float, d: float, make, tries: int = 25) -> Frame | None:
+    def in_middle(self, w: float, d: float, make, tries: int = 25) -> Placement | None:
         for _ in range(tries):
             cx = float(self.rng.uniform(self.ix0 + 1.4 + w / 2, self.ix1 - 1.4 - w / 2)) if self.ix1 - self.ix0 > w + 2.8 else None
             cy = float(self.rng.uniform(self.iy0 + 1.4 + d / 2, self.iy1 - 1.4 - d / 2)) if self.iy1 - self.iy0 > d + 2.8 else None
             if cx is None or cy is None:
                 return None
-            f = Frame(cx, cy, 0.0)
+            f = Placement(cx, cy, 0.0)
             if self.at(f, w, d, make):
                 return f
         return None
 
-    def _commit(self, f: Frame, box, make) -> bool:
+    def _commit(self, f: Placement, box, make) -> bool:
         mark = self.b.mark()
         ids = make(f)
         ids = ids if isinstance(ids, list) else [ids]
@@ -376,7 +376,7 @@ def _opposite(wall: str) -> str:
     return {"s": "n", "n": "s", "w": "e", "e": "w"}[wall]
 
 
-def _wall_of(f: Frame) -> str:
+def _wall_of(f: Placement) -> str:
     k = int(round(f.yaw / (math.pi / 2))) % 4
     return {0: "s", 2: "n", 3: "w", 1: "e"}[k]
 
@@ -387,43 +387,43 @@ def _furnish(b: Builder, rng: np.random.Generator, room: Room) -> None:
     lbl = k
 
     def dining(n_chairs: int, w: float, d: float) -> None:
-        def make(f: Frame) -> list[int]:
+        def make(f: Placement) -> list[int]:
             ids = [fu.table(b, f, rng, w, d, label=lbl)]
             chair_mat = b.material("wood", fu.WOODS[int(rng.integers(len(fu.WOODS)))] + (1,))
             per_side = n_chairs // 2
             for side in (-1, 1):
                 for j in range(per_side):
                     lx = -w / 2 + w * (j + 0.5) / per_side
-                    cf = Frame(*f.at(lx, side * (d / 2 + 0.3)), f.yaw + (math.pi if side < 0 else 0.0))
+                    cf = Placement(*f.at(lx, side * (d / 2 + 0.3)), f.yaw + (math.pi if side < 0 else 0.0))
                     ids.append(fu.chair(b, cf, rng, lbl, chair_mat))
             return ids
         p.in_middle(w + 0.2, d + 1.3, make)
 
     def desk() -> None:
-        def make(f: Frame) -> list[int]:
-            ids = [fu.table(b, Frame(*f.at(0, -0.25), f.yaw), rng, 1.4, 0.7, label=lbl)]
-            ids.append(fu.chair(b, Frame(*f.at(0, 0.45), f.yaw + math.pi), rng, lbl))
+        def make(f: Placement) -> list[int]:
+            ids = [fu.table(b, Placement(*f.at(0, -0.25), f.yaw), rng, 1.4, 0.7, label=lbl)]
+            ids.append(fu.chair(b, Placement(*f.at(0, 0.45), f.yaw + math.pi), rng, lbl))
             return ids
         p.on_wall(1.4, 1.3, make)
 
     def sitting_group() -> None:
         """A low table on a rug between two armchairs, out in the room."""
-        def make(f: Frame) -> list[int]:
+        def make(f: Placement) -> list[int]:
             ids = [fu.table(b, f, rng, 0.9, 0.9, 0.45, lbl), fu.rug(b, f, rng, 3.0, 2.0, lbl)]
             for side in (-1, 1):
-                cf = Frame(*f.at(side * 1.05, 0.0), f.yaw + side * math.pi / 2)
+                cf = Placement(*f.at(side * 1.05, 0.0), f.yaw + side * math.pi / 2)
                 ids += fu.couch(b, cf, rng, 0.95, 0.9, lbl, cls="chair", n_cushions=1)
             return ids
         p.in_middle(3.1, 1.0, make)
 
     def desk_pair() -> None:
         """Two desks face to face with their chairs, out in the room."""
-        def make(f: Frame) -> list[int]:
+        def make(f: Placement) -> list[int]:
             ids = []
             for side in (-1, 1):
-                df = Frame(*f.at(0.0, side * 0.36), f.yaw + (math.pi if side > 0 else 0.0))
+                df = Placement(*f.at(0.0, side * 0.36), f.yaw + (math.pi if side > 0 else 0.0))
                 ids.append(fu.table(b, df, rng, 1.4, 0.7, label=lbl))
-                ids.append(fu.chair(b, Frame(*df.at(0.0, -0.62), df.yaw), rng, lbl))
+                ids.append(fu.chair(b, Placement(*df.at(0.0, -0.62), df.yaw), rng, lbl))
             return ids
         p.in_middle(1.5, 2.7, make)
 
@@ -431,7 +431,7 @@ def _furnish(b: Builder, rng: np.random.Generator, room: Room) -> None:
         for n in range(1 if k == "living room" else 2):
             cf = p.on_wall(2.1, 0.9, lambda f: fu.couch(b, f, rng, 2.1, 0.9, lbl))
             if cf is not None and n == 0:
-                tf = Frame(*cf.at(0, 0.45 + 0.55 + 0.3), cf.yaw)
+                tf = Placement(*cf.at(0, 0.45 + 0.55 + 0.3), cf.yaw)
                 p.at(tf, 1.1, 0.6, lambda f: [fu.table(b, f, rng, 1.1, 0.6, 0.45, lbl), fu.rug(b, f, rng, 2.2, 1.5, lbl)])
                 p.on_wall(1.45, 0.45, lambda f: fu.tv_on_stand(b, f, rng, lbl), wall=_opposite(_wall_of(cf)),
                           along=cf.x if _wall_of(cf) in "sn" else cf.y)
@@ -447,7 +447,7 @@ def _furnish(b: Builder, rng: np.random.Generator, room: Room) -> None:
         bf = p.on_wall(bw, 2.1, lambda f: fu.bed(b, f, rng, bw, 2.1, lbl))
         if bf is not None:
             for side in (-1, 1):
-                nf = Frame(*bf.at(side * (bw / 2 + 0.35), -2.1 / 2 + 0.25), bf.yaw)
+                nf = Placement(*bf.at(side * (bw / 2 + 0.35), -2.1 / 2 + 0.25), bf.yaw)
                 if p.at(nf, 0.45, 0.45, lambda f: fu.table(b, f, rng, 0.45, 0.45, 0.55, lbl)):
                     break
         p.on_wall(1.0, 0.36, lambda f: fu.shelf(b, f, rng, label=lbl))

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import furniture as fu
 from .builder import Builder
-from .furniture import Frame
+from .furniture import Placement
 
 HEIGHT = 120.0
 BANK_Y = 99.0
@@ -101,13 +101,13 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
             is_van = row == van_row and k == van_slot
             if is_van or rng.random() < 0.7:
                 cx = lx0 + stall * (k + 0.5)
-                cars.append(fu.car(b, Frame(cx, cy, yaw), rng, minivan=is_van, label="parking lot"))
+                cars.append(fu.car(b, Placement(cx, cy, yaw), rng, minivan=is_van, label="parking lot"))
     # cars parked along the kerbs, in 6 m slots, clear of junctions and driveways
     for cy, yaw, keep in ((27.2, 0.0, (dx, xr + road_w / 2)), (31.8, math.pi, (dx, xr + road_w / 2)),
                           (81.9, 0.0, (xr + road_w / 2,)), (87.1, math.pi, (xr + road_w / 2,))):
         for cx in np.arange(6.0, W - 6.0, 6.0):
             if all(abs(cx - k) > 8.0 for k in keep) and rng.random() < 0.35:
-                cars.append(fu.car(b, Frame(float(cx), cy, yaw), rng, label="street"))
+                cars.append(fu.car(b, Placement(float(cx), cy, yaw), rng, label="street"))
 
     # ---- buildings on the south band, entrances facing the pavement
     entrances = []
@@ -135,7 +135,7 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
         b.box(board, (ex, BANK_Y + 0.75, 0.55), (0.05, 0.75, 0.45), rail_m)
     b.region("boardwalk", bw0, BANK_Y - 2.0, bw1, BANK_Y + 1.5)
     for bx in np.arange(bw0 + 6.0, bw1 - 3.0, 14.0):
-        fu.bench(b, Frame(float(bx), BANK_Y - 3.2, 0.0), rng, "boardwalk")
+        fu.bench(b, Placement(float(bx), BANK_Y - 3.2, 0.0), rng, "boardwalk")
 
     px = float(rng.uniform(0.74, 0.86) * W)
     pw, p_end = 3.0, FAR_BANK_Y - 4.0
@@ -164,7 +164,7 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
     for k in range(6):
         fu.traffic_cone(b, bx - 7.5 + 1.5 * k, 84.6 + 0.3 * k, "road blockage")
     for yy in (85.4, 87.1):
-        fu.barrier(b, Frame(bx + 0.5, yy, math.pi / 2), rng, 1.6, "road blockage")
+        fu.barrier(b, Placement(bx + 0.5, yy, math.pi / 2), rng, 1.6, "road blockage")
     for k in range(3):
         fu.traffic_cone(b, bx + 2.0 + 1.5 * k, 86.2, "road blockage")
     b.region("road blockage", bx - 8.0, 84.5, bx + 6.0, 88.0)
@@ -185,7 +185,7 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
         for cy, yaw in ((l2y0 + 2.5, math.pi / 2), (l2y1 - 2.5, -math.pi / 2)):
             for k in range(4):
                 if rng.random() < 0.6:
-                    cars.append(fu.car(b, Frame(l2x0 + stall * (k + 0.5), cy, yaw), rng, label="small parking lot"))
+                    cars.append(fu.car(b, Placement(l2x0 + stall * (k + 0.5), cy, yaw), rng, label="small parking lot"))
     east0 = (l2x1 if lot2 is not None else xr + road_w) + 6.0
     if xr - 10.0 > lx1 + 8.0:
         ppx = float(rng.uniform(lx1 + 8.0, xr - 10.0))
@@ -207,9 +207,9 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
     for tx, ty in _scatter(rng, (2.0, FAR_BANK_Y + 1.0, W - 2.0, HEIGHT - 1.0), 10.0, [], int(W / 10)):
         fu.tree(b, tx, ty, rng, "far bank")
     for bx2 in np.arange(lx1 + 10.0, W - 6.0, 22.0):
-        fu.bench(b, Frame(float(bx2), py0 + 2.1, math.pi), rng, "park path")
+        fu.bench(b, Placement(float(bx2), py0 + 2.1, math.pi), rng, "park path")
     for by in np.arange(42.0, 76.0, 16.0):
-        fu.bench(b, Frame(ppx + 2.1, float(by), math.pi / 2), rng, "park path")
+        fu.bench(b, Placement(ppx + 2.1, float(by), math.pi / 2), rng, "park path")
     for lxp in np.arange(8.0, W - 4.0, 15.0):
         fu.lamp_post(b, float(lxp), 34.8, "main road")
         fu.lamp_post(b, float(lxp) + 7.0, 89.8, "river road")
@@ -219,10 +219,10 @@ def build(b: Builder, rng: np.random.Generator, scale: float) -> dict:
             fu.bush(b, float(hx), 37.0, rng, "hedge")
     # picnic tables: a table between two benches
     for tx, ty in _scatter(rng, (lx1 + 6.0, 40.0, W - 6.0, 75.0), 20.0, keep_out + [(t[0] - 3, t[1] - 3, t[0] + 3, t[1] + 3) for t in trees], max(2, int(W / 30))):
-        f = Frame(tx, ty, float(rng.uniform(0, math.pi)))
+        f = Placement(tx, ty, float(rng.uniform(0, math.pi)))
         fu.table(b, f, rng, 1.8, 0.8, 0.75, "picnic")
-        fu.bench(b, Frame(*f.at(0, -0.75), f.yaw), rng, "picnic")
-        fu.bench(b, Frame(*f.at(0, 0.75), f.yaw + math.pi), rng, "picnic")
+        fu.bench(b, Placement(*f.at(0, -0.75), f.yaw), rng, "picnic")
+        fu.bench(b, Placement(*f.at(0, 0.75), f.yaw + math.pi), rng, "picnic")
     b.region("park", lx1 + 3.0, 36.0, W, 78.0)
 
     # ---- boundary fence
