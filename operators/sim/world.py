@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import indoor, outdoor
+from . import indoor, outdoor, worldcache
 from .builder import Builder, Geom, Instance
 from .classes import CLASS_ID, CLASSES
 from .footprint import CollisionIndex, GridSpec, Shapes
@@ -131,15 +131,20 @@ def generate(kind: str, seed: int, scale: float = 1.0, resolution: float | None 
     """Build the ``kind`` ("indoor" | "outdoor") world for ``seed``; ``scale`` < 1 makes it smaller.
 
     ``resolution`` is the occupancy-grid cell size (default 0.1 m indoor, 0.2 m outdoor).
+    Read back from :mod:`.worldcache` when this generator made it before.
     """
     if kind not in KINDS:
         raise ValueError(f"world kind must be one of {KINDS}, got {kind!r}")
     if not (0.1 <= scale <= 2.0):
         raise ValueError(f"scale must be in [0.1, 2], got {scale}")
-    rng = np.random.default_rng([int(seed), KINDS.index(kind)])
-    b = Builder(texture_seed=int(seed))
-    layout = (indoor if kind == "indoor" else outdoor).build(b, rng, float(scale))
-    return from_builder(b, kind, int(seed), float(scale), layout, resolution)
+
+    def build() -> World:
+        rng = np.random.default_rng([int(seed), KINDS.index(kind)])
+        b = Builder(texture_seed=int(seed))
+        layout = (indoor if kind == "indoor" else outdoor).build(b, rng, float(scale))
+        return from_builder(b, kind, int(seed), float(scale), layout, resolution)
+
+    return worldcache.load_or_build(kind, int(seed), float(scale), resolution, build)
 
 
 def from_builder(b: Builder, kind: str, seed: int, scale: float, layout: dict,

@@ -26,7 +26,8 @@ def outdoor():
 
 
 @pytest.mark.parametrize("kind,scale", [("indoor", 0.4), ("outdoor", 0.35)])
-def test_same_seed_same_world_other_seed_other_world(kind, scale):
+def test_same_seed_same_world_other_seed_other_world(kind, scale, monkeypatch):
+    monkeypatch.setenv("ATLAS_FLOW_WORLD_CACHE", "0")  # the generator itself, twice (not its cached copy)
     a, b, c = generate(kind, 5, scale), generate(kind, 5, scale), generate(kind, 6, scale)
     assert a.xml == b.xml and a.assets == b.assets
     assert np.array_equal(a.geom_class, b.geom_class) and np.array_equal(a.geom_instance, b.geom_instance)
