@@ -487,6 +487,10 @@ class Runner:
         try:
             self.op.setup()
             startup_mark(f"node {self.node_id}: setup done")
+            try:  # "up" at once, not at the next diagnostics period (a restart's time is measured by it)
+                self._diag_pub.put(self.diagnostics())
+            except Exception:
+                pass
             if self.timers.periods and (self.clock_mode == "wall" or self.is_clock_source):
                 threading.Thread(target=self._wall_timer_loop, daemon=True, name="timers").start()
             if self.lockstep:
