@@ -36,7 +36,7 @@ from .graph import (
     run_of,
 )
 from .messages import NodeStats
-from .operator import RUN_DIR_ENV
+from .operator import RESTART_ENV, RUN_DIR_ENV
 from .stats import startup_mark
 from .transport import DropCounter, check_run_name, open_session, run_token_key, subscribe_typed, topic_key
 from .watchdog import StallWatch
@@ -244,6 +244,7 @@ class Launcher:
     def _spawn(self, c: Child) -> None:
         if c.log_file is None:
             c.log_file = open(os.path.join(self.run_dir, "logs", f"{c.node.id}.log"), "a", encoding="utf-8")
+        c.env[RESTART_ENV] = str(c.restarts)
         c.proc = self._fork(c) or subprocess.Popen(  # type: ignore[assignment]
             c.argv,
             env=c.env,

@@ -30,6 +30,7 @@ import msgspec
 from .messages import Header, Message
 
 RUN_DIR_ENV = "ATLAS_FLOW_RUN_DIR"  # set by the launcher: the run's directory, shared by a node's restarts
+RESTART_ENV = "ATLAS_FLOW_RESTART"  # set by the launcher: how many times this node was restarted (0: first start)
 
 
 def state_path(setting: str, name: str) -> Path | None:

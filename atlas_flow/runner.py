@@ -35,7 +35,7 @@ from typing import Any, Callable
 
 from .lockstep import Received, Tracer, recording_lossless
 from .messages import Ack, Clock, Diagnostics, Message, NodeStats, Step, Tick, type_name
-from .operator import Context, Operator
+from .operator import RESTART_ENV, Context, Operator
 from .stats import HookMeter, startup_mark
 from .zygote import set_parent_death_signal
 from .transport import DropCounter, Endpoints, TypedPublisher, open_session, rx_started, subscribe_typed, topic_key
@@ -285,6 +285,11 @@ class Runner:
             if self.lockstep
             else None
         )
+        # a restarted node gets its latched inputs again: the log says so as each arrives
+        self.restart_count = int(os.environ.get(RESTART_ENV, "0") or 0)
+        self._latched_unseen = (
+            {n: i["source"] for n, i in self.inputs.items() if i.get("latched")} if self.restart_count else {}
+        )
         for name, inp in self.inputs.items():
             policy, size = inp.get("policy", "latest"), inp.get("size", 1)
             if self.lockstep:  # deterministic replay: nothing may be dropped or reordered
@@ -426,6 +431,13 @@ class Runner:
         """One hook call, timed; an input's first calls decide whether it may run inline."""
         if not self.handled:
             startup_mark(f"node {self.node_id}: first input ({name})")
+        if name in self._latched_unseen:
+            self.log.info(
+                "restart %d: restored latched input %s from %s",
+                self.restart_count,
+                name,
+                self._latched_unseen.pop(name),
+            )
         inner = msg.msg if isinstance(msg, Received) else msg
         stamp = getattr(getattr(inner, "header", None), "stamp", 0)
         age = self.now() - stamp if isinstance(stamp, int) and stamp > 0 else None

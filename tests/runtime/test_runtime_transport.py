@@ -103,6 +103,11 @@ def test_latched_topic_reaches_late_and_restarted_subscribers(tmp_path):
         assert [x["value"] for x in lines] == [42.0] * 3
         assert len({x["pid"] for x in lines}) == 3
         assert "listener exited with 0; restart 2/2" in run.console()
+        # each restarted process says what it got back
+        log = (run.run_dir / "logs" / "listener.log").read_text()
+        assert "restart 1: restored latched input x from task/value" in log
+        assert "restart 2: restored latched input x from task/value" in log
+        assert "restart 0" not in log
         # and a subscriber from outside, started late, gets it too
         r = cli("echo", "task/value", "--once", "--graph", str(g), "--timeout", "10")
         assert r.returncode == 0, r.stderr
