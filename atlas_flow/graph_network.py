@@ -107,8 +107,6 @@ def resolve_auto_ports(spec: GraphSpec, machine: str | None = None) -> list[str]
     """Give each listen endpoint of this machine written with port ``auto`` (e.g.
     ``tcp/127.0.0.1:auto``) a port that is free now, in ``spec`` itself (so every process this
     spec starts uses it); returns the endpoints so chosen."""
-    import socket
-
     eps, _ = _listen_of(spec, machine)
     chosen = []
     for i, ep in enumerate(eps):
@@ -117,13 +115,21 @@ def resolve_auto_ports(spec: GraphSpec, machine: str | None = None) -> list[str]
         host, _, port = addr.rpartition(":")
         if port != AUTO_PORT:
             continue
-        h = host.strip("[]") or "0.0.0.0"
-        typ = socket.SOCK_DGRAM if proto in ("udp", "quic") else socket.SOCK_STREAM
-        with socket.socket(socket.AF_INET6 if ":" in h else socket.AF_INET, typ) as s:
-            s.bind((h, 0))
-            eps[i] = f"{proto}/{host}:{s.getsockname()[1]}{sep}{tail}"
+        picked = free_port(host.strip("[]") or "0.0.0.0", udp=proto in ("udp", "quic"))
+        eps[i] = f"{proto}/{host}:{picked}{sep}{tail}"
         chosen.append(eps[i])
     return chosen
+
+
+def free_port(host: str = "127.0.0.1", udp: bool = False) -> int:
+    """A port on ``host`` (IPv4 or IPv6) that nobody uses at the time of asking, picked by the OS.
+    For ``auto`` listen ports, and for tools and tests that write graph files."""
+    import socket
+
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_DGRAM if udp else socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
 
 
 def _listen_problems(spec: GraphSpec, machine: str | None) -> list[tuple[tuple, str, str]]:

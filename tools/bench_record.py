@@ -20,7 +20,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -35,6 +34,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from atlas_flow.messages import NDArray, Tick, attachment_for, encode  # noqa: E402
+from atlas_flow.graph_network import free_port  # noqa: E402
 from atlas_flow.operator import Operator  # noqa: E402
 from operators.msgs import RGBD, FeatureMap, Intrinsics, Odometry, Pose  # noqa: E402
 
@@ -99,12 +99,6 @@ class BenchSensors(Operator):
 
 
 # ---------------------------------------------------------------- helpers
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def peak_rss_mb(pid: int) -> float:
     try:

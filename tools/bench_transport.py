@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -44,6 +43,7 @@ import msgspec
 import numpy as np
 
 from atlas_flow.examples import Blob, Scalar
+from atlas_flow.graph_network import free_port
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
 
@@ -51,12 +51,6 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 SIZES = [64, 8 * 1024, 320 * 240 * 3, 1_200_000, 4_000_000]
 THROUGHPUT_SIZE = 320 * 240 * 3
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 LABELS = {64: "64 B", 8 * 1024: "8 KB", 320 * 240 * 3: "230 KB", 1_200_000: "1.2 MB", 4_000_000: "4 MB"}

@@ -33,7 +33,6 @@ import json
 import math
 import os
 import shlex
-import socket
 import subprocess
 import sys
 import time
@@ -42,6 +41,11 @@ from dataclasses import asdict, dataclass, field
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from atlas_flow.graph_network import free_port  # noqa: E402
+
 DEFAULT_TASKS = "find cushions;find plants;find a bed;find the tv;find the refrigerator"
 PYTHONPATH = ""          # --tree: run the missions on another copy of the code (a baseline)
 
@@ -78,19 +82,13 @@ class Row:
     run_dir: str = ""
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _private_graph(src: str, job: Job) -> str:
     with open(src) as f:
         g = yaml.safe_load(f)
     tag = os.path.basename(job.run_dir)
     g["name"] = f"tune-{tag}"[:60]
     net = g.setdefault("network", {})
-    net["listen"] = [f"tcp/127.0.0.1:{_free_port()}"]
+    net["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
     if g.get("record"):
         g["record"]["path"] = os.path.join(os.path.abspath(job.run_dir), "mission.mcap")
         g["record"]["topics"] = list(g["record"].get("topics", [])) + list(job.record)

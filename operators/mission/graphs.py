@@ -10,19 +10,12 @@ from __future__ import annotations
 
 import os
 import re
-import socket
 from pathlib import Path
 
 from atlas_flow.graph import GraphSpec, parse_graph
+from atlas_flow.graph_network import free_port
 
 _ENDPOINT = re.compile(r"\b((?:tcp|udp|tls|quic)/[A-Za-z0-9_.\-]+|(?:tcp|udp|tls|quic)/\[[0-9a-fA-F:]+\]):(\d{2,5})\b")
-
-
-def free_port() -> int:
-    """A TCP port on the loopback that nobody listens on (at the time of asking)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def fresh_ports(text: str, ports: dict[int, int] | None = None) -> tuple[str, dict[int, int]]:

@@ -4,15 +4,10 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import sys
 import time
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from atlas_flow.graph_network import free_port
 
 
 def rrd_version(path: str) -> str | None:
@@ -35,7 +30,7 @@ def screenshot(rrd_path: str, png_path: str, *, size: str = "1600x1000", settle_
         raise RuntimeError("the `rerun` viewer executable is not on PATH")
     if env_path not in os.environ.get("PATH", "").split(os.pathsep):
         os.environ["PATH"] = env_path + os.pathsep + os.environ.get("PATH", "")
-    viewer = rr.Viewer.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
+    viewer = rr.Viewer.spawn(headless=True, port=free_port(), hide_welcome_screen=True,
                              extra_args=["--window-size", size])
     try:
         viewer.open(os.path.abspath(rrd_path))

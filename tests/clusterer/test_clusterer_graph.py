@@ -2,20 +2,15 @@
 appears as submaps arrive and a new task re-scores it at once (same tree, new scores)."""
 import json
 import os
-import socket
 import subprocess
 import sys
 
 import yaml
 
+from atlas_flow.graph_network import free_port
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_region_graph_appears_and_retasking_rescores_it(tmp_path):

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import socket
 import subprocess
 import sys
 import time
@@ -17,16 +16,11 @@ import msgspec
 import pytest
 import yaml
 
+from atlas_flow.graph_network import free_port
 from atlas_flow.messages import Tick, attachment_for
 from operators.msgs import EStop, Odometry, TaskEmbedding, Twist
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _graph(tmp: str, port: int) -> dict:
@@ -51,7 +45,7 @@ def test_fuzz_running_graph_10000_per_input(tmp_path):
     tmp = str(tmp_path)
     graph = os.path.join(tmp, "g.yaml")
     with open(graph, "w") as f:
-        yaml.safe_dump(_graph(tmp, _free_port()), f)
+        yaml.safe_dump(_graph(tmp, free_port()), f)
     env = dict(os.environ, PYTHONPATH=REPO)
     log = open(os.path.join(tmp, "launch.log"), "w")
     launcher = subprocess.Popen([sys.executable, "-m", "atlas_flow.cli", "run", graph, "--run-dir", os.path.join(tmp, "run")],
@@ -118,7 +112,7 @@ def test_oracle_agrees_with_the_runner_subscriber():
 
     from atlas_flow.transport import DropCounter, Endpoints, open_session, subscribe_typed
 
-    port = _free_port()
+    port = free_port()
     sub_s = open_session(Endpoints(listen=[f"tcp/127.0.0.1:{port}"]))
     pub_s = open_session(Endpoints(connect=[f"tcp/127.0.0.1:{port}"]))
     try:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -15,15 +14,11 @@ from typing import Any, Callable
 
 import psutil
 
+from atlas_flow.graph_network import free_port  # noqa: F401 (the tests take it from here)
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 GRAPHS = HERE / "graphs"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def graph_env(**extra: str) -> dict[str, str]:

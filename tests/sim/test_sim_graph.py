@@ -4,19 +4,14 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
+from atlas_flow.graph_network import free_port
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 GRAPH = """name: simdrive
@@ -56,7 +51,7 @@ nodes:
 def test_sim_driver_graph_runs_headless_and_the_watchdog_stops_the_base(tmp_path):
     probe = tmp_path / "probe.json"
     graph = tmp_path / "simdrive.yaml"
-    graph.write_text(GRAPH.format(port=_free_port(), probe=probe))
+    graph.write_text(GRAPH.format(port=free_port(), probe=probe))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(HERE), str(REPO)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     env.pop("DISPLAY", None)

@@ -1,20 +1,15 @@
 """Real ICL-NUIM frames through a real graph: dataset source -> mapper (separate processes,
 zenoh on loopback) -> a saved map with Gaussians where the frames saw surfaces."""
 import os
-import socket
 import subprocess
 import sys
 
 import pytest
 
+from atlas_flow.graph_network import free_port
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DATA = os.path.join(os.path.dirname(ROOT), "shared", "data", "icl-livingroom-5")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.mark.skipif(not os.path.isdir(DATA), reason=f"shared ICL frames not found at {DATA}")
@@ -22,7 +17,7 @@ def _free_port() -> int:
 def test_dataset_frames_build_a_map_in_a_graph(tmp_path):
     out = tmp_path / "map"
     graph = open(os.path.join(ROOT, "graphs", "dataset_icl.yaml")).read()
-    graph = graph.replace("tcp/127.0.0.1:7452", f"tcp/127.0.0.1:{_free_port()}")
+    graph = graph.replace("tcp/127.0.0.1:7452", f"tcp/127.0.0.1:{free_port()}")
     (tmp_path / "g.yaml").write_text(graph)
     cmd = [sys.executable, "-m", "atlas_flow.cli", "run", str(tmp_path / "g.yaml"),
            "--set", f"camera.path={DATA}", "--set", f"mapper.save_map_on_exit={out}",
