@@ -96,8 +96,14 @@ def _restored(log: Path, since_bytes: int) -> str:
     if not log.exists():
         return ""
     text = log.read_bytes()[since_bytes:].decode(errors="replace")
-    lines = [ln.split("restored", 1)[1].strip(" :") for ln in text.splitlines() if "restored" in ln]
-    return lines[-1][:160] if lines else ""
+    own, latched = [], []
+    for ln in text.splitlines():
+        if "restored latched input" in ln:   # the runtime's line: "restart N: restored latched input X from Y"
+            latched.append(ln.split("restored latched input", 1)[1].split(" from ", 1)[0].strip())
+        elif "restored" in ln:                # the operator's own: what its checkpoint gave back
+            own.append(ln.split("restored", 1)[1].strip(" :")[:160])
+    parts = own[-1:] + ([f"latched inputs: {', '.join(latched)}"] if latched else [])
+    return "; ".join(parts)
 
 
 def _readable(path: str, t0_ns: int, t1_ns: int) -> tuple[int, int | None]:
