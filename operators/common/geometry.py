@@ -1,5 +1,5 @@
-"""Small geometry helpers shared by the operators: rotations as quaternions (x, y, z, w) and
-angle wrapping (the pinhole camera model is :mod:`operators.common.camera`)."""
+"""Small geometry helpers shared by the operators: rotations as quaternions (x, y, z, w), angle
+wrapping and planar poses (the pinhole camera model is :mod:`operators.common.camera`)."""
 from __future__ import annotations
 
 import math
@@ -13,6 +13,12 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
     if np.ndim(a) == 0 and not isinstance(a, np.ndarray):
         return (float(a) + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def planar_pose(msg) -> np.ndarray:
+    """(x, y, theta) of a planar pose message (an ``Odometry``: the robot's estimate, never the
+    simulator's true pose) as a float64 array, the form the planners compute with."""
+    return np.array([msg.x, msg.y, msg.theta], np.float64)
 
 
 def yaw_quat(theta: float) -> list[float]:

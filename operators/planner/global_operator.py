@@ -11,6 +11,7 @@ import numpy as np
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
+from operators.common.geometry import planar_pose
 from operators.msgs import Coverage, LocalGoal, LocalRelevance, Odometry, Path, RegionGraph, TaskEmbedding
 
 from .global_core import GlobalConfig, GlobalPlannerCore
@@ -24,10 +25,6 @@ def _grid_info(msg: Coverage) -> GridInfo:
     if g.ndim != 2:
         raise ValueError(f"Coverage.grid must be H×W, got shape {g.shape}")
     return GridInfo(grid=g, origin=np.asarray(msg.origin[:2], np.float64), res=float(msg.resolution))
-
-
-def _pose(msg: Odometry) -> np.ndarray:
-    return np.array([msg.x, msg.y, msg.theta], np.float64)
 
 
 class GlobalPlanner(Operator):
@@ -79,7 +76,7 @@ class GlobalPlanner(Operator):
             if self.params.semantic and self.core.wants_replan(self._now_s(), self.robot, msg, self.info, self.task):
                 self._replan()
         elif name == "odom":
-            self.robot = _pose(msg)
+            self.robot = planar_pose(msg)
             if self.core.plan is None or self.core.on_pose(self._now_s(), self.robot, self.info):
                 self._replan()
             else:

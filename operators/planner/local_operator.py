@@ -11,7 +11,7 @@ import numpy as np
 
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
-from operators.common.geometry import wrap_angle
+from operators.common.geometry import planar_pose, wrap_angle
 from operators.msgs import RGBD, Coverage, LocalGoal, LocalMap, Odometry, Trajectory, Twist
 
 from .bumps import BumpConfig, BumpDetector
@@ -21,10 +21,6 @@ from .local_planner import Checker, CostGrid, LocalPlannerConfig, LocalPlannerCo
 from .safety_grid import SafetyGrid
 
 NS = 1_000_000_000
-
-
-def _pose(msg: Odometry) -> np.ndarray:
-    return np.array([msg.x, msg.y, msg.theta], np.float64)
 
 
 class LocalPlanner(Operator):
@@ -119,7 +115,7 @@ class LocalPlanner(Operator):
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:
         if name == "odom":
-            self.robot = _pose(msg)
+            self.robot = planar_pose(msg)
             if self.bumps.update(self.ctx.now() / NS, self.robot, self.last_cmd_v) is not None:
                 self._bumped()
             if self.status == "ok" and self._needs_replan() and \
