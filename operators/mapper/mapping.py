@@ -60,7 +60,7 @@ class MapperConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     init_sigma_scale: float = 1.0        # σ = scale · depth / focal (SplaTAM: 1)
     feature_dim: int = 24
     keyframe_window: int = 2             # recent keyframes revisited during optimisation
-    backend: str = "torch"
+    backend: str = "native"              # rasteriser: C tile path on CPU (raster_native.py); "torch" or "gsplat" on CUDA
     device: str = "cpu"
     tile: int = 8                        # rasteriser: tile size, chunk k, per-tile bound max_k
     k: int = 32
