@@ -86,9 +86,8 @@ def graph_world(path: str) -> tuple[float, int]:
 
 def shortest(world: str, seed: int, scale: float, task: str) -> float:
     from operators.sim import groundtruth as gt
-    from operators.sim.world import generate
 
-    w = generate(world, seed, scale)
+    w = gt.world_for(world, seed, scale)
     try:   # into the task's one target region, as the mission node scores it
         return float(gt.region_shortest_path(w, w.start[:2], gt.target_region(w, task)).length)
     except (KeyError, ValueError):

@@ -140,9 +140,9 @@ class Plan:
 # ---------------------------------------------------------------- planning (ground truth)
 
 def _world(kind: str, seed: int):
-    from operators.sim.world import generate
+    from operators.sim.groundtruth import world_for
 
-    return generate(kind, seed, 1.0)
+    return world_for(kind, seed, 1.0)
 
 
 def where(world, xy) -> str:

@@ -58,19 +58,22 @@ def parse_seeds(s: str) -> list[int]:
 
 def look_around(world, rng, spots: int, headings: int):
     from operators.encoder.learned.dataset import PoseSampler
-    from operators.sim.geometry import camera_pose
+    from operators.sim.offline import SimConfig, camera_pose
+    cfg = SimConfig()   # the robot's own camera mount
     s = PoseSampler(world, rng, near_object=0.5)
     poses = []
     for _ in range(spots):
         x, y, th = s.base()
         for k in range(headings):
-            poses.append(camera_pose(x, y, th + 2 * math.pi * k / headings, 0.8, math.radians(10), 0.15))
+            poses.append(camera_pose(x, y, th + 2 * math.pi * k / headings, cfg.camera_height,
+                                     math.radians(cfg.camera_pitch_deg), cfg.camera_forward))
     return poses
 
 
 def render_views(world, poses):
-    from operators.sim.render import Renderer
-    with Renderer(world, 320, 240, 60.0, 5.0) as r:
+    from operators.sim.offline import Renderer, SimConfig
+    cfg = SimConfig()   # the robot's own camera
+    with Renderer(world, cfg.width, cfg.height, cfg.fovy, cfg.max_depth) as r:
         return [r.render(R, t) for R, t in poses]
 
 
@@ -125,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     from operators.encoder.vocabulary import SIM_CLASSES
     from operators.mapper.geometry import make_keyframe
     from operators.mapper.mapping import GaussianMapper, MapperConfig
-    from operators.sim.classes import CLASSES
+    from operators.sim.offline import CLASSES
     from operators.common.camera import PinholeCamera
 
     seeds = parse_seeds(a.seeds)

@@ -18,11 +18,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from operators.sim.classes import CLASSES  # noqa: E402
-from operators.sim.geometry import camera_pose  # noqa: E402
 from operators.sim.groundtruth import view_pose  # noqa: E402
-from operators.sim.render import Renderer  # noqa: E402
-from operators.sim.world import generate  # noqa: E402
+from operators.sim.offline import CLASSES, Renderer, SimConfig, camera_pose, generate  # noqa: E402
 
 VIEWS = {
     "indoor": [("start (corridor)", None), ("couch + cushions", "couch"), ("kitchen", "refrigerator"),
@@ -31,6 +28,7 @@ VIEWS = {
                 ("pier entrance", "pier entrance"), ("road blockage", "barrier")],
 }
 LEGEND_W = 170
+MOUNT = SimConfig()   # the robot's own camera mount
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
@@ -49,7 +47,8 @@ def render_views(kind: str, seed: int, width: int, height: int, max_depth: float
             pose = world.start if target is None else view_pose(world, target, 3.0 if kind == "indoor" else 6.0)
             if pose is None:
                 continue
-            R, t = camera_pose(pose[0], pose[1], pose[2], 0.8, math.radians(10), 0.15)
+            R, t = camera_pose(pose[0], pose[1], pose[2], MOUNT.camera_height, math.radians(MOUNT.camera_pitch_deg),
+                               MOUNT.camera_forward)
             rows.append((f"{kind}: {title}", r.render(R, t)))
     return world, rows
 

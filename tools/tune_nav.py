@@ -329,10 +329,9 @@ def explain(run_dir: str, window: tuple[float, float], params: dict) -> int:
 
 
 def _has_target(seed: int, scale: float, task: str) -> bool:
-    from operators.sim.groundtruth import region_shortest_path, target_region
-    from operators.sim.world import generate
+    from operators.sim.groundtruth import region_shortest_path, target_region, world_for
     try:   # the task's one target region, as the mission node scores it
-        w = generate("indoor", seed, scale=scale)
+        w = world_for("indoor", seed, scale=scale)
         return math.isfinite(region_shortest_path(w, w.start[:2], target_region(w, task)).length)
     except (KeyError, ValueError):
         return False
