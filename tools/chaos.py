@@ -109,14 +109,18 @@ def _restored(log: Path, since_bytes: int) -> str:
 def _readable(path: str, t0_ns: int, t1_ns: int) -> tuple[int, int | None]:
     """Messages received in [t0_ns, t1_ns] (log time: the recorder's wall clock) that the
     official mcap reader still gets from ``path``, and the newest log time it gets at all."""
-    from mcap.reader import make_reader
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
 
+    # the stream reader, as for any file without its summary: the seeking reader needs the footer
+    # that a killed recorder never wrote
     n, last = 0, None
     try:
         with open(path, "rb") as f:
-            for _schema, _channel, msg in make_reader(f).iter_messages(log_time_order=False):
-                n += t0_ns <= msg.log_time <= t1_ns
-                last = msg.log_time if last is None else max(last, msg.log_time)
+            for rec in StreamReader(f).records:
+                if isinstance(rec, Message):
+                    n += t0_ns <= rec.log_time <= t1_ns
+                    last = rec.log_time if last is None else max(last, rec.log_time)
     except Exception:   # a file cut by SIGKILL ends somewhere in a chunk: what came before counts
         pass
     return n, last
