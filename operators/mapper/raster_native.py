@@ -79,6 +79,7 @@ def build() -> Path:
         res = subprocess.run([cc_path, *FLAGS, "-o", tmp, str(SOURCES[0]), "-lm"], capture_output=True, text=True)
         if res.returncode != 0:
             raise NativeBuildError(f"compiling the native rasteriser failed ({cc_path}): {res.stderr.strip()[-2000:]}")
+        os.chmod(tmp, 0o755)             # mkstemp made it 0600: readable by whoever shares the cache
         os.replace(tmp, out)             # atomic: a concurrent build of the same key just replaces it
     finally:
         if os.path.exists(tmp):
