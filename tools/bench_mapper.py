@@ -49,15 +49,17 @@ def rss_mb() -> float:
     return psutil.Process().memory_info().rss / 2**20
 
 
-def best_of(fn, reps: int) -> tuple[float, float]:
-    """(min, median) wall seconds of ``fn`` over ``reps`` runs after one warm-up."""
+def best_of(fn, reps: int) -> tuple[float, float, float]:
+    """(min, median) wall seconds and min CPU seconds of ``fn`` over ``reps`` runs after one
+    warm-up (CPU time is the steadier one where other work shares the cores)."""
     fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(reps):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t)
-    return min(ts), float(np.median(ts))
+        cs.append(time.process_time() - c)
+    return min(ts), float(np.median(ts)), min(cs)
 
 
 # ------------------------------------------------------------------------------------ (a)
@@ -80,10 +82,10 @@ def bench_raster(reps: int, backends: list[str]) -> list[dict]:
             def step():
                 r = rasterize(*p, cam, backend=backend, **kw)
                 (r.image.sum() + r.alpha.sum()).backward()
-            lo, med = best_of(step, reps)
+            lo, med, cpu = best_of(step, reps)
             st = rasterize(m, s, o, ch, cam, backend=backend, **kw).stats
             rows.append({"config": name, "backend": backend, "fwd_bwd_s_min": lo, "fwd_bwd_s_median": med,
-                         "overflow_tiles": st["overflow_tiles"], "tiles": st["tiles"], "max_per_tile": st["max_per_tile"]})
+                         "fwd_bwd_cpu_s_min": cpu, "overflow_tiles": st["overflow_tiles"], "tiles": st["tiles"], "max_per_tile": st["max_per_tile"]})
     return rows
 
 
@@ -258,8 +260,9 @@ def main(argv: list[str] | None = None) -> int:
         out["raster"] = bench_raster(2 if a.quick else 5, backends)
         for r in out["raster"]:
             base = next(b for b in out["raster"] if b["config"] == r["config"])
-            print(f"  {r['config']:45s} {r['backend']:7s} {r['fwd_bwd_s_min']:.3f} s (median {r['fwd_bwd_s_median']:.3f}, "
-                  f"{base['fwd_bwd_s_min'] / r['fwd_bwd_s_min']:.2f}x {base['backend']})  "
+            print(f"  {r['config']:45s} {r['backend']:7s} {r['fwd_bwd_s_min']:.3f} s (median {r['fwd_bwd_s_median']:.3f}; "
+                  f"cpu {r['fwd_bwd_cpu_s_min']:.3f} s, {base['fwd_bwd_cpu_s_min'] / r['fwd_bwd_cpu_s_min']:.2f}x "
+                  f"{base['backend']})  "
                   f"tiles over bound {r['overflow_tiles']}/{r['tiles']}, max per tile {r['max_per_tile']}")
     updates = []
     if "update" not in skip:
