@@ -24,8 +24,12 @@ Ctrl-C (or SIGTERM) stops the running mission within seconds, its processes incl
 further victim, prints the table of the kills done before it and exits 130; a second Ctrl-C kills
 at once.
 
-Not covered: killing one machine's whole launcher in the split graph (a netns set-up of its own;
-the link-loss tests in tests/network cover the link, not a dead launcher).
+``launcher:robot`` runs the split graph (``--split-graph``) as two launchers on this machine,
+SIGKILLs the robot machine's launcher mid-mission (its processes die with it) and starts it
+again on the same run directory, as a supervisor would; the mission runs on the gpu side here.
+Where the restarted side's time goes is written to ``<out>/launcher-<machine>/startup-<machine>.txt``
+(``<wall ns> <pid> <label>`` per start-up step: a new launcher imports every operator to check
+the graph, seconds on a loaded machine).
 """
 from __future__ import annotations
 
@@ -56,7 +60,7 @@ def _env() -> None:
 class Listener:
     """Counts samples per topic key (and the newest wall time per node) over the whole graph."""
 
-    def __init__(self, spec, patterns: list[str] | None = None) -> None:
+    def __init__(self, spec, patterns: list[str] | None = None, machine: str | None = None) -> None:
         from atlas_flow.graph import endpoints_for
         from atlas_flow.transport import open_session
 
@@ -66,7 +70,9 @@ class Listener:
         self.count = 0                          # samples on recorded topics
         self.stamps: list[tuple[int, int]] = []  # (wall ns, count) once a second, to count from a moment
         self.heard: dict[str, float] = {}       # node -> wall time of its newest sample
-        self.session = open_session(endpoints_for(spec, None, role="tool"))
+        self.pids: dict[str, int] = {}          # node -> pid in its newest diagnostics
+        self.up: dict[int, float] = {}          # pid -> wall time of its first diagnostics
+        self.session = open_session(endpoints_for(spec, machine, role="tool"))
         self.sub = self.session.declare_subscriber(self.prefix + "**", self._on)
 
     def _on(self, sample) -> None:
@@ -74,8 +80,19 @@ class Listener:
         rel = key[len(self.prefix):]
         node = rel.split("/", 1)[0]
         now = time.monotonic()
+        pid = None
+        if rel.endswith("/_diag"):
+            from atlas_flow.messages import Diagnostics, decode
+
+            try:
+                pid = decode(Diagnostics, sample.payload.to_bytes()).pid
+            except Exception:
+                pid = None
         with self.lock:
             self.heard[node] = now
+            if pid:
+                self.pids[node] = pid
+                self.up.setdefault(pid, now)
             if self.patterns is not None and any(fnmatch.fnmatchcase(rel, p) for p in self.patterns):
                 self.count += 1
                 t = time.time_ns()
@@ -197,10 +214,109 @@ def kill_one(graph: str, victim: str, sets: list[str], t_kill_s: float, run_dir:
     return out
 
 
+def kill_launcher(graph: str, machine: str, sets: list[str], t_kill_s: float, run_dir: Path,
+                  timeout_s: float) -> dict:
+    """The split graph as two launchers; SIGKILL the launcher of ``machine`` mid-mission (its
+    processes die with it: parent-death signal) and start it again on the same run directory,
+    as a supervisor (systemd) would. The other machine's launcher runs the mission here and
+    says whether it still succeeded; ``restart_s``: from the kill until that machine's nodes
+    are heard again (each one's diagnostics), ``restored``: what they say they restored."""
+    import subprocess
+
+    from operators.mission.graphs import load_mission_graph
+    from operators.mission.live import StatusBoard, watch
+    from operators.mission.run import run_mission
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / "graph.yaml"
+    spec = load_mission_graph(graph, sets, own_ports=True, write_to=path)
+    machines = sorted({n.machine for n in spec.nodes if n.machine})
+    others = [m for m in machines if m != machine]
+    if machine not in machines or len(others) != 1:
+        return {"node": f"launcher:{machine}", "error": f"{graph} is not a two-machine graph with {machine!r}",
+                "mission_success": False, "mission_reason": "not run"}
+    theirs = [n.id for n in spec.nodes if n.machine == machine]
+    victim_dir = run_dir / machine
+    argv = [sys.executable, "-m", "atlas_flow.cli", "run", str(path), "--machine", machine, "--run-dir",
+            str(victim_dir), "--no-record"] + [a for x in sets for a in ("--set", x)]
+    console = open(run_dir / f"launcher-{machine}.out", "a")
+    # where the restarted side's start-up time goes: <wall ns> <pid> <label> per step
+    env = {**os.environ, "ATLAS_FLOW_STARTUP_TRACE": str(run_dir / f"startup-{machine}.txt")}
+    procs = [subprocess.Popen(argv, cwd=ROOT, stdout=console, stderr=subprocess.STDOUT, start_new_session=True,
+                              env=env)]
+    out: dict = {"node": f"launcher:{machine}", "kill_at_sim_s": round(t_kill_s, 1)}
+
+    def chaos(launcher) -> None:
+        board, stop = StatusBoard(), threading.Event()
+        threading.Thread(target=watch, args=(spec, stop), daemon=True,
+                         kwargs={"out": open(os.devnull, "w"), "board": board, "machine": others[0]}).start()
+        listener = Listener(spec, None, machine=others[0])
+        try:
+            end = time.monotonic() + timeout_s
+            while launcher.exit_code is None and time.monotonic() < end and \
+                    not (board.sim_s >= t_kill_s and board.distance_m >= 0.3):
+                time.sleep(0.2)
+            if launcher.exit_code is not None or procs[0].poll() is not None:
+                out["error"] = "the mission ended (or the launcher was gone) before the kill"
+                return
+            logs = {n: victim_dir / "logs" / f"{n}.log" for n in theirs}
+            old = {n: listener.pids.get(n) for n in theirs}   # a node is back when a new process speaks
+            sizes = {n: (p.stat().st_size if p.exists() else 0) for n, p in logs.items()}
+            t0 = time.monotonic()
+            os.kill(procs[0].pid, signal.SIGKILL)
+            procs[0].wait(10)
+            # a supervisor's restart: the same command, once the old processes have let go of the ports
+            for _ in range(50):
+                p = subprocess.Popen(argv, cwd=ROOT, stdout=console, stderr=subprocess.STDOUT, start_new_session=True,
+                                     env=env)
+                try:
+                    p.wait(0.3)   # exited at once: a port still taken; try again
+                except subprocess.TimeoutExpired:
+                    procs.append(p)
+                    break
+            restart = None
+            while time.monotonic() - t0 < 60 and launcher.exit_code is None:
+                new = [listener.pids.get(n) for n in theirs]
+                if all(p is not None and p != old[n] for n, p in zip(theirs, new)):
+                    restart = max(listener.up[p] for p in new if p is not None) - t0
+                    out["per_node_s"] = {n: round(listener.up[p] - t0, 3) for n, p in zip(theirs, new) if p}
+                    break
+                time.sleep(0.02)
+            out["restart_s"] = round(restart, 3) if restart is not None else None
+            time.sleep(3.0)
+            restored = [f"{n}: {r}" for n in theirs if (r := _restored(logs[n], sizes[n]))]
+            out["restored"] = "; ".join(restored)
+        finally:
+            listener.close()
+            stop.set()
+
+    wall0 = time.monotonic()
+    try:
+        res = run_mission(spec, machine=others[0], run_dir=str(run_dir / others[0]), timeout_s=timeout_s,
+                          exclude={"viewer"}, during=chaos, record=False)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        console.close()
+    s = res.summary or {}
+    out["mission_success"] = bool(s.get("success"))
+    out["mission_reason"] = s.get("reason", "no summary written")
+    out["wall_s"] = round(time.monotonic() - wall0, 1)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--graph", default=str(ROOT / "graphs" / "sim_indoor.yaml"))
-    ap.add_argument("--nodes", default="all", help="comma-separated node ids (and _recorder), or all")
+    ap.add_argument("--nodes", default="all",
+                    help="comma-separated node ids (and _recorder, launcher:robot), or all")
+    ap.add_argument("--split-graph", default=str(ROOT / "graphs" / "split_robot_gpu.yaml"),
+                    help="the two-machine graph for launcher:<machine>")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--kill-after", default="8,20", help="sim-second range the kill moment is drawn from")
     ap.add_argument("--quick", action="store_true", help="CI-sized mission (160×120, 3 mapper iterations)")
@@ -215,7 +331,10 @@ def main(argv: list[str] | None = None) -> int:
     from operators.mission.graphs import load_mission_graph
 
     spec = load_mission_graph(args.graph)
-    known = [n.id for n in spec.nodes if n.id != "viewer"] + ["_recorder"]
+    split = load_mission_graph(args.split_graph)
+    launchers = [f"launcher:{m}" for m in sorted({n.machine for n in split.nodes if n.machine})
+                 if m != "gpu"]   # the gpu side runs the mission (and its scoring) in this process
+    known = [n.id for n in spec.nodes if n.id != "viewer"] + ["_recorder"] + launchers
     victims = known if args.nodes == "all" else [v for v in args.nodes.split(",") if v]
     bad = [v for v in victims if v not in known]
     if bad:
@@ -238,7 +357,11 @@ def main(argv: list[str] | None = None) -> int:
             if interrupted():
                 break
             print(f"[chaos] killing {v} at ~{t:.1f} sim s ...", flush=True)
-            r = kill_one(args.graph, v, sets, t, Path(args.out) / v, args.timeout)
+            if v.startswith("launcher:"):
+                r = kill_launcher(args.split_graph, v.partition(":")[2], sets, t, Path(args.out) / v.replace(":", "-"),
+                                  args.timeout)
+            else:
+                r = kill_one(args.graph, v, sets, t, Path(args.out) / v, args.timeout)
             if interrupted():
                 print(f"[chaos] {v}: interrupted, not counted", flush=True)
                 break
@@ -259,7 +382,7 @@ def _record(v: str, r: dict, kills: list[dict]) -> None:
           f"mission {'success' if r['mission_success'] else 'FAILED: ' + str(r['mission_reason'])}"
           + (f", {r['error']}" if r.get("error") else ""), flush=True)
     kills.append({k: r.get(k) for k in ("node", "restart_s", "restored", "mission_success", "mission_reason",
-                                        "kill_at_sim_s", "restarts", "wall_s", "error") if k in r})
+                                        "kill_at_sim_s", "restarts", "wall_s", "per_node_s", "error") if k in r})
 
 
 def _table(kills: list[dict], recorder: dict | None) -> None:
