@@ -35,6 +35,7 @@ nodes:
   - id: sim
     machine: robot
     operator: operators.sim.operator:Sim
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # resumes sim time and the robot from <run dir>/sim-checkpoint.json
     params:
       <<: &world {world: indoor, seed: 0, scale: 0.4}
       camera_hz: 5

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Idempotent set-up for a fresh Debian machine (Python >= 3.10, no GPU): system libraries for
-# headless MuJoCo rendering (Mesa EGL / OSMesa) and network tests, then a virtualenv in .venv
+# headless MuJoCo rendering (Mesa EGL / OSMesa), network tests and the C compiler of the mapper's rasteriser, then a virtualenv in .venv
 # with the project installed. Re-runs are cheap: each step is skipped when already done.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES="libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libosmesa6 iproute2 openssl"
+APT_PACKAGES="libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libosmesa6 iproute2 openssl gcc libc6-dev"
 need_apt=""
 for p in $APT_PACKAGES; do
   dpkg -s "$p" >/dev/null 2>&1 || need_apt="$need_apt $p"

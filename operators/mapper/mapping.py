@@ -60,7 +60,8 @@ class MapperConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     init_sigma_scale: float = 1.0        # σ = scale · depth / focal (SplaTAM: 1)
     feature_dim: int = 24
     keyframe_window: int = 2             # recent keyframes revisited during optimisation
-    backend: str = "native"              # rasteriser: C tile path on CPU (raster_native.py); "torch" or "gsplat" on CUDA
+    backend: str = "auto"                # rasteriser: auto = native (C, raster_native.py) on CPU, torch on CUDA; or
+                                         # native | torch | dense | gsplat
     device: str = "cpu"
     tile: int = 8                        # rasteriser: tile size, chunk k, per-tile bound max_k
     k: int = 32
@@ -83,8 +84,13 @@ class MapperConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         fields = {f: getattr(self, f) for f in MapperConfig.__struct_fields__}
         return MapperConfig(**{**fields, "width": width, "height": height})
 
+    def raster_backend(self) -> str:
+        if self.backend != "auto":
+            return self.backend
+        return "torch" if self.device.startswith("cuda") else "native"
+
     def raster_kwargs(self) -> dict:
-        return {"backend": self.backend, "tile": self.tile, "k": self.k, "max_k": self.max_k, "t_min": self.t_min,
+        return {"backend": self.raster_backend(), "tile": self.tile, "k": self.k, "max_k": self.max_k, "t_min": self.t_min,
                 "cutoff": self.cutoff}
 
 

@@ -48,19 +48,9 @@ from torch.utils.checkpoint import checkpoint
 
 from operators.common.camera import PinholeCamera
 
-from .raster_base import MAX_ALPHA, Raster, check_camera, focal
+from .raster_base import MAX_ALPHA, Raster, check_camera, project
 
 BACKENDS = ("torch", "dense", "gsplat", "native")
-
-
-def project(means_cam: Tensor, sigma: Tensor, cam: PinholeCamera, near: float = 0.05) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """Pixel centre (u, v), pixel-space std and depth of camera-frame Gaussians (differentiable)."""
-    z = means_cam[:, 2]
-    inv_z = 1.0 / z.clamp(min=near)
-    u = cam.fx * means_cam[:, 0] * inv_z + cam.cx
-    v = cam.fy * means_cam[:, 1] * inv_z + cam.cy
-    s = focal(cam) * sigma * inv_z
-    return u, v, s, z
 
 
 def _check(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor) -> None:

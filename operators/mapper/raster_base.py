@@ -1,6 +1,7 @@
 """What every rasteriser backend shares (:mod:`.raster` for torch and dense, :mod:`.raster_gsplat`):
-the result type, the alpha clamp, and the camera check. Kept apart so the gsplat backend and the
-dispatcher in :mod:`.raster` import it instead of each other.
+the result type, the alpha clamp, the camera check and the projection of Gaussians to pixels.
+Kept apart so the gsplat and native backends and the dispatcher in :mod:`.raster` import it
+instead of each other.
 
 The camera is the shared pinhole model :class:`operators.common.camera.PinholeCamera`; the
 rasteriser needs it in the OpenCV convention (positive focals; a dataset with a negative focal is
@@ -25,6 +26,16 @@ class Raster:
     alpha: Tensor
     stats: dict
     median: Tensor | None = None   # H×W channel ``median_of`` of the Gaussian where T falls below 0.5
+
+
+def project(means_cam: Tensor, sigma: Tensor, cam: PinholeCamera, near: float = 0.05) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Pixel centre (u, v), pixel-space std and depth of camera-frame Gaussians (differentiable)."""
+    z = means_cam[:, 2]
+    inv_z = 1.0 / z.clamp(min=near)
+    u = cam.fx * means_cam[:, 0] * inv_z + cam.cx
+    v = cam.fy * means_cam[:, 1] * inv_z + cam.cy
+    s = focal(cam) * sigma * inv_z
+    return u, v, s, z
 
 
 def check_camera(cam: PinholeCamera) -> PinholeCamera:

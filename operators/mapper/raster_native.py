@@ -1,6 +1,6 @@
 """The ``native`` backend of :func:`operators.mapper.raster.rasterize`: the tile rasteriser in C.
 
-Same model as the ``torch`` tile path: :func:`operators.mapper.raster.project` runs in torch
+Same model as the ``torch`` tile path: :func:`operators.mapper.raster_base.project` runs in torch
 (so autograd carries the gradients on to the means and sigma), then C code (``csrc/raster.c``)
 bins the footprints (box of half-width ``cutoff``·sigma_pi, at most ``max_k`` Gaussians per tile,
 nearest first), composites every pixel front to back, and has the 3DGS-style backward: per
@@ -34,10 +34,10 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from operators.common.cache import cache_dir
 from operators.common.camera import PinholeCamera
 
-from .raster import project
-from .raster_base import MAX_ALPHA, Raster
+from .raster_base import MAX_ALPHA, Raster, project
 
 SOURCES = [Path(__file__).with_name("csrc") / "raster.c", Path(__file__).with_name("csrc") / "raster_impl.h"]
 # no -ffast-math: the visibility test relies on NaN comparisons and the parity tests on IEEE rounding.
@@ -53,11 +53,6 @@ class NativeBuildError(RuntimeError):
     """The native rasteriser could not be built (no C compiler, or the compile failed)."""
 
 
-def cache_dir() -> Path:
-    root = os.environ.get("ATLAS_FLOW_CACHE") or str(Path.home() / ".cache" / "atlas-flow")
-    return Path(root) / "native"
-
-
 def build() -> Path:
     """Path of the compiled library, compiling it first if this source/flags/compiler has no build yet."""
     cc = os.environ.get("CC", "cc")
@@ -69,7 +64,7 @@ def build() -> Path:
     for p in SOURCES:
         h.update(p.read_bytes())
     h.update(" ".join([cc_path] + FLAGS).encode())
-    out = cache_dir() / f"raster-{h.hexdigest()[:16]}.so"
+    out = cache_dir("native") / f"raster-{h.hexdigest()[:16]}.so"
     if out.exists():
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
