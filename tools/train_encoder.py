@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Train the ``learned`` encoder: render a cached dataset from training seeds, then train.
 
-    python tools/train_encoder.py                       # render (once) and train, ~25 min on 2 cores
-    python tools/train_encoder.py --worlds 4 --frames 4 --steps 20 --out runs/w.npz   # a smoke run
+    python tools/train_encoder.py --threads 1 --time-budget 2400   # render (once, ~7 min) and train 40 min
+    python tools/train_encoder.py --worlds 4 --frames 4 --steps 20 --cache runs/w_frames.npz --out runs/w.npz  # smoke run
 
 Training seeds are ``--seed-start`` .. ``--seed-start + --worlds - 1`` and must lie in 1000–1999
 (evaluation uses other seeds). The cache (``--cache``) is re-used when it exists and was
@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     from operators.encoder.learned.net import NetConfig
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--worlds", type=int, default=200, help="training worlds (seeds from --seed-start)")
+    ap.add_argument("--worlds", type=int, default=300, help="training worlds (seeds from --seed-start)")
     ap.add_argument("--frames", type=int, default=16, help="frames per world")
     ap.add_argument("--seed-start", type=int, default=1000)
     ap.add_argument("--cache", default="runs/encoder/train_frames_v3.npz")
