@@ -13,12 +13,14 @@ from typing import Any, Callable
 # before it starts the graph's zygote (cli.main), and every import before that delays it
 
 
-def load_or_report(path: str, overrides: list[str] | None = None):
-    """The graph spec, or None after printing each problem (``FILE:LINE:COL: ...``) and their count."""
+def load_or_report(path: str, overrides: list[str] | None = None, import_operators: bool = True):
+    """The graph spec, or None after printing each problem (``FILE:LINE:COL: ...``) and their count.
+    ``import_operators=False``: the graph's shape only (tools that only talk to a running graph
+    need no operator classes, and importing them all takes seconds: torch, MuJoCo, models)."""
     from .graph import GraphError, load_graph
 
     try:
-        return load_graph(path, overrides)
+        return load_graph(path, overrides, import_operators=import_operators)
     except GraphError as e:
         for p in e.problems:
             print(p, file=sys.stderr)
@@ -52,7 +54,7 @@ def connect_tool(args: argparse.Namespace):
     run, wait_s = getattr(args, "run", None), getattr(args, "run_wait", 5.0)
     what = f"atlas-flow {getattr(args, 'command', '')}".rstrip()
     if getattr(args, "graph", None):
-        spec = load_or_report(args.graph)
+        spec = load_or_report(args.graph, import_operators=False)
         if spec is None:
             raise SystemExit(2)
         ep = endpoints_for(spec, getattr(args, "machine", None), role="tool", connect=args.connect or None)

@@ -24,11 +24,11 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # where `atlas-flow run` listens unless 
 # ---------------------------------------------------------------- shared helpers
 
 
-def _load_graph(path: str, overrides: list[str] | None = None):
+def _load_graph(path: str, overrides: list[str] | None = None, import_operators: bool = True):
     """The graph spec; exit 2 after printing its problems (as ``atlas-flow check`` does)."""
     from .cli_common import load_or_report
 
-    spec = load_or_report(path, overrides)
+    spec = load_or_report(path, overrides, import_operators)
     if spec is None:
         raise SystemExit(2)
     return spec
@@ -44,7 +44,9 @@ def _session_and_prefix(args: argparse.Namespace, stop: threading.Event | None =
     spec = None
     run = getattr(args, "run", None)
     if args.graph:
-        spec = _load_graph(args.graph)
+        # the recorder (started first by the launcher, which waits for it) needs the topics, not
+        # the operators: importing them all took 20-30 s on a loaded 2-core machine
+        spec = _load_graph(args.graph, import_operators=False)
         ep = endpoints_for(spec, args.machine, role="tool", connect=args.connect or None)
         prefix = f"atlas/{spec.name}"
     else:  # like the other tools: a graph on this machine's default endpoint

@@ -407,7 +407,8 @@ def check_nodes(
             if prod is None:
                 ck.add(ip, f"source {inp.source!r} names no node {node!r}", "nodes: " + ", ".join(sorted(by_id)))
                 continue
-            if out not in prod.outputs and (prod.outputs or prod.operator):
+            # outputs are known when the file declares them or the operator class was imported
+            if out not in prod.outputs and (prod.outputs or classes.get(node) is not None):
                 ck.add(
                     ip,
                     f"node {node!r} has no output {out!r}",

@@ -209,6 +209,7 @@ class Runner:
         self.sent: dict[str, int] = {}
         self.errors = 0
         self.handled = 0
+        self.setup_done = False  # the operator's setup() has returned (a stop before that exits at once)
         self.pubs: dict[str, TypedPublisher] = {}
         self.drops: dict[str, DropCounter] = {}
         self._subs: list[Any] = []
@@ -498,6 +499,7 @@ class Runner:
         threading.Thread(target=self._diag_loop, daemon=True, name="diag").start()
         try:
             self.op.setup()
+            self.setup_done = True
             startup_mark(f"node {self.node_id}: setup done")
             try:  # "up" at once, not at the next diagnostics period (a restart's time is measured by it)
                 self._diag_pub.put(self.diagnostics())
@@ -705,8 +707,19 @@ def main() -> int:
         level=os.environ.get("ATLAS_FLOW_LOG", "INFO"), stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s"
     )
     runner = Runner(cfg)
-    signal.signal(signal.SIGINT, lambda *_: runner.stop())
-    signal.signal(signal.SIGTERM, lambda *_: runner.stop())
+    signals = [0]
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        # a node still in setup has nothing to save, and a second signal means the graceful stop
+        # took too long: either way, go now (a slow setup, e.g. loading a model, would otherwise
+        # hold the launcher's stop for its whole grace period)
+        signals[0] += 1
+        if not runner.setup_done or signals[0] > 1:
+            os._exit(128 + signum)
+        runner.stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     code = runner.run()
     logging.shutdown()
     sys.stdout.flush()
