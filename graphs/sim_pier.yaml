@@ -46,7 +46,7 @@ nodes:
       scale: 1.0
       camera_hz: 5
       tick_hz: 20
-      real_time_factor: 0.5
+      real_time_factor: 1.0         # real time at most; slower while the mapper cannot keep up (pace_lead_s)
       pace_lead_s: 2.0              # wait for the mapper: sim time slows down on a loaded machine
       drift: true                   # VIO-like odometry, loop closures on revisits (operators/sim/odometry.py)
       stereo_depth: true            # noise ~ range^2, holes on low texture and edges (operators/sim/depth_noise.py)
