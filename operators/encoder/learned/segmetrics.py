@@ -9,9 +9,7 @@ from typing import Sequence
 
 import numpy as np
 
-
-def unit(x: np.ndarray) -> np.ndarray:
-    return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
+from operators.encoder.backends.base import unit
 
 
 def label_by_prompts(features: np.ndarray, prompt_vecs: np.ndarray, owner: Sequence[int]) -> np.ndarray:
