@@ -143,9 +143,23 @@ def _readable(path: str, t0_ns: int, t1_ns: int) -> tuple[int, int | None]:
     return n, last
 
 
+def _wait_under_way(spec, machine: str | None, launcher, stop: threading.Event, t_kill_s: float,
+                    timeout_s: float) -> None:
+    """Until the mission's sim clock passes ``t_kill_s`` with the robot 0.3 m under way (robot-side
+    status, watched until ``stop``), the mission ends, or ``timeout_s``."""
+    from operators.mission.live import StatusBoard, watch
+
+    board = StatusBoard()
+    threading.Thread(target=watch, args=(spec, stop), daemon=True,
+                     kwargs={"out": open(os.devnull, "w"), "board": board, "machine": machine}).start()
+    end = time.monotonic() + timeout_s
+    while launcher.exit_code is None and time.monotonic() < end and \
+            not (board.sim_s >= t_kill_s and board.distance_m >= 0.3):
+        time.sleep(0.2)
+
+
 def kill_one(graph: str, victim: str, sets: list[str], t_kill_s: float, run_dir: Path, timeout_s: float) -> dict:
     from operators.mission.graphs import load_mission_graph
-    from operators.mission.live import StatusBoard, watch
     from operators.mission.run import run_mission
 
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -155,16 +169,11 @@ def kill_one(graph: str, victim: str, sets: list[str], t_kill_s: float, run_dir:
     out: dict = {"node": victim, "kill_at_sim_s": round(t_kill_s, 1)}
 
     def chaos(launcher) -> None:
-        board, stop = StatusBoard(), threading.Event()
-        threading.Thread(target=watch, args=(spec, stop), kwargs={"out": open(os.devnull, "w"), "board": board},
-                         daemon=True).start()
+        stop = threading.Event()
         listener = Listener(spec, patterns)
         out["listen_ns"] = time.time_ns() + 1_000_000_000   # a second for its subscription to take
         try:
-            end = time.monotonic() + timeout_s
-            while launcher.exit_code is None and time.monotonic() < end and \
-                    not (board.sim_s >= t_kill_s and board.distance_m >= 0.3):
-                time.sleep(0.2)
+            _wait_under_way(spec, None, launcher, stop, t_kill_s, timeout_s)
             child = next((c for c in launcher.children if c.node.id == victim), None)
             if child is None or child.proc is None or child.proc.poll() is not None or launcher.exit_code is not None:
                 out["error"] = "the mission ended (or the node was not running) before the kill"
@@ -224,7 +233,6 @@ def kill_launcher(graph: str, machine: str, sets: list[str], t_kill_s: float, ru
     import subprocess
 
     from operators.mission.graphs import load_mission_graph
-    from operators.mission.live import StatusBoard, watch
     from operators.mission.run import run_mission
 
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -247,15 +255,10 @@ def kill_launcher(graph: str, machine: str, sets: list[str], t_kill_s: float, ru
     out: dict = {"node": f"launcher:{machine}", "kill_at_sim_s": round(t_kill_s, 1)}
 
     def chaos(launcher) -> None:
-        board, stop = StatusBoard(), threading.Event()
-        threading.Thread(target=watch, args=(spec, stop), daemon=True,
-                         kwargs={"out": open(os.devnull, "w"), "board": board, "machine": others[0]}).start()
+        stop = threading.Event()
         listener = Listener(spec, None, machine=others[0])
         try:
-            end = time.monotonic() + timeout_s
-            while launcher.exit_code is None and time.monotonic() < end and \
-                    not (board.sim_s >= t_kill_s and board.distance_m >= 0.3):
-                time.sleep(0.2)
+            _wait_under_way(spec, others[0], launcher, stop, t_kill_s, timeout_s)
             if launcher.exit_code is not None or procs[0].poll() is not None:
                 out["error"] = "the mission ended (or the launcher was gone) before the kill"
                 return

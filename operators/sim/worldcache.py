@@ -42,9 +42,7 @@ def load_or_build(kind: str, seed: int, scale: float, resolution: float | None, 
     try:
         with open(path, "rb") as f:
             return pickle.load(f)
-    except FileNotFoundError:
-        pass
-    except Exception:  # cut short or from another Python: build it again
+    except Exception:  # not there yet, cut short, or from another Python: build it (again)
         pass
     world = build()
     try:
