@@ -30,9 +30,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .launcher import LaunchError, run_graph
     from .zygote import prestart_zygote
 
-    prestart_zygote(args.graph)  # (main started it already, unless called another way)
+    prestart_zygote(args.graph, args.machine)  # (main started it already, unless called another way)
     overrides = list(args.set or [])
-    spec = load_or_report(args.graph, overrides)
+    # one machine's launcher imports only the operators it runs (a restarted robot launcher
+    # must not spend seconds importing torch for the offboard mapper)
+    spec = load_or_report(args.graph, overrides, machine=args.machine)
     if spec is None:
         return 2
     if args.machine and args.machine not in spec.file.machines:
@@ -395,21 +397,33 @@ def _command_of(argv: list[str]) -> str | None:
     return None
 
 
-def _graph_argument(argv: list[str]) -> str | None:
-    """The graph file of ``run GRAPH ...`` before argparse sees it (the first word after ``run``
-    that is not an option; a wrong guess only starts a zygote that nobody takes over)."""
+def _graph_argument(argv: list[str]) -> tuple[str | None, str | None]:
+    """The graph file and ``--machine`` of ``run GRAPH ...`` before argparse sees them (the first
+    word after ``run`` that is neither an option nor an option's value; a wrong guess only starts
+    a zygote that nobody takes over)."""
     if argv[:1] != ["run"]:
-        return None
-    return next((a for a in argv[1:] if not a.startswith("-")), None)
+        return None, None
+    graph = machine = None
+    words = iter(argv[1:])
+    for a in words:
+        if a in ("--machine", "-m"):
+            machine = next(words, None)
+        elif a.startswith("--machine="):
+            machine = a.partition("=")[2]
+        elif a in ("--set", "-s", "--exclude", "--task", "--run-dir", "--record-profile", "--run"):
+            next(words, None)
+        elif not a.startswith("-") and graph is None:
+            graph = a
+    return graph, machine
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    graph = _graph_argument(argv)
+    graph, machine = _graph_argument(argv)
     if graph is not None:  # first of all: its imports overlap ours, the parse and the checks
         from .zygote import prestart_zygote
 
-        prestart_zygote(graph)
+        prestart_zygote(graph, machine)
     # the runtime's own commands do not load the ATLAS plugins (their imports, scipy among them,
     # would be most of `atlas-flow run`'s start-up)
     ap = build_parser(plugins=False)

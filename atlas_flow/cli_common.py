@@ -13,14 +13,17 @@ from typing import Any, Callable
 # before it starts the graph's zygote (cli.main), and every import before that delays it
 
 
-def load_or_report(path: str, overrides: list[str] | None = None, import_operators: bool = True):
+def load_or_report(
+    path: str, overrides: list[str] | None = None, import_operators: bool = True, machine: str | None = None
+):
     """The graph spec, or None after printing each problem (``FILE:LINE:COL: ...``) and their count.
     ``import_operators=False``: the graph's shape only (tools that only talk to a running graph
-    need no operator classes, and importing them all takes seconds: torch, MuJoCo, models)."""
+    need no operator classes, and importing them all takes seconds: torch, MuJoCo, models).
+    ``machine``: only that machine's operators are imported (see :func:`atlas_flow.graph.load_graph`)."""
     from .graph import GraphError, load_graph
 
     try:
-        return load_graph(path, overrides, import_operators=import_operators)
+        return load_graph(path, overrides, import_operators=import_operators, machine=machine)
     except GraphError as e:
         for p in e.problems:
             print(p, file=sys.stderr)

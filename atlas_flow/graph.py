@@ -45,20 +45,31 @@ __all__ = [
 ]
 
 
-def load_graph(path: str | os.PathLike, overrides: list[str] | None = None, import_operators: bool = True) -> GraphSpec:
+def load_graph(
+    path: str | os.PathLike,
+    overrides: list[str] | None = None,
+    import_operators: bool = True,
+    machine: str | None = None,
+) -> GraphSpec:
     """Parse and validate a graph file. ``overrides`` are ``node.param=value`` strings
-    (value parsed as YAML; dots go into nested params: ``mapper.pca.dim=12``)."""
+    (value parsed as YAML; dots go into nested params: ``mapper.pca.dim=12``). ``machine``: import
+    (and check against their classes) only the operators of that machine's nodes, the ones its
+    launcher runs; the other machines' launchers check theirs."""
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as f:
             text = f.read()
     except OSError as e:
         raise GraphError([f"{path}:1:1: (file): cannot read: {e.strerror}"]) from None
-    return parse_graph(text, path, overrides, import_operators)
+    return parse_graph(text, path, overrides, import_operators, machine)
 
 
 def parse_graph(
-    text: str, path: str = "<graph>", overrides: list[str] | None = None, import_operators: bool = True
+    text: str,
+    path: str = "<graph>",
+    overrides: list[str] | None = None,
+    import_operators: bool = True,
+    machine: str | None = None,
 ) -> GraphSpec:
     """Parse and validate graph text (``path`` names it in the problems); see :func:`load_graph`.
     ``import_operators=False`` skips what needs the operator classes (params, declared inputs
@@ -102,7 +113,7 @@ def parse_graph(
     gf.nodes = [n for _, n in nodes_f]
 
     apply_overrides(ck, nodes_f, overrides or [])
-    specs = check_nodes(ck, gf, nodes_f, import_operators)
+    specs = check_nodes(ck, gf, nodes_f, import_operators, machine)
     clock_mode, clock_source = check_clock(ck, gf, specs)
     check_network(ck, gf)
     if ck.problems:

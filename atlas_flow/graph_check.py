@@ -261,7 +261,11 @@ def apply_overrides(ck: Checker, nodes_f: list[tuple[int, NodeFile]], overrides:
 
 
 def check_nodes(
-    ck: Checker, gf: GraphFile, nodes_f: list[tuple[int, NodeFile]], import_operators: bool
+    ck: Checker,
+    gf: GraphFile,
+    nodes_f: list[tuple[int, NodeFile]],
+    import_operators: bool,
+    only_machine: str | None = None,
 ) -> list[NodeSpec]:
     seen: dict[str, int] = {}
     classes: dict[str, type | None] = {}
@@ -296,7 +300,7 @@ def check_nodes(
                 f"operator {nf.operator!r} is not of the form package.module:Class",
                 "e.g. atlas_flow.examples:Counter",
             )
-        elif nf.operator is not None and import_operators:
+        elif nf.operator is not None and import_operators and only_machine in (None, machine):
             try:
                 cls = import_operator(nf.operator)
                 from .operator import Operator

@@ -600,9 +600,14 @@ def serve_zygote(fd: int, modules: list[str], excluded: frozenset[str] = frozens
 
 def _expand_modules(modules: list[str]) -> list[str]:
     """``@graph=PATH`` stands for the operator modules of the forkable nodes of that graph file
-    (read without validating it: a zygote started while the launcher still parses the graph)."""
+    (read without validating it: a zygote started while the launcher still parses the graph);
+    with ``@machine=NAME`` only those of that machine's nodes (a node without ``machine`` runs on
+    the first declared machine)."""
+    machine = next((m[len("@machine=") :] for m in modules if m.startswith("@machine=")), None)
     out: list[str] = []
     for m in modules:
+        if m.startswith("@machine="):
+            continue
         if not m.startswith("@graph="):
             out.append(m)
             continue
@@ -611,8 +616,11 @@ def _expand_modules(modules: list[str]) -> list[str]:
 
             with open(m[len("@graph=") :], encoding="utf-8") as f:
                 doc = yaml.safe_load(f)
+            declared = list(doc.get("machines") or {}) if isinstance(doc, dict) else []
             for n in (doc.get("nodes") or []) if isinstance(doc, dict) else []:
-                if isinstance(n, dict) and n.get("operator") and not n.get("command") and not n.get("env"):
+                if not (isinstance(n, dict) and n.get("operator") and not n.get("command") and not n.get("env")):
+                    continue
+                if machine is None or (n.get("machine") or (declared[0] if declared else None)) == machine:
                     out.append(str(n["operator"]).partition(":")[0])
         except Exception:  # an unreadable graph: the launcher reports it; nodes then import for themselves
             pass

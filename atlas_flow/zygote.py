@@ -31,16 +31,16 @@ def set_parent_death_signal(sig: int = signal.SIGKILL) -> None:
 PRESTARTED: dict[str, "Zygote"] = {}
 
 
-def prestart_zygote(graph_path: str) -> None:
+def prestart_zygote(graph_path: str, machine: str | None = None) -> None:
     """Start the zygote of graph file ``graph_path`` now, before the graph is parsed: it then
-    imports the runtime and the operator modules while this process parses and validates the
-    graph (which imports them too), instead of after. The launcher of that graph takes it over;
-    an unused one dies with this process."""
+    imports the runtime and the operator modules (of ``machine``'s nodes only, when given) while
+    this process parses and validates the graph, instead of after. The launcher of that graph
+    takes it over; an unused one dies with this process."""
     if os.environ.get("ATLAS_FLOW_ZYGOTE", "1") == "0":
         return
     path = os.path.abspath(graph_path)
     if path not in PRESTARTED and os.path.isfile(path):
-        PRESTARTED[path] = Zygote([f"@graph={path}"])
+        PRESTARTED[path] = Zygote([f"@graph={path}"] + ([f"@machine={machine}"] if machine else []))
 
 
 def child_preexec() -> None:

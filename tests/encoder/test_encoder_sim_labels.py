@@ -195,9 +195,6 @@ def test_class_names_and_descriptions():
     b = make_backend("sim-labels", descriptions={"widget": ["a small blue widget"]})
     np.testing.assert_allclose(b.class_embedding("widget"), b.encode_text(["a small blue widget"]).vectors[0],
                                atol=1e-6)
-    # text embeddings are cached: same object back
-    assert b.encode_text(["find cushions"]).vectors[0] is not None
-    assert b._text_cache["find cushions"] is b._text_cache["find cushions"]
 
 
 def test_relevance_cli_json(capsys):

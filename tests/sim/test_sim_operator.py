@@ -203,3 +203,31 @@ def test_wall_drive_waits_for_the_paced_input():
         h.close()
     with pytest.raises(ValueError):
         Harness(Sim, {**SMALL, "pace_lead_s": -1.0})
+
+
+def test_wall_drive_makes_up_late_rounds_within_catch_up_s():
+    """A wait for ``pace`` makes rounds late: with ``catch_up_s`` the sim makes up to that much of
+    it by running rounds back to back (sim time keeps to wall time), without it the time is lost;
+    a longer wait is made up only to the window."""
+    import time
+
+    from operators.msgs import MapStats
+
+    def held_for(wait_s: float, catch_up_s: float) -> float:
+        h = Harness(Sim, {**SMALL, "drive": "wall", "tick_hz": 20, "real_time_factor": 1.0, "camera_hz": 2,
+                          "pace_lead_s": 0.2, "catch_up_s": catch_up_s})
+        try:
+            time.sleep(wait_s)                       # held at 0.2 s of sim time: nothing paced yet
+            t0 = time.monotonic()
+            h.feed("pace", MapStats(header=msgspec.structs.replace(MapStats().header, stamp=60_000_000_000)))
+            time.sleep(1.0)
+            return h.op.core.t_ns / 1e9 - (time.monotonic() - t0)   # sim time ahead of the wall since
+        finally:
+            h.close()
+
+    lost = held_for(1.0, 0.0)
+    made_up = held_for(1.0, 2.0)
+    capped = held_for(2.0, 0.5)
+    assert lost < 0.4, lost                          # ~0.2: the held sim time, nothing made up
+    assert made_up > 0.9, made_up                    # ~1.0 of the wait made up
+    assert 0.4 < capped < 0.95, capped               # ~0.2 + 0.5: made up to the window only

@@ -50,8 +50,8 @@ class LearnedBackend(Backend):
 
     def __init__(self, weights: str = "", model_path: str = "", device: str = "cpu") -> None:
         path = Path(weights) if weights else DEFAULT_WEIGHTS
-        self._model = minilm.load(model_path, device)
-        self.dim = minilm.dimension(self._model)
+        self.text = minilm.text_model(model_path, device)
+        self.dim = self.text.dim
         loaded = netmod.load(path, expect_dim=self.dim)   # raises WeightsError naming the file
         self.weights_path = path
         self.meta = loaded.meta
@@ -64,17 +64,11 @@ class LearnedBackend(Backend):
         self._mu = torch.from_numpy(self.mean).to(self.device)
         self._cmu = self._C @ self._mu
         self._mu2 = float(self._mu @ self._mu)
-        self._text_cache = minilm.text_cache(model_path, device)
 
     # ------------------------------------------------------------------ text
     def encode_text(self, texts: Sequence[str]) -> TextFeatures:
         texts = tuple(texts)
-        missing = [t for t in dict.fromkeys(texts) if t not in self._text_cache]
-        if missing:
-            for t, v in zip(missing, minilm.embed(self._model, missing)):
-                self._text_cache[t] = v
-        vecs = np.stack([self._text_cache[t] for t in texts]) if texts else np.zeros((0, self.dim), np.float32)
-        return TextFeatures(vecs, self.name, self.dim, texts)
+        return TextFeatures(self.text.embed(texts), self.name, self.dim, texts)
 
     # ------------------------------------------------------------------ image
     def check_frame(self, frame: Frame) -> tuple[np.ndarray, np.ndarray | None]:

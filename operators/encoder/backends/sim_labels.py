@@ -51,18 +51,13 @@ class SimLabelsBackend(Backend):
         self.mix_cells = bool(mix_cells)
         self.descriptions = {k: (v,) if isinstance(v, str) else tuple(v)
                              for k, v in (descriptions or {}).items()}
-        self._model = minilm.load(model_path, device)
-        self.dim = minilm.dimension(self._model)
-        self._text_cache = minilm.text_cache(model_path, device)
+        self.text = minilm.text_model(model_path, device)
+        self.dim = self.text.dim
         self._class_cache: dict[tuple[str, ...], np.ndarray] = {}
 
     # ------------------------------------------------------------------ text
     def _embed_cached(self, texts: Sequence[str]) -> np.ndarray:
-        missing = [t for t in dict.fromkeys(texts) if t not in self._text_cache]
-        if missing:
-            for t, v in zip(missing, minilm.embed(self._model, missing)):
-                self._text_cache[t] = v
-        return np.stack([self._text_cache[t] for t in texts]) if texts else np.zeros((0, self.dim), np.float32)
+        return self.text.embed(texts)
 
     def encode_text(self, texts: Sequence[str]) -> TextFeatures:
         texts = tuple(texts)
