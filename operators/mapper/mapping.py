@@ -7,7 +7,11 @@ One :meth:`GaussianMapper.update` per keyframe (1 Hz in the graph):
 2. densify: the current map is rendered from the keyframe and new Gaussians are back-projected
    at pixels where the silhouette is below ``sil_threshold`` or where the map lies behind the
    observed surface by more than ``depth_error_factor`` × the median depth error (SplaTAM's
-   rule), with radius depth / focal, opacity 0.5 and the pixel's colour and feature;
+   rule), with radius depth / focal, opacity 0.5 and the pixel's colour and feature. The
+   coverage render never cuts a tile's list at ``max_k`` (a cut list looks like missing
+   geometry, and filling it overflows the tile again: revisits would add without end), and a
+   world-fixed voxel grid (``density_voxel``) takes at most ``density_cap`` Gaussians per voxel,
+   so the map's size is bounded by the space seen, not by the time spent in it;
 3. a few Adam iterations on the visible Gaussians of the local map against the keyframe (and,
    every other iteration, a recent keyframe of the window): L1 colour + L1 depth + L1 feature
    over valid-depth pixels, with SplaTAM's weights and learning rates as defaults;
@@ -28,6 +32,7 @@ from torch import Tensor
 
 from operators.common.camera import PinholeCamera
 
+from .density import under_cap
 from .gaussians import GaussianSet
 from .geometry import Keyframe, backproject, invert
 from .raster import rasterize
@@ -56,6 +61,9 @@ class MapperConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     prune_opacity: float = 0.005
     max_sigma: float = 0.5               # metres; larger Gaussians are pruned (smear the map)
     add_stride: int = 1                  # back-project every n-th pixel of the mask
+    density_voxel: float = 0.05          # metres: world-fixed voxels of the density cap
+    density_cap: int = 64                # densify fills a voxel up to this many Gaussians (0: no cap); 64 in 5 cm
+                                         # is one per ~6 mm of surface, the pixel footprint at 0.65 m at 160×120
     init_opacity: float = 0.5            # SplaTAM: logit 0
     init_sigma_scale: float = 1.0        # σ = scale · depth / focal (SplaTAM: 1)
     feature_dim: int = 24
@@ -212,10 +220,15 @@ class GaussianMapper:
         cfg, store = self.cfg, self.store
         valid = kf.depth > 0
         sids = [i for i in store.local_ids() if store.submaps[i].count > 0]
+        means_cam: Tensor | None = None
         if sids:
             with torch.no_grad():
                 g, means_cam = self._gather(sids, kf.T_wc)
-                r = _render_cam(means_cam, g, kf.cam, False, cfg.raster_kwargs())
+                # the coverage render lists every Gaussian of a tile: a list cut at max_k (nearest
+                # first) leaves holes behind dense foreground that read as missing geometry, and
+                # filling them overflows the tiles further, so a revisit would add without end
+                kw = cfg.raster_kwargs() | {"max_k": max(cfg.max_k, len(g))}
+                r = _render_cam(means_cam, g, kf.cam, False, kw)
             sil, dn = r["silhouette"], r["depth_norm"]
             err = (dn - kf.depth).abs()
             med = err[valid & (sil > cfg.sil_threshold)].median() if bool((valid & (sil > cfg.sil_threshold)).any()) else err.new_tensor(0.0)
@@ -227,10 +240,14 @@ class GaussianMapper:
             keep = torch.zeros_like(mask)
             keep[::cfg.add_stride, ::cfg.add_stride] = True
             mask &= keep
-        n = int(mask.sum())
-        if n == 0:
+        if not bool(mask.any()):
             return 0
         pw, flat = backproject(kf, mask)
+        if cfg.density_cap > 0:
+            pw, flat = self._cap(pw, flat, kf, means_cam)
+        n = int(flat.numel())
+        if n == 0:
+            return 0
         A_inv = torch.as_tensor(invert(store.submaps[sid].anchor), dtype=torch.float32, device=pw.device)
         z = kf.depth.reshape(-1)[flat]
         feats = (kf.features.reshape(-1, kf.features.shape[-1])[flat] if kf.features is not None
@@ -244,6 +261,23 @@ class GaussianMapper:
         old = store.load(sid)
         store.set_gaussians(sid, GaussianSet.cat([old, new]) if len(old) else new)
         return n
+
+    @torch.no_grad()
+    def _cap(self, pw: Tensor, flat: Tensor, kf: Keyframe, means_cam: Tensor | None) -> tuple[Tensor, Tensor]:
+        """The candidates (world points, pixel indices) that fit under the per-voxel cap, given
+        the local map's Gaussians (camera frame of ``kf``). Only Gaussians near the candidates
+        can share their voxels; within a voxel, candidates are taken in a hashed pixel order
+        (spread over the voxel's pixels, no random draw)."""
+        cfg = self.cfg
+        old = pw.new_zeros(0, 3)
+        if means_cam is not None and len(means_cam):
+            T = torch.as_tensor(kf.T_wc, dtype=pw.dtype, device=pw.device)
+            mw = means_cam @ T[:3, :3].T + T[:3, 3]
+            lo, hi = pw.min(0).values - cfg.density_voxel, pw.max(0).values + cfg.density_voxel
+            old = mw[((mw >= lo) & (mw <= hi)).all(1)]
+        priority = (flat * 2654435761) % (1 << 32)
+        keep = under_cap(pw, old, cfg.density_voxel, cfg.density_cap, priority)
+        return pw[keep], flat[keep]
 
     @torch.no_grad()
     def _carve(self, kf: Keyframe) -> int:
