@@ -73,7 +73,7 @@ nodes:
       task: {source: encoder/task_embedding, latched: true}
       pose_correction: {source: sim/pose_correction, queue: {policy: fifo, size: 8}}
       tick: timer/hz/1
-    restart: {policy: on-failure, max: 5, backoff_s: 0.5}
+    restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # resumes its map from <run dir>/mapper-checkpoint
 
   - id: clusterer
     operator: operators.clusterer.operator:Clusterer

@@ -32,6 +32,7 @@ from operators.common.geometry import matrix_to_quat, yaw_quat
 from operators.msgs import RGBD, Collisions, Odometry, Pose, PoseCorrection, Twist
 
 from . import checkpoint as ck
+from . import render  # noqa: F401  (MuJoCo and its GL bindings: imported once in the zygote, not per restart)
 from .classes import CLASSES
 from .core import SimConfig, SimCore
 from .world import generate
