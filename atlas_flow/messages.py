@@ -49,6 +49,22 @@ class Message(msgspec.Struct, kw_only=True):
     header: Header = msgspec.field(default_factory=Header)
 
 
+_ITEMSIZE: dict[str, int] = {}  # dtype string -> item size, for the dtypes seen that can travel
+
+
+def _itemsize(dtype: str) -> int:
+    """Item size of a dtype that can travel (numpy ``dtype.str``), else ValueError."""
+    try:
+        dt = np.dtype(dtype)
+    except TypeError:
+        raise ValueError(f"unknown dtype {dtype!r}") from None
+    if dt.hasobject or dt.itemsize == 0:
+        raise ValueError(f"dtype {dtype!r} cannot travel")
+    if len(_ITEMSIZE) < 1024:  # bounded: the strings come from the wire
+        _ITEMSIZE[dtype] = dt.itemsize
+    return int(dt.itemsize)
+
+
 class NDArray(msgspec.Struct, array_like=True):
     """An n-dimensional array on the wire: dtype string (numpy ``dtype.str``), shape, bytes."""
 
@@ -58,17 +74,14 @@ class NDArray(msgspec.Struct, array_like=True):
 
     def __post_init__(self) -> None:
         # runs on decode too: a sample whose bytes do not fit its dtype and shape is rejected
-        # (dropped and counted by the receiver) instead of failing later in .array()
-        try:
-            dt = np.dtype(self.dtype)
-        except TypeError:
-            raise ValueError(f"unknown dtype {self.dtype!r}") from None
-        if dt.hasobject or dt.itemsize == 0:
-            raise ValueError(f"dtype {self.dtype!r} cannot travel")
-        if any(d < 0 for d in self.shape):
-            raise ValueError(f"negative dimension in {self.shape}")
-        if math.prod(self.shape) * dt.itemsize != len(self.data):
-            raise ValueError(f"{len(self.data)} bytes do not fit shape {self.shape} of {self.dtype}")
+        # (dropped and counted by the receiver) instead of failing later in .array(). Twice per
+        # received split sample (the empty slot, then the array): the dtype's check is cached.
+        itemsize = _ITEMSIZE.get(self.dtype) or _itemsize(self.dtype)
+        shape = self.shape
+        if shape and min(shape) < 0:
+            raise ValueError(f"negative dimension in {shape}")
+        if math.prod(shape) * itemsize != len(self.data):
+            raise ValueError(f"{len(self.data)} bytes do not fit shape {shape} of {self.dtype}")
 
     @classmethod
     def of(cls, a: Any) -> "NDArray":
@@ -186,6 +199,7 @@ def schema_hash(cls: type) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+@lru_cache(maxsize=None)
 def attachment_for(cls: type) -> bytes:
     """What travels as the zenoh attachment of each sample: ``type_name#schema_hash``."""
     return f"{type_name(cls)}#{schema_hash(cls)}".encode()
@@ -281,6 +295,14 @@ def split_attachment(att: bytes | None) -> tuple[str, str, bytes | None]:
 def largest_array(msg: Any, min_bytes: int = 0) -> tuple[list, NDArray] | None:
     """Path (field names / list indices) to the message's largest :class:`NDArray` of at least
     ``min_bytes``, and that array; None if there is none."""
+    fixed = _array_fields(msg.__class__)
+    if fixed is not None:  # arrays only in top-level NDArray fields: no walk
+        top, top_n = None, min_bytes - 1
+        for f in fixed:
+            a = getattr(msg, f)
+            if isinstance(a, NDArray) and len(a.data) > top_n:
+                top, top_n = f, len(a.data)
+        return ([top], getattr(msg, top)) if top is not None else None
     best: list[Any] = [None, None, min_bytes - 1]
 
     def walk(obj: Any, path: list, depth: int) -> None:
@@ -299,6 +321,23 @@ def largest_array(msg: Any, min_bytes: int = 0) -> tuple[list, NDArray] | None:
 
     walk(msg, [], 0)
     return (best[0], best[1]) if best[1] is not None else None
+
+
+@lru_cache(maxsize=None)
+def _array_fields(cls: type) -> tuple[str, ...] | None:
+    """The fields of a struct type typed exactly :class:`NDArray` when those are the only places
+    an array can be (its other struct fields hold none, at any depth), else None (walk it)."""
+    if not (isinstance(cls, type) and issubclass(cls, msgspec.Struct)):
+        return None
+    out = []
+    for f in msgspec.structs.fields(cls):
+        if f.name not in _container_fields(cls):
+            continue
+        if f.type is NDArray:
+            out.append(f.name)
+        elif not (isinstance(f.type, type) and issubclass(f.type, msgspec.Struct) and _array_fields(f.type) == ()):
+            return None
+    return tuple(out)
 
 
 @lru_cache(maxsize=None)
@@ -352,7 +391,7 @@ def _bytes_of(data: memoryview) -> bytes:
     """``data`` as a ``bytes`` object: the buffer itself when it already is one (a received
     sample passed on, an array built over bytes), else one copy."""
     obj = data.obj
-    if isinstance(obj, bytes) and data.nbytes == len(obj):
+    if type(obj) is bytes and data.nbytes == len(obj):
         return obj
     if isinstance(obj, np.ndarray) and data.nbytes:
         base = obj

@@ -28,8 +28,10 @@ import zenoh
 import zenoh.ext as zext
 
 from .messages import (
+    FRAME_SEP,
     WireError,
     attachment_for,
+    decoder_for,
     from_document,
     pack,
     resolve_type,
@@ -39,6 +41,8 @@ from .messages import (
     type_name,
     unpack,
 )
+
+from .shm import shm_payload
 
 log = logging.getLogger("atlas.transport")
 
@@ -289,7 +293,8 @@ class TypedPublisher:
 
     def put(self, msg: msgspec.Struct) -> None:
         payload, att = pack(msg, att=self._att)
-        self._pub.put(payload, attachment=att)
+        buf = shm_payload(payload)
+        self._pub.put(payload if buf is None else buf, attachment=att)
         self.count += 1
 
     def put_document(self, doc: bytes, attachment: bytes) -> None:
@@ -358,7 +363,8 @@ def put_document(pub: Any, doc: bytes, attachment: bytes) -> None:
     """Publish a recorded document on a zenoh publisher in the live wire format (split when
     its type is importable and holds a large array)."""
     payload, att = from_document(doc, attachment)
-    pub.put(payload, attachment=att)
+    buf = shm_payload(payload)
+    pub.put(payload if buf is None else buf, attachment=att)
 
 
 def decode_sample(msg_type: type | None, payload: bytes, att: bytes | None) -> Any:
@@ -366,6 +372,13 @@ def decode_sample(msg_type: type | None, payload: bytes, att: bytes | None) -> A
     else the sample as one msgpack document (bytes). Raises ``LookupError`` (wrong type or
     schema; see :class:`Rejected`), msgspec's errors or
     :class:`WireError` for a bad sample."""
+    if msg_type is not None and att:
+        # the usual case, without parsing the attachment: exactly this type and schema
+        v1 = attachment_for(msg_type)
+        if att == v1:
+            return decoder_for(msg_type).decode(payload)
+        if att.startswith(v1) and att[len(v1) : len(v1) + 1] == FRAME_SEP:
+            return unpack(msg_type, payload, att[len(v1) + 1 :])
     name, h, frame = split_attachment(att)
     if msg_type is None:
         try:
