@@ -26,7 +26,7 @@ log = logging.getLogger("atlas.shm")
 
 ENABLED = os.environ.get("ATLAS_FLOW_SHM", "1") != "0"
 MIN_BYTES = int(os.environ.get("ATLAS_FLOW_SHM_MIN", 512 * 1024))
-POOL_BYTES = int(os.environ.get("ATLAS_FLOW_SHM_POOL", 64 * 1024 * 1024))
+POOL_BYTES = int(os.environ.get("ATLAS_FLOW_SHM_POOL", 32 * 1024 * 1024))
 
 _lock = threading.Lock()
 _state: dict[str, Any] = {"provider": None, "failed": False}
@@ -49,8 +49,8 @@ def _provider() -> Any:
             try:
                 import zenoh.shm as zshm
 
-                _state["provider"] = zshm.ShmProvider.default_backend(POOL_BYTES)
                 _state["policy"] = zshm.GarbageCollect()  # reclaim what receivers let go, never block
+                _state["provider"] = zshm.ShmProvider.default_backend(POOL_BYTES)
             except Exception as e:  # no /dev/shm, a zenoh without shared memory: bytes as before
                 _state["failed"] = True
                 log.info("shared memory unavailable, large payloads go as bytes: %s", e)

@@ -29,6 +29,7 @@ import zenoh.ext as zext
 
 from .messages import (
     FRAME_SEP,
+    SPLIT_MIN_BYTES,
     WireError,
     attachment_for,
     decoder_for,
@@ -293,8 +294,7 @@ class TypedPublisher:
 
     def put(self, msg: msgspec.Struct) -> None:
         payload, att = pack(msg, att=self._att)
-        buf = shm_payload(payload)
-        self._pub.put(payload if buf is None else buf, attachment=att)
+        self._pub.put(_zenoh_payload(payload), attachment=att)
         self.count += 1
 
     def put_document(self, doc: bytes, attachment: bytes) -> None:
@@ -343,6 +343,24 @@ class DropCounter:
                 )
 
 
+# The newest large payload of each subscription: id of its bytes -> (those bytes, the zenoh
+# buffer they were copied from). A message passed on (a relay, a ping-pong) whose payload is
+# still that very bytes object is put as the zenoh buffer it came in: no copy back into zenoh,
+# and a shared-memory sample stays where it is. One entry per subscription, replaced by its
+# next sample: at most that one buffer is held (a sender's shared-memory chunk among them).
+_received: dict[int, tuple[bytes, Any]] = {}
+
+
+def _zenoh_payload(payload: bytes) -> Any:
+    """What to put for a payload: the zenoh buffer it was received in, else a shared-memory
+    copy when large enough, else the bytes."""
+    got = _received.get(id(payload))
+    if got is not None and got[0] is payload:
+        return got[1]
+    buf = shm_payload(payload)
+    return payload if buf is None else buf
+
+
 def sample_bytes(sample: zenoh.Sample) -> tuple[bytes, bytes | None]:
     """``(payload, attachment)`` of a received sample as bytes (the one copy out of zenoh)."""
     return sample.payload.to_bytes(), (sample.attachment.to_bytes() if sample.attachment is not None else None)
@@ -363,8 +381,7 @@ def put_document(pub: Any, doc: bytes, attachment: bytes) -> None:
     """Publish a recorded document on a zenoh publisher in the live wire format (split when
     its type is importable and holds a large array)."""
     payload, att = from_document(doc, attachment)
-    buf = shm_payload(payload)
-    pub.put(payload if buf is None else buf, attachment=att)
+    pub.put(_zenoh_payload(payload), attachment=att)
 
 
 def decode_sample(msg_type: type | None, payload: bytes, att: bytes | None) -> Any:
@@ -431,10 +448,18 @@ def subscribe_typed(
     ``msg_type=None`` accepts any type: decoded as the type the sample names when importable,
     else passed on as raw payload bytes."""
 
+    newest: list[int] = [0]  # id of this subscription's entry in _received
+
     def cb(sample: zenoh.Sample) -> None:
         _rx.t = time.perf_counter()
         try:
-            payload, att = sample_bytes(sample)
+            z = sample.payload
+            payload = z.to_bytes()
+            att = sample.attachment.to_bytes() if sample.attachment is not None else None
+            if len(payload) >= SPLIT_MIN_BYTES:
+                _received.pop(newest[0], None)
+                newest[0] = id(payload)
+                _received[newest[0]] = (payload, z)
             try:
                 msg = decode_sample(msg_type, payload, att)
             except Rejected as r:

@@ -85,3 +85,46 @@ def test_shared_memory_off_sends_bytes():
     got = receive("0")
     assert all(ok for ok, _ in got["on"] + got["off"]), json.dumps(got)
     assert not any(shm for _, shm in got["on"] + got["off"])
+
+
+def test_full_pool_or_oversized_payload_falls_back_to_bytes(monkeypatch):
+    from atlas_flow import shm
+
+    monkeypatch.setattr(shm, "POOL_BYTES", 2 << 20)
+    monkeypatch.setattr(shm, "MIN_BYTES", 1024)
+    monkeypatch.setattr(shm, "_state", {"provider": None, "failed": False})
+    held = [shm.shm_payload(bytes(900_000)), shm.shm_payload(bytes(900_000))]
+    assert all(b is not None for b in held)
+    assert shm.shm_payload(bytes(900_000)) is None  # full while receivers hold the others: no wait
+    assert shm.shm_payload(bytes(3 << 20)) is None  # larger than the pool
+    assert shm.shm_payload(bytes(100)) is None  # under the threshold
+    held.clear()  # let go: the pool has room again
+    assert shm.shm_payload(bytes(900_000)) is not None
+
+
+def test_a_received_payload_passed_on_is_put_as_the_zenoh_buffer_it_came_in():
+    from atlas_flow import transport
+    from atlas_flow.messages import NDArray, pack
+
+    payload, att = pack(Blob(data=NDArray.of(np.arange(300_000, dtype=np.uint32).astype(np.uint8))))
+    callbacks = []
+
+    class FakeSession:  # only what subscribe_typed uses
+        def declare_subscriber(self, key, cb):
+            callbacks.append(cb)
+
+    class FakeSample:
+        def __init__(self):
+            self.payload, self.attachment = zenoh.ZBytes(payload), zenoh.ZBytes(att)
+
+    got: list[Blob] = []
+    subscribe_typed(FakeSession(), "k", Blob, lambda m, s: got.append(m), DropCounter("k"))
+    first = FakeSample()
+    callbacks[0](first)
+    out, _ = pack(got[0])  # passed on unchanged: its payload is the received bytes object
+    z = transport._zenoh_payload(out)
+    assert isinstance(z, zenoh.ZBytes) and z.to_bytes() == payload
+    changed, _ = pack(Blob(data=NDArray.of(got[0].data.array() + 1)))  # new bytes: not that buffer
+    assert not isinstance(transport._zenoh_payload(changed), zenoh.ZBytes)
+    callbacks[0](FakeSample())  # the subscription's next sample replaces the entry
+    assert not isinstance(transport._zenoh_payload(out), zenoh.ZBytes)
