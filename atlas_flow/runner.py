@@ -11,10 +11,12 @@ at a time still: both paths hold the hook lock, and the main thread takes queued
 under it, so arrival order is kept). Only inputs whose hooks have proven short take this path
 (a moving average of the hook's wall time under ``ATLAS_FLOW_INLINE_MAX_MS``, default 5 ms,
 measured over its first calls on the main thread and kept up since; one call 20 times that long
-sends an input back to the queue for good): a long hook must not hold zenoh's receive thread.
+sends an input back to the queue): a long hook must not hold zenoh's receive thread.
 And an input whose samples queue up inside zenoh while its hooks run inline (the next one
-arrives as soon as a hook returns, ``INLINE_BURST`` times in a row) goes back to the queue for good, so
-that its policy (``latest`` drops the stale ones) decides what a burst leaves, not zenoh. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs and nodes
+arrives as soon as a hook returns, ``INLINE_BURST`` times in a row) goes back to the queue, so
+that its policy (``latest`` drops the stale ones) decides what a burst leaves, not zenoh. An input
+sent back qualifies again after a hold (``INLINE_HOLD_S``, four times longer at each loss) and a
+new warm-up, and after ``INLINE_LOSSES`` losses stays queued for good. ``ATLAS_FLOW_INLINE=0`` turns it off; deterministic (lockstep) runs and nodes
 with latched outputs (whose puts may block) never use it.
 """
 
@@ -48,9 +50,16 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 CLOCK_INPUT = "__clock__"
 INLINE_WARMUP = 5  # calls of an input on the main thread before its hook may run inline
 # samples of an input that arrive back to back (queued in zenoh while its inline hook ran) before it
-# goes back to the queue for good. Not 2 or 3: a hook whose own put returns after the peer already
+# goes back to the queue. Not 2 or 3: a hook whose own put returns after the peer already
 # answered (a ping-pong, a fast control loop) sees a sample queued now and then, not a backlog.
 INLINE_BURST = 8
+# An input sent back to the queue (a burst, or one hook 20x too long) qualifies again after a hold
+# (INLINE_HOLD_S, x4 at each further loss) and a new warm-up; after INLINE_LOSSES losses, never.
+# On a loaded machine one preempted 20-us hook takes 100+ ms of wall time, and a ping-pong under
+# load meets the burst rule now and then: measured, 3 of 3 benchmark runs at load 7-8 lost the
+# inline path of one of their two nodes for good, which then paid a thread hand-off per sample.
+INLINE_HOLD_S = 0.05
+INLINE_LOSSES = 6
 READY = "__ready__"  # Ack.last_input of a lockstep runner that is subscribed and waiting for steps
 
 
@@ -221,6 +230,8 @@ class Runner:
         self._avg_s: dict[str, float] = {}  # input -> moving average of its hook's wall time
         self._inline_end: dict[str, float] = {}  # input -> when its last inline hook returned
         self._back_to_back: dict[str, int] = {}  # input -> arrivals right after an inline hook, in a row
+        self._losses: dict[str, int] = {}  # input -> times it was sent back to the queue
+        self._hold: dict[str, float] = {}  # input -> perf_counter() before which it stays queued
         self._inline_max_s = float(os.environ.get("ATLAS_FLOW_INLINE_MAX_MS", "5")) / 1e3
         self._inline_failure: str | None = None
 
@@ -407,8 +418,7 @@ class Runner:
             if end is not None and (rx_started() or time.perf_counter()) - end < 50e-6:  # queued in zenoh
                 k = self._back_to_back[name] = self._back_to_back.get(name, 0) + 1
                 if k >= INLINE_BURST:
-                    self._inline[name] = False
-                    self._calls[name] = -1
+                    self._lose_inline(name)
             else:
                 self._back_to_back[name] = 0
         if self._inline[name] and self._hook_lock.acquire(blocking=False):
@@ -452,11 +462,21 @@ class Runner:
             if n is not None and n >= 0:
                 avg = self._avg_s[name] = dt if n == 0 else 0.8 * self._avg_s[name] + 0.2 * dt
                 if dt > 20 * self._inline_max_s:
-                    self._calls[name] = -1  # a long hook: always through the queue
-                    self._inline[name] = False
-                else:
+                    self._lose_inline(name)  # a long hook: through the queue
+                elif t0 >= self._hold.get(name, 0.0):  # held: the warm-up starts after the hold
                     self._calls[name] = n + 1
                     self._inline[name] = n + 1 >= INLINE_WARMUP and avg <= self._inline_max_s
+
+    def _lose_inline(self, name: str) -> None:
+        """Input ``name`` goes back to the queue: for a hold and a new warm-up, or for good."""
+        self._inline[name] = False
+        k = self._losses[name] = self._losses.get(name, 0) + 1
+        self._back_to_back[name] = 0
+        if k >= INLINE_LOSSES:
+            self._calls[name] = -1
+        else:
+            self._calls[name] = 0
+            self._hold[name] = time.perf_counter() + INLINE_HOLD_S * 4 ** (k - 1)
 
     def _handle(self, name: str, msg: Any) -> None:
         msg = self.trace.handled(name, msg)
