@@ -584,6 +584,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         import zenoh
 
+        from atlas_flow import shm as atlas_shm
+
         out = {
             "ratio_vs_zenoh": ratio,
             "ratio_vs_dora": ratio_dora,
@@ -593,6 +595,8 @@ def main(argv: list[str] | None = None) -> int:
             "startup_10_operators_no_zygote_s": med_fresh,
             "startup_no_zygote_runs_s": starts_fresh,
             "rtt_us": rtt,
+            "atlas_shm": {"enabled": atlas_shm.ENABLED, "min_bytes": atlas_shm.MIN_BYTES,
+                          "pool_bytes": atlas_shm.POOL_BYTES},
             "zenoh_baseline_config": {"shared_memory": json.loads(zenoh.Config().get_json("transport/shared_memory")),
                                       "set": ["listen/connect endpoints (tcp on loopback)",
                                               "scouting/multicast/enabled=false"]},
