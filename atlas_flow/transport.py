@@ -42,7 +42,6 @@ from .messages import (
     type_name,
     unpack,
 )
-
 from .shm import shm_payload
 
 log = logging.getLogger("atlas.transport")
