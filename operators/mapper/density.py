@@ -4,6 +4,9 @@ The silhouette / depth test of :meth:`GaussianMapper._densify` decides *where* a
 yet explained; this cap bounds *how many* Gaussians any world-fixed voxel can hold, so the map's
 size is bounded by the space seen (occupied voxels × cap) however often a place is revisited.
 Voxels are keyed in the world frame (submap anchors would give every submap its own grid).
+The cap holds at insertion: optimisation later moves means by millimetres to centimetres, and
+submaps outside the local map are not counted, so a few voxels end above it (on the soak's
+poses, 2 passes: 53 of 56,815 voxels, at most 159 for a cap of 64).
 """
 
 from __future__ import annotations
