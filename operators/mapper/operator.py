@@ -21,6 +21,7 @@ import torch
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator, state_path
 from operators.common.camera import PinholeCamera, backproject, opencv_convention
+from operators.common.memory import release_free_memory
 from operators.msgs import (RGBD, Coverage, FeatureMap, LocalMap, MapStats, Pose, PoseCorrection, SubmapSummary,
                             TaskEmbedding)
 
@@ -190,6 +191,7 @@ class Mapper(Operator):
                            features=feats, width=self.cfg.width, height=self.cfg.height, max_depth=p.max_depth,
                            device=p.device)
         res = self.mapper.update(kf)
+        release_free_memory()   # the update's temporaries, or resident memory creeps up for hours
         self.last_stamp = frame.header.stamp
         self.last_cam = kf.cam
         self.updates += 1
