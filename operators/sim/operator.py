@@ -5,12 +5,13 @@ inside). Who starts a round is ``drive``:
 
 - ``wall`` (default): the sim paces itself, one round every ``1 / tick_hz`` wall seconds, in
   its own thread. It is the clock of a ``clock: sim`` graph, so it cannot wait for a timer on
-  that clock. When rounds run late (a slow round, a wait for ``pace``, a busy core) the sim
-  makes up at most ``catch_up_s`` wall seconds of it by running its next rounds back to back,
-  as a real-time simulator does: over a mission sim time then keeps to ``real_time_factor`` ×
-  wall time whenever the graph keeps up on average, and what it cannot make up within that
-  window is let go (sim time runs slower; nothing downstream ever sees a burst longer than
-  ``catch_up_s``). ``catch_up_s: 0``: never catch up (every late round is lost).
+  that clock. When its rounds run late (a slow round, a busy core) the sim makes up at most
+  ``catch_up_s`` wall seconds of it by running its next rounds back to back, as a real-time
+  simulator does, so that sim time keeps to ``real_time_factor`` × wall time when the graph
+  keeps up on average; what it cannot make up within that window is let go, and a burst never
+  lasts longer than that. Time spent waiting for ``pace`` is never made up: perception did not
+  keep up, sim time runs slower, and the real-time factor says so. ``catch_up_s: 0``: every late
+  round is lost.
   With a ``pace`` input and ``pace_lead_s > 0`` the sim also never runs more than
   ``pace_lead_s`` sim seconds ahead of the newest stamp on ``pace`` (wire the mapper's
   ``map_stats``): on a loaded machine sim time slows down to what perception keeps up with,
@@ -218,7 +219,9 @@ class Sim(Operator):
         deadline = time.monotonic()
         try:
             while not self._stop.is_set() and not self.ctx.stopping():
+                waited = time.monotonic()
                 self._wait_for_pace()
+                deadline += time.monotonic() - waited   # held by perception: not made up afterwards
                 self._round()
                 deadline += period
                 now = time.monotonic()

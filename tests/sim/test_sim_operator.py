@@ -206,28 +206,45 @@ def test_wall_drive_waits_for_the_paced_input():
 
 
 def test_wall_drive_makes_up_late_rounds_within_catch_up_s():
-    """A wait for ``pace`` makes rounds late: with ``catch_up_s`` the sim makes up to that much of
-    it by running rounds back to back (sim time keeps to wall time), without it the time is lost;
-    a longer wait is made up only to the window."""
+    """A round that runs late (a busy core) is made up, up to ``catch_up_s``, by running the next
+    rounds back to back: sim time keeps to wall time. Without it the time is lost. A wait for
+    ``pace`` (perception behind) is never made up."""
     import time
 
     from operators.msgs import MapStats
 
-    def held_for(wait_s: float, catch_up_s: float) -> float:
+    def behind_after_a_slow_round(stall_s: float, catch_up_s: float) -> float:
         h = Harness(Sim, {**SMALL, "drive": "wall", "tick_hz": 20, "real_time_factor": 1.0, "camera_hz": 2,
-                          "pace_lead_s": 0.2, "catch_up_s": catch_up_s})
+                          "catch_up_s": catch_up_s})
         try:
-            time.sleep(wait_s)                       # held at 0.2 s of sim time: nothing paced yet
-            t0 = time.monotonic()
-            h.feed("pace", MapStats(header=msgspec.structs.replace(MapStats().header, stamp=60_000_000_000)))
-            time.sleep(1.0)
-            return h.op.core.t_ns / 1e9 - (time.monotonic() - t0)   # sim time ahead of the wall since
+            time.sleep(0.3)
+            t0, sim0 = time.monotonic(), h.op.core.t_ns / 1e9
+            fast = h.op._round
+            stalls = [stall_s]
+
+            def round_once_slow() -> None:   # the next round takes stall_s longer, once
+                if stalls:
+                    time.sleep(stalls.pop())
+                fast()
+
+            h.op._round = round_once_slow
+            time.sleep(stall_s + 1.0)
+            return (time.monotonic() - t0) - (h.op.core.t_ns / 1e9 - sim0)   # wall s not matched by sim s
         finally:
             h.close()
 
-    lost = held_for(1.0, 0.0)
-    made_up = held_for(1.0, 2.0)
-    capped = held_for(2.0, 0.5)
-    assert lost < 0.4, lost                          # ~0.2: the held sim time, nothing made up
-    assert made_up > 0.9, made_up                    # ~1.0 of the wait made up
-    assert 0.4 < capped < 0.95, capped               # ~0.2 + 0.5: made up to the window only
+    assert behind_after_a_slow_round(0.8, 0.0) > 0.6        # ~0.8 s lost
+    assert behind_after_a_slow_round(0.8, 2.0) < 0.25       # made up
+    assert 0.3 < behind_after_a_slow_round(1.0, 0.5) < 0.75  # made up to the window only (~0.5)
+
+    h = Harness(Sim, {**SMALL, "drive": "wall", "tick_hz": 20, "real_time_factor": 1.0, "camera_hz": 2,
+                      "pace_lead_s": 0.2, "catch_up_s": 2.0})
+    try:
+        time.sleep(1.0)                                      # held at 0.2 s: nothing paced yet
+        t0, sim0 = time.monotonic(), h.op.core.t_ns / 1e9
+        h.feed("pace", MapStats(header=msgspec.structs.replace(MapStats().header, stamp=60_000_000_000)))
+        time.sleep(1.0)
+        gained = (h.op.core.t_ns / 1e9 - sim0) - (time.monotonic() - t0)
+        assert abs(gained) < 0.25, gained                    # real time from the release on, no burst
+    finally:
+        h.close()
