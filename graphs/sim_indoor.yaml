@@ -40,7 +40,6 @@ nodes:
       camera_hz: 5
       tick_hz: 20
       real_time_factor: 1.0         # real time at most; slower while the mapper cannot keep up (pace_lead_s)
-      catch_up_s: 1.0               # rounds run late on a busy core (up to 1 s of them) are made up; waits for pace are not
       pace_lead_s: 2.0              # wait for the mapper: sim time slows down on a loaded machine
       drift: true                   # VIO-like odometry, loop closures on revisits (operators/sim/odometry.py)
       stereo_depth: true            # noise ~ range^2, holes on low texture and edges (operators/sim/depth_noise.py)

@@ -5,13 +5,9 @@ inside). Who starts a round is ``drive``:
 
 - ``wall`` (default): the sim paces itself, one round every ``1 / tick_hz`` wall seconds, in
   its own thread. It is the clock of a ``clock: sim`` graph, so it cannot wait for a timer on
-  that clock. When its rounds run late (a slow round, a busy core) the sim makes up at most
-  ``catch_up_s`` wall seconds of it by running its next rounds back to back, as a real-time
-  simulator does, so that sim time keeps to ``real_time_factor`` × wall time when the graph
-  keeps up on average; what it cannot make up within that window is let go, and a burst never
-  lasts longer than that. Time spent waiting for ``pace`` is never made up: perception did not
-  keep up, sim time runs slower, and the real-time factor says so. ``catch_up_s: 0``: every late
-  round is lost.
+  that clock. When a round takes longer than its slot the sim does not catch up: sim time
+  then runs slower than ``real_time_factor`` × wall time, and nothing downstream sees frames
+  arrive faster than it was promised.
   With a ``pace`` input and ``pace_lead_s > 0`` the sim also never runs more than
   ``pace_lead_s`` sim seconds ahead of the newest stamp on ``pace`` (wire the mapper's
   ``map_stats``): on a loaded machine sim time slows down to what perception keeps up with,
@@ -54,7 +50,6 @@ class Sim(Operator):
         drive: str = "wall"                   # wall (self-paced) | tick (one round per tick input)
         pace_lead_s: float = 0.0              # never more than this many sim s ahead of `pace` (0: off)
         pace_timeout_s: float = 300.0         # ... unless `pace` has been silent this long (wall s)
-        catch_up_s: float = 0.0               # wall s of late rounds made up by running rounds back to back
         pace_resend_s: float = 10.0           # `pace` silent this long (wall s): send the newest camera frame again
                                               # (a restarted mapper lost the frames it was owed; 0: never)
         checkpoint: str = "auto"              # auto: <run dir>/sim-checkpoint.json when the launcher gives one; "": off
@@ -215,20 +210,19 @@ class Sim(Operator):
             return
         ready.set()
         period = 1.0 / self.params.tick_hz
-        catch_up = max(0.0, self.params.catch_up_s)
         deadline = time.monotonic()
         try:
             while not self._stop.is_set() and not self.ctx.stopping():
                 waited = time.monotonic()
                 self._wait_for_pace()
-                deadline += time.monotonic() - waited   # held by perception: not made up afterwards
+                deadline += time.monotonic() - waited     # a paused sim owes no rounds
                 self._round()
                 deadline += period
-                now = time.monotonic()
-                if deadline > now:
-                    self._stop.wait(deadline - now)
-                elif now - deadline > catch_up:
-                    deadline = now - catch_up   # more than the window behind: the rest is let go
+                slack = deadline - time.monotonic()
+                if slack > 0:
+                    self._stop.wait(slack)
+                else:
+                    deadline = time.monotonic()   # behind: let sim time slow down, don't burst
         except Exception:
             self.log.exception("sim loop failed")
             self.ctx.request_stop(1)
