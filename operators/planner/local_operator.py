@@ -12,6 +12,7 @@ import numpy as np
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
 from operators.common.geometry import planar_pose, wrap_angle
+from operators.common.memory import release_free_memory
 from operators.msgs import RGBD, Coverage, LocalGoal, LocalMap, Odometry, Trajectory, Twist
 
 from .bumps import BumpConfig, BumpDetector
@@ -172,6 +173,7 @@ class LocalPlanner(Operator):
         grid = SafetyGrid(index, (float(center[0]), float(center[1])), self.cfg.window_m + 1.0,
                           p.grid_resolution)
         self.checker = Checker(index, grid)
+        release_free_memory()   # each map's index and grid are big temporaries: see operators.common.memory
 
     def _on_depth(self, msg: RGBD) -> None:
         """A new depth frame: when what it shows blocks the trajectory being driven (and the map
