@@ -56,17 +56,10 @@ def load(path: str = "", device: str = "cpu"):
 
 
 def embed(model, texts: Sequence[str], batch_size: int = 64) -> np.ndarray:
-    """Unit-norm float32 embeddings, N×D."""
-    if not texts:
-        return np.zeros((0, dimension(model)), np.float32)
+    """Unit-norm float32 embeddings, N×D, of one or more texts."""
     v = model.encode(list(texts), batch_size=batch_size, normalize_embeddings=True,
                      convert_to_numpy=True, show_progress_bar=False)
     return np.asarray(v, np.float32)
-
-
-def dimension(model) -> int:
-    get = getattr(model, "get_embedding_dimension", None) or model.get_sentence_embedding_dimension
-    return int(get())
 
 
 def files_dimension(path: Path) -> int:
