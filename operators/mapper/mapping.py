@@ -76,6 +76,8 @@ class MapperConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     max_k: int = 256
     t_min: float = 1e-3
     cutoff: float = 3.0                  # footprint half-width in σ
+    raster_threads: int = 1              # threads of the native rasteriser (same result for any count); torch's
+                                         # own stay at the operator's `threads`
     carve_margin: float = 0.0            # > 0: prune Gaussians this far (+3σ) in front of observed depth
     seed: int = 0
 
@@ -99,7 +101,7 @@ class MapperConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
     def raster_kwargs(self) -> dict:
         return {"backend": self.raster_backend(), "tile": self.tile, "k": self.k, "max_k": self.max_k, "t_min": self.t_min,
-                "cutoff": self.cutoff}
+                "cutoff": self.cutoff, "threads": self.raster_threads}
 
 
 @dataclass

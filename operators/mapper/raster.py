@@ -65,14 +65,17 @@ def _check(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor) 
 
 def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: PinholeCamera, *,
               backend: str = "torch", tile: int = 8, k: int = 32, max_k: int = 256,
-              t_min: float = 1e-3, cutoff: float = 3.0, near: float = 0.05, median_of: int | None = None) -> Raster:
+              t_min: float = 1e-3, cutoff: float = 3.0, near: float = 0.05, median_of: int | None = None,
+              threads: int = 1) -> Raster:
     """Render camera-frame Gaussians: ``means_cam`` N×3, ``sigma`` N (metres), ``opacity`` N in
     (0, 1), ``channels`` N×C. Differentiable w.r.t. all four tensors (backend permitting).
 
     ``tile``: tile size in pixels; ``k``: Gaussians composited per chunk; ``max_k``: the per-tile
     bound (nearest first); ``t_min``: a tile stops once all its pixels' transmittance is below.
     ``median_of`` (torch backend): also return, per pixel, that channel of the Gaussian at which
-    the transmittance crosses 0.5 (e.g. the "median depth", which does not blend across edges)."""
+    the transmittance crosses 0.5 (e.g. the "median depth", which does not blend across edges).
+    ``threads`` (native backend): threads sharing its tiles, same result for any count; the
+    torch paths use torch's own intra-op threads (``torch.set_num_threads``)."""
     _check(means_cam, sigma, opacity, channels)
     check_camera(cam)
     if backend == "torch":
@@ -86,7 +89,7 @@ def rasterize(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tenso
     if backend == "native":
         from .raster_native import rasterize_native
         return rasterize_native(means_cam, sigma, opacity, channels, cam, tile=tile, max_k=max_k, t_min=t_min,
-                                cutoff=cutoff, near=near, median_of=median_of)
+                                cutoff=cutoff, near=near, median_of=median_of, threads=threads)
     raise ValueError(f"unknown rasteriser backend {backend!r} (one of {', '.join(BACKENDS)})")
 
 

@@ -13,6 +13,11 @@ transmittance is at or below ``t_min`` (the torch path stops a whole tile, after
 ``t_min`` = 0 and the same ``max_k`` the two agree to rounding (tests/mapper/test_mapper_raster_native.py).
 The median depth (``median_of``) is given as by the torch path. CPU only; float32 and float64.
 
+``threads`` > 1 shares the tiles of the forward and the backward among POSIX threads. Tiles are
+independent in the forward; in the backward each tile's per-Gaussian sums go to slots of their
+own and are then added up per Gaussian in tile order, as the single thread adds them, so the
+result is the same bits for any thread count (no atomics on the gradients).
+
 The shared library is built on first use with the system C compiler (``$CC``, else ``cc``)
 into ``$ATLAS_FLOW_CACHE/native`` (default ``~/.cache/atlas-flow/native``), named by the hash
 of the sources and flags, and moved into place atomically, so concurrent first uses are safe.
@@ -43,9 +48,10 @@ SOURCES = [Path(__file__).with_name("csrc") / "raster.c", Path(__file__).with_na
 # no -ffast-math: the visibility test relies on NaN comparisons and the parity tests on IEEE rounding.
 # -fno-trapping-math (we never trap on FP exceptions) lets the exp's clamp vectorise; -fopenmp-simd
 # only enables the channel dot product's `omp simd` reduction (no OpenMP runtime).
-FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-fno-trapping-math", "-fopenmp-simd"] + (["-march=x86-64-v2"] if platform.machine() in ("x86_64", "AMD64") else [])
+FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-pthread", "-fno-trapping-math", "-fopenmp-simd"] + (["-march=x86-64-v2"] if platform.machine() in ("x86_64", "AMD64") else [])
 
 MAX_TILE = 32                            # as csrc/raster.c: the per-Gaussian factor rows are sized by it
+MAX_THREADS = 64                         # as csrc/raster.c
 _lib: ctypes.CDLL | None = None
 
 
@@ -93,9 +99,9 @@ def _load() -> ctypes.CDLL:
             f = getattr(lib, f"raster_bin_fill_{suf}")
             f.argtypes, f.restype = [i64, p, p, i32, p, p, p, p], None
             f = getattr(lib, f"raster_forward_{suf}")
-            f.argtypes, f.restype = [i32] * 5 + [p] * 8 + [i32, dbl, dbl, i32, p, p, p, p], i32
+            f.argtypes, f.restype = [i32] * 5 + [p] * 8 + [i32, dbl, dbl, i32, p, p, p, p, i32], i32
             f = getattr(lib, f"raster_backward_{suf}")
-            f.argtypes, f.restype = [i32] * 5 + [p] * 8 + [i32, dbl, p, p, p, p, p, p, p, p], i32
+            f.argtypes, f.restype = [i32] * 5 + [p] * 8 + [i32, dbl, p, p, p, p, p, p, p, p, i64, i32], i32
         _lib = lib
     return _lib
 
@@ -133,7 +139,8 @@ class _Bins:
 
 class _NativeRaster(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, u, v, inv, o, ch, bins: _Bins, cam: PinholeCamera, cutoff: float, t_min: float, median_ch: int):
+    def forward(ctx, u, v, inv, o, ch, bins: _Bins, cam: PinholeCamera, cutoff: float, t_min: float, median_ch: int,
+                threads: int):
         u, v, inv, o, ch = (t.contiguous() for t in (u, v, inv, o, ch))
         H, W, C = cam.height, cam.width, ch.shape[1]
         suf = "f64" if u.dtype == torch.float64 else "f32"
@@ -144,11 +151,11 @@ class _NativeRaster(torch.autograd.Function):
         rc = getattr(_load(), f"raster_forward_{suf}")(
             W, H, bins.tile, bins.ntx, bins.nty, _ptr(bins.offsets), _ptr(bins.counts), _ptr(bins.list),
             _ptr(u), _ptr(v), _ptr(inv), _ptr(o), _ptr(ch), C, cutoff, t_min, median_ch,
-            _ptr(img), _ptr(t_end), _ptr(n_done), _ptr(med))
+            _ptr(img), _ptr(t_end), _ptr(n_done), _ptr(med), threads)
         if rc != 0:
             raise MemoryError("native rasteriser: could not allocate its work buffers")
         ctx.save_for_backward(u, v, inv, o, ch, n_done)
-        ctx.bins, ctx.cam, ctx.cutoff, ctx.suf = bins, cam, cutoff, suf
+        ctx.bins, ctx.cam, ctx.cutoff, ctx.suf, ctx.threads = bins, cam, cutoff, suf, threads
         ctx.mark_non_differentiable(med)
         return img, 1.0 - t_end, med
 
@@ -165,18 +172,22 @@ class _NativeRaster(torch.autograd.Function):
         rc = getattr(_load(), f"raster_backward_{ctx.suf}")(
             W, H, bins.tile, bins.ntx, bins.nty, _ptr(bins.offsets), _ptr(bins.counts), _ptr(bins.list),
             _ptr(u), _ptr(v), _ptr(inv), _ptr(o), _ptr(ch), C, ctx.cutoff, _ptr(n_done), _ptr(g_img), _ptr(g_acc),
-            _ptr(gu), _ptr(gv), _ptr(ginv), _ptr(go), _ptr(gch))
+            _ptr(gu), _ptr(gv), _ptr(ginv), _ptr(go), _ptr(gch), u.shape[0], ctx.threads)
         if rc != 0:
             raise MemoryError("native rasteriser: could not allocate its work buffers")
-        return gu, gv, ginv, go, gch, None, None, None, None, None
+        return gu, gv, ginv, go, gch, None, None, None, None, None, None
 
 
 def rasterize_native(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels: Tensor, cam: PinholeCamera, *,
                      tile: int = 8, max_k: int = 256, t_min: float = 1e-3, cutoff: float = 3.0, near: float = 0.05,
-                     median_of: int | None = None) -> Raster:
-    """The tile rasteriser in C; arguments as :func:`operators.mapper.raster.rasterize` (``k`` has no role)."""
+                     median_of: int | None = None, threads: int = 1) -> Raster:
+    """The tile rasteriser in C; arguments as :func:`operators.mapper.raster.rasterize` (``k`` has no role).
+    ``threads``: how many threads share the tiles of the forward and the backward (1: the calling
+    thread only); the result does not depend on it."""
     if not 1 <= tile <= MAX_TILE or max_k < 1:
         raise ValueError(f"native rasteriser: tile must be in 1..{MAX_TILE} and max_k >= 1 (got {tile}, {max_k})")
+    if not 1 <= threads <= MAX_THREADS:
+        raise ValueError(f"native rasteriser: threads must be in 1..{MAX_THREADS} (got {threads})")
     for t in (means_cam, sigma, opacity, channels):
         if t.device.type != "cpu":
             raise RuntimeError("the native rasteriser runs on CPU tensors (use backend='gsplat' or 'torch' on CUDA)")
@@ -191,7 +202,7 @@ def rasterize_native(means_cam: Tensor, sigma: Tensor, opacity: Tensor, channels
         bins = _Bins(u.detach().contiguous(), v.detach().contiguous(), (cutoff * s.detach()).contiguous(),
                      z.detach().contiguous(), cam, tile, max_k, near, "f64" if dt == torch.float64 else "f32")
     img, acc, med = _NativeRaster.apply(u, v, 1.0 / s, opacity.clamp(max=MAX_ALPHA).to(dt), channels.to(dt), bins,
-                                        cam, float(cutoff), float(t_min), median_ch)
+                                        cam, float(cutoff), float(t_min), median_ch, int(threads))
     return Raster(img, acc, bins.stats, med if median_ch >= 0 else None)
 
 
