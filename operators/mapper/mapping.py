@@ -76,8 +76,9 @@ class MapperConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     max_k: int = 256
     t_min: float = 1e-3
     cutoff: float = 3.0                  # footprint half-width in σ
-    raster_threads: int = 1              # threads of the native rasteriser (same result for any count); torch's
-                                         # own stay at the operator's `threads`
+    raster_threads: int = 2              # threads of the native rasteriser (same bits for any count). 2: on an idle
+                                         # 2-core machine an update takes 16 % less wall time (+16 % CPU); when no core
+                                         # is free it gains nothing. torch's own threads stay at the operator's `threads`
     carve_margin: float = 0.0            # > 0: prune Gaussians this far (+3σ) in front of observed depth
     seed: int = 0
 

@@ -4,7 +4,10 @@ sums in tile order whatever the thread count), including empty tiles and more th
 import pytest
 import torch
 
+from mapper_synth import camera, pose, render
 from operators.common.camera import PinholeCamera
+from operators.mapper.geometry import make_keyframe
+from operators.mapper.mapping import GaussianMapper, MapperConfig
 from operators.mapper.raster import rasterize
 
 from test_mapper_raster_native import CAM, scene
@@ -60,3 +63,19 @@ def test_thread_count_is_checked():
     for bad in (0, -1, 65):
         with pytest.raises(ValueError, match="threads must be in 1..64"):
             rasterize(*inputs, CAM, backend="native", threads=bad)
+
+
+def test_mapper_updates_are_the_same_with_raster_threads():
+    # the setting reaches the rasteriser (raster_kwargs) and does not change the map
+    cam = camera(48, 36)
+    maps = []
+    for threads in (1, 2):
+        mapper = GaussianMapper(MapperConfig(width=48, height=36, iterations=4, raster_threads=threads))
+        assert mapper.cfg.raster_kwargs()["threads"] == threads
+        for k, x in enumerate((-2.0, -1.7, -1.4)):
+            T = pose(x, 0.1 * k, 0.2 * k)
+            rgb, depth, _, feats = render(T, cam)
+            mapper.update(make_keyframe(rgb, depth, cam, T, stamp=k, features=feats))
+        maps.append(mapper.store.world_gaussians()[0].tensors())
+    assert len(maps[0]["means"]) > 100
+    assert all(torch.equal(maps[0][k], maps[1][k]) for k in maps[0])
