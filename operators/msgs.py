@@ -100,6 +100,8 @@ class TaskEmbedding(Message, kw_only=True):
     pca_mean: NDArray             # D float32
     pca_components: NDArray       # d×D float32 (rows orthonormal)
     privileged: bool = False
+    relevance_scale: float = 1.0  # how far this backend's features reach towards the task relative to
+                                  # the sim-labels oracle's; the "calibrated" relevance divides by it
 
 
 class FeatureMap(Message, kw_only=True):

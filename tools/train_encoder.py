@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", default="", help="JSON training log (default: runs/encoder/train_log.json)")
     ap.add_argument("--render-only", action="store_true")
     ap.add_argument("--init", default="", help="continue training these weights (same architecture)")
+    ap.add_argument("--calibrate", default="", metavar="WEIGHTS",
+                    help="only measure the relevance calibration of these weights on the training frames and "
+                         "write it into them (training always ends with it)")
     a = ap.parse_args(argv)
 
     seeds = list(range(a.seed_start, a.seed_start + a.worlds))
@@ -96,6 +99,13 @@ def main(argv: list[str] | None = None) -> int:
         dataset.save(cache, data)
         log(f"rendered {len(data['rgb'])} frames from {len(seeds)} worlds in {time.perf_counter() - t0:.0f} s -> {cache}")
     if a.render_only:
+        return 0
+    if a.calibrate:
+        from operators.encoder.learned import net as netmod
+        loaded = netmod.load(a.calibrate)
+        calib = _calibration(loaded.net, loaded.mean, loaded.components, data, log)
+        netmod.save(a.calibrate, loaded.net, loaded.mean, loaded.components, loaded.meta, calib)
+        log(f"relevance calibration written into {a.calibrate}")
         return 0
 
     from operators.encoder.backends.sim_labels import SimLabelsBackend
@@ -150,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         m["steps_total"] = steps_done
     m["train_s"] = round(took, 1)
-    netmod.save(out, net, basis.mean, basis.components, m)
+    netmod.save(out, net, basis.mean, basis.components, m, _calibration(net, basis.mean, basis.components, data, log))
     part = out.with_suffix(".partial.npz")
     if part.is_file():
         part.unlink()
@@ -159,6 +169,27 @@ def main(argv: list[str] | None = None) -> int:
     log_path.write_text(json.dumps({**m, "history": history}, indent=1))
     log(f"trained {steps_done} steps in {took:.0f} s -> {out} ({out.stat().st_size / 1e6:.1f} MB); log {log_path}")
     return 0
+
+
+def _calibration(net, mean, components, data, log):
+    """The relevance calibration (operators.encoder.learned.calibration) on every 4th training frame."""
+    import numpy as np
+
+    from operators.encoder.backends.sim_labels import SimLabelsBackend
+    from operators.encoder.learned import calibration
+    from operators.encoder.vocabulary import SIM_CLASSES
+    from operators.sim.offline import CLASSES
+
+    t0 = time.perf_counter()
+    oracle = SimLabelsBackend()
+    refs = calibration.oracle_references(np.stack([oracle.class_embedding(c) for c in SIM_CLASSES]), mean, components)
+    idx = {c: i for i, c in enumerate(SIM_CLASSES)}
+    label_map = np.array([idx.get(c, -1) for c in CLASSES], np.int64)
+    cal = calibration.measure(net, mean, components, data, label_map, tuple(SIM_CLASSES), refs)
+    n = int((cal.cells >= calibration.MIN_CELLS).sum())
+    log(f"relevance calibration: {n} of {len(SIM_CLASSES)} classes with a prototype, "
+        f"{time.perf_counter() - t0:.0f} s")
+    return cal
 
 
 def _progress_from(msg: str, word: str, bar: Progress, log) -> None:

@@ -47,7 +47,7 @@ def compact_task_space(task: TaskSpace) -> TaskSpace:
     def proj(a: np.ndarray) -> np.ndarray:
         return (np.asarray(a, np.float64) @ q).astype(np.float32)
     return TaskSpace(embedding=proj(task.embedding), negatives=proj(task.negatives.reshape(-1, full)),
-                     mean=proj(task.mean), components=proj(task.components))
+                     mean=proj(task.mean), components=proj(task.components), scale=task.scale)
 
 
 @dataclass(frozen=True)

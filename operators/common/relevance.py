@@ -27,6 +27,10 @@ cushions" but 0.56 for "find plants"; the wrong couch 0.56 for cushions), so one
 threshold cannot serve re-tasking; on the calibrated scale the target classes of the task
 catalogue score 0.82-0.98 and their nearest wrong classes 0.56-0.84, so thresholds of ~0.8
 carry over between prompts (judge and planners use this mode in the mission graphs).
+A backend whose features sit farther from the text embeddings than the oracle's (the learned
+encoder: its cushion pixels score 0.43 where sim-labels' score 0.82) sends a ``relevance_scale``
+with the task (``TaskEmbedding.relevance_scale``, from its own calibration): the calibrated
+score is further divided by it, so the same thresholds serve both backends.
 
 Decoding is done implicitly: the PCA rows are orthonormal, so for f = z·C + μ
   f·t = z·(C t) + μ·t   and   |f|² = |z|² + 2 z·(C μ) + |μ|²,
@@ -53,6 +57,7 @@ class TaskSpace:
     negatives: np.ndarray        # K×D
     mean: np.ndarray             # D
     components: np.ndarray       # d×D
+    scale: float = 1.0           # the backend's relevance scale (``TaskEmbedding.relevance_scale``)
 
     @classmethod
     def from_msg(cls, msg) -> "TaskSpace":
@@ -61,6 +66,7 @@ class TaskSpace:
             negatives=np.asarray(msg.negatives.array(), np.float32).reshape(-1, msg.embedding.shape[0]),
             mean=np.asarray(msg.pca_mean.array(), np.float32),
             components=np.asarray(msg.pca_components.array(), np.float32),
+            scale=float(getattr(msg, "relevance_scale", 1.0)),
         )
 
     @property
@@ -128,7 +134,7 @@ def relevance(compressed: np.ndarray, task: TaskSpace, mode: str = DEFAULT_MODE,
     if mode == "cosine":
         return pos.reshape(shape)
     if mode == "calibrated":
-        return (pos / self_score(task)).reshape(shape)
+        return (pos / (self_score(task) * max(task.scale, 1e-3))).reshape(shape)
     if cos.shape[1] == 1:
         raise ValueError("pairwise relevance needs canonical negatives (the task has none)")
     # exp(a)/(exp(a)+exp(b)) = sigmoid(a-b); min over negatives = sigmoid of the smallest gap

@@ -24,6 +24,7 @@ class Task:
     text: str
     embedding: np.ndarray        # D, unit
     negatives: np.ndarray        # K×D, unit
+    relevance_scale: float = 1.0  # Backend.relevance_scale of the embedding
 
 
 def default_pca_path(backend: str) -> Path | None:
@@ -85,11 +86,12 @@ class EncoderCore:
     def task(self, text: str) -> Task:
         if not text.strip():
             raise ValueError("empty task prompt")
-        return Task(text, self.backend.encode_text([text]).vectors[0], self._negatives)
+        vec = self.backend.encode_text([text]).vectors[0]
+        return Task(text, vec, self._negatives, self.backend.relevance_scale(vec))
 
     def task_space(self, text: str) -> TaskSpace:
         t = self.task(text)
-        return TaskSpace(t.embedding, t.negatives, self.basis.mean, self.basis.components)
+        return TaskSpace(t.embedding, t.negatives, self.basis.mean, self.basis.components, t.relevance_scale)
 
     def task_message(self, text: str, header: Header | None = None) -> TaskEmbedding:
         t = self.task(text)
@@ -99,4 +101,4 @@ class EncoderCore:
             negatives=NDArray.of(t.negatives.astype(np.float32)),
             pca_mean=NDArray.of(self.basis.mean.astype(np.float32)),
             pca_components=NDArray.of(self.basis.components.astype(np.float32)),
-            privileged=self.privileged)
+            privileged=self.privileged, relevance_scale=t.relevance_scale)

@@ -66,6 +66,12 @@ class Backend(ABC):
         f = self.encode_image(frame).features
         return (f - mean) @ components.T
 
+    def relevance_scale(self, task: np.ndarray) -> float:
+        """How far this backend's image features reach towards the text embedding ``task``,
+        relative to the sim-labels oracle's (1.0: on the oracle's scale; see
+        ``operators.encoder.learned.calibration``)."""
+        return 1.0
+
 
 def unit(x: np.ndarray, axis: int = -1) -> np.ndarray:
     n = np.linalg.norm(x, axis=axis, keepdims=True)

@@ -13,6 +13,7 @@ the training size (320×240), so the grid is always 80×60.
 from __future__ import annotations
 
 import contextlib
+import logging
 from pathlib import Path
 from typing import Iterator, Sequence
 
@@ -24,6 +25,7 @@ from ..learned import net as netmod
 from . import minilm
 from .base import Backend, DenseFeatures, Frame, TextFeatures
 
+log = logging.getLogger(__name__)
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "learned_encoder.npz"
 
 
@@ -60,6 +62,10 @@ class LearnedBackend(Backend):
         self.net = loaded.net.to(self.device)
         self.mean = loaded.mean
         self.components = loaded.components
+        self.calibration = loaded.calibration
+        if self.calibration is None:
+            log.warning("%s has no relevance calibration: relevance stays on the network's own (lower) scale "
+                        "(tools/train_encoder.py --calibrate %s adds it)", path, path)
         self._C = torch.from_numpy(self.components).to(self.device)
         self._mu = torch.from_numpy(self.mean).to(self.device)
         self._cmu = self._C @ self._mu
@@ -69,6 +75,9 @@ class LearnedBackend(Backend):
     def encode_text(self, texts: Sequence[str]) -> TextFeatures:
         texts = tuple(texts)
         return TextFeatures(self.text.embed(texts), self.name, self.dim, texts)
+
+    def relevance_scale(self, task: np.ndarray) -> float:
+        return 1.0 if self.calibration is None else self.calibration.scale(task)
 
     # ------------------------------------------------------------------ image
     def check_frame(self, frame: Frame) -> tuple[np.ndarray, np.ndarray | None]:

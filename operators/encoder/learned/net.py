@@ -9,7 +9,9 @@ two dilated blocks and a global context vector, then two upsampling stages with 
 
 Weights file (``.npz``): one array per state-dict entry (``w/<name>``), the basis the network
 was trained in (``pca_mean``, ``pca_components``) and a JSON ``meta`` (architecture, input size,
-text model, training facts). :func:`load` checks all of it and names the file in every error.
+text model, training facts), optionally the relevance calibration (``calib_prototypes``,
+``calib_references``, ``calib_cells``; :mod:`.calibration`). :func:`load` checks all of it and
+names the file in every error.
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from .calibration import Calibration
 
 FORMAT = "atlas-learned-encoder/1"
 MAX_DEPTH = 5.0
@@ -134,13 +138,18 @@ class Loaded:
     mean: np.ndarray              # D
     components: np.ndarray        # d×D
     meta: dict[str, Any]
+    calibration: Calibration | None = None
 
 
 def save(path: str | Path, net: DenseEncoderNet, mean: np.ndarray, components: np.ndarray,
-         meta: dict[str, Any]) -> None:
+         meta: dict[str, Any], calibration: Calibration | None = None) -> None:
     m = dict(meta)
     m.update(format=FORMAT, config=net.cfg.to_json(), full_dim=int(components.shape[1]))
     arrays = {f"w/{k}": v.detach().cpu().numpy() for k, v in net.state_dict().items()}
+    if calibration is not None:
+        m["calibration_classes"] = list(calibration.classes)
+        arrays |= {"calib_prototypes": calibration.prototypes, "calib_references": calibration.references,
+                   "calib_cells": calibration.cells}
     np.savez_compressed(str(path), pca_mean=np.asarray(mean, np.float32),
                         pca_components=np.asarray(components, np.float32),
                         meta=np.array(json.dumps(m)), **arrays)
@@ -189,5 +198,24 @@ def load(path: str | Path, expect_dim: int | None = None) -> Loaded:
                 raise WeightsError(f"{p}: tensor {k!r} holds NaN/inf values")
             state[k] = torch.from_numpy(np.array(a))
         net.load_state_dict(state)
+        calib = _calibration(p, z, files, meta, int(comps.shape[1]))
     net.eval()
-    return Loaded(net, cfg, mean, comps, meta)
+    return Loaded(net, cfg, mean, comps, meta, calib)
+
+
+def _calibration(p: Path, z, files: set[str], meta: dict[str, Any], full_dim: int) -> Calibration | None:
+    names = ("calib_prototypes", "calib_references", "calib_cells")
+    if not any(n in files for n in names):
+        return None
+    classes = tuple(meta.get("calibration_classes") or ())
+    if not all(n in files for n in names) or not classes:
+        raise WeightsError(f"{p}: incomplete relevance calibration (needs {', '.join(names)} and "
+                           "meta.calibration_classes)")
+    proto, ref, cells = (np.array(z[n]) for n in names)
+    k = len(classes)
+    if proto.shape != (k, full_dim) or ref.shape != (k, full_dim) or cells.shape != (k,):
+        raise WeightsError(f"{p}: relevance calibration of shapes {proto.shape}, {ref.shape}, {cells.shape}; "
+                           f"expected ({k}, {full_dim}), ({k}, {full_dim}), ({k},)")
+    if not (np.isfinite(proto).all() and np.isfinite(ref).all()):
+        raise WeightsError(f"{p}: relevance calibration holds NaN/inf values")
+    return Calibration(classes, proto.astype(np.float32), ref.astype(np.float32), cells.astype(np.int64))
