@@ -177,6 +177,7 @@ def _calibration(net, mean, components, data, log):
 
     from operators.encoder.backends.sim_labels import SimLabelsBackend
     from operators.encoder.learned import calibration
+    from operators.encoder.learned.train import measure_calibration
     from operators.encoder.vocabulary import SIM_CLASSES
     from operators.sim.offline import CLASSES
 
@@ -185,7 +186,7 @@ def _calibration(net, mean, components, data, log):
     refs = calibration.oracle_references(np.stack([oracle.class_embedding(c) for c in SIM_CLASSES]), mean, components)
     idx = {c: i for i, c in enumerate(SIM_CLASSES)}
     label_map = np.array([idx.get(c, -1) for c in CLASSES], np.int64)
-    cal = calibration.measure(net, mean, components, data, label_map, tuple(SIM_CLASSES), refs)
+    cal = measure_calibration(net, mean, components, data, label_map, tuple(SIM_CLASSES), refs)
     n = int((cal.cells >= calibration.MIN_CELLS).sum())
     log(f"relevance calibration: {n} of {len(SIM_CLASSES)} classes with a prototype, "
         f"{time.perf_counter() - t0:.0f} s")

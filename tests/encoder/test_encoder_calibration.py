@@ -12,6 +12,7 @@ from operators.encoder.backends import make_backend
 from operators.encoder.core import EncoderCore
 from operators.encoder.learned import calibration as cal
 from operators.encoder.learned import net as N
+from operators.encoder.learned.train import measure_calibration
 
 torch.set_num_threads(2)
 
@@ -50,7 +51,7 @@ def test_measure_averages_unit_features_per_class():
             "labels": rng.integers(0, 3, (n, h // 4, w // 4)).astype(np.int32)}
     label_map = np.array([0, -1, 1])                  # sim class 1 is not in the vocabulary
     refs = cal.oracle_references(_unit(rng.standard_normal((2, 20))), mean, comps)
-    got = cal.measure(net, mean, comps, data, label_map, ("a", "b"), refs, every=1, batch=2)
+    got = measure_calibration(net, mean, comps, data, label_map, ("a", "b"), refs, every=1, batch=2)
     with torch.inference_mode():
         z = net(N.prepare_batch(torch.from_numpy(data["rgb"]), torch.from_numpy(data["depth"].astype(np.int32)), True))
     f = torch.nn.functional.normalize(z.permute(0, 2, 3, 1) @ torch.from_numpy(comps) + torch.from_numpy(mean), dim=-1).numpy()

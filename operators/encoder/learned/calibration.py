@@ -7,7 +7,8 @@ on a lower scale: on a default-mission recording its cushion pixels had a calibr
 0.43 where the oracle's had 0.82, its chair pixels 0.53 against 0.96 for "find a chair". The
 judge's and planners' thresholds were set on the oracle's scale and were never reached.
 
-The calibration, measured once on *training* frames (``tools/train_encoder.py --calibrate``) and
+The calibration, measured once on *training* frames (``train.measure_calibration``, run by
+``tools/train_encoder.py`` after training or with ``--calibrate``) and
 stored in the weights file:
 
 - ``prototypes`` m_c: the mean unit feature of the pixels of class c, so m_c·t is the mean
@@ -74,30 +75,3 @@ def oracle_references(class_vectors: np.ndarray, mean: np.ndarray, components: n
     r = (e - mu) @ c.T @ c + mu
     return (r / np.maximum(np.linalg.norm(r, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
-
-def measure(net, mean: np.ndarray, components: np.ndarray, data: dict[str, np.ndarray], label_map: np.ndarray,
-            classes: tuple[str, ...], references: np.ndarray, every: int = 4, batch: int = 8) -> Calibration:
-    """Prototypes from every ``every``-th frame of a training cache (``dataset.load``), whose
-    labels are sim class ids on the network's output grid; ``label_map`` maps them to ``classes``."""
-    import torch
-
-    from .net import prepare_batch
-
-    C = torch.from_numpy(np.asarray(components, np.float32))
-    mu = torch.from_numpy(np.asarray(mean, np.float32))
-    sums = np.zeros((len(classes), C.shape[1]), np.float64)
-    cells = np.zeros(len(classes), np.int64)
-    idx = np.arange(0, len(data["rgb"]), max(1, every))
-    lm = np.asarray(label_map)
-    net.eval()
-    with torch.inference_mode():
-        for s in range(0, len(idx), batch):
-            b = idx[s:s + batch]
-            rgb = torch.from_numpy(np.ascontiguousarray(data["rgb"][b]))
-            depth = torch.from_numpy(np.ascontiguousarray(data["depth"][b]).astype(np.int32))
-            z = net(prepare_batch(rgb, depth if net.cfg.use_depth else None, net.cfg.use_depth))
-            f = torch.nn.functional.normalize(z.permute(0, 2, 3, 1) @ C + mu, dim=-1).numpy()
-            lab = lm[np.asarray(data["labels"][b])]
-            h, w = f.shape[1:3]
-            accumulate(sums, cells, f, lab[:, :h, :w])
-    return finish(classes, sums, cells, references)

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from . import calibration
 from .net import DenseEncoderNet, NetConfig, feature_norm2, prepare_batch
 from .prompts import prompt_table
 
@@ -228,3 +229,28 @@ def train(data: dict[str, np.ndarray], tg: Targets, net_cfg: NetConfig, cfg: Tra
             history.append({"step": step + 1, "loss": run["loss"] / run["n"], "acc": run["acc"] / run["n"],
                             "lr": opt.param_groups[0]["lr"], "s": time.perf_counter() - t0})
     return net, history
+
+
+def measure_calibration(net, mean: np.ndarray, components: np.ndarray, data: dict[str, np.ndarray],
+                        label_map: np.ndarray, classes: tuple[str, ...], references: np.ndarray, every: int = 4,
+                        batch: int = 8) -> calibration.Calibration:
+    """Prototypes from every ``every``-th frame of a training cache (``dataset.load``), whose
+    labels are sim class ids on the network's output grid; ``label_map`` maps them to ``classes``."""
+    C = torch.from_numpy(np.asarray(components, np.float32))
+    mu = torch.from_numpy(np.asarray(mean, np.float32))
+    sums = np.zeros((len(classes), C.shape[1]), np.float64)
+    cells = np.zeros(len(classes), np.int64)
+    idx = np.arange(0, len(data["rgb"]), max(1, every))
+    lm = np.asarray(label_map)
+    net.eval()
+    with torch.inference_mode():
+        for s in range(0, len(idx), batch):
+            b = idx[s:s + batch]
+            rgb = torch.from_numpy(np.ascontiguousarray(data["rgb"][b]))
+            depth = torch.from_numpy(np.ascontiguousarray(data["depth"][b]).astype(np.int32))
+            z = net(prepare_batch(rgb, depth if net.cfg.use_depth else None, net.cfg.use_depth))
+            f = torch.nn.functional.normalize(z.permute(0, 2, 3, 1) @ C + mu, dim=-1).numpy()
+            lab = lm[np.asarray(data["labels"][b])]
+            h, w = f.shape[1:3]
+            calibration.accumulate(sums, cells, f, lab[:, :h, :w])
+    return calibration.finish(classes, sums, cells, references)
