@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         m["steps_total"] = steps_done
     m["train_s"] = round(took, 1)
-    netmod.save(out, net, basis.mean, basis.components, m, _calibration(net, basis.mean, basis.components, data, log))
+    netmod.save(out, net, basis.mean, basis.components, m, _calibration(net, basis.mean, basis.components, data, log, text))
     part = out.with_suffix(".partial.npz")
     if part.is_file():
         part.unlink()
@@ -171,25 +171,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _calibration(net, mean, components, data, log):
+def _calibration(net, mean, components, data, log, text=None):
     """The relevance calibration (operators.encoder.learned.calibration) on every 4th training frame."""
-    import numpy as np
-
     from operators.encoder.backends.sim_labels import SimLabelsBackend
-    from operators.encoder.learned import calibration
-    from operators.encoder.learned.train import measure_calibration
-    from operators.encoder.vocabulary import SIM_CLASSES
-    from operators.sim.offline import CLASSES
+    from operators.encoder.learned.calibration import MIN_CELLS
+    from operators.encoder.learned.train import calibrate
 
     t0 = time.perf_counter()
-    oracle = SimLabelsBackend()
-    refs = calibration.oracle_references(np.stack([oracle.class_embedding(c) for c in SIM_CLASSES]), mean, components)
-    idx = {c: i for i, c in enumerate(SIM_CLASSES)}
-    label_map = np.array([idx.get(c, -1) for c in CLASSES], np.int64)
-    cal = measure_calibration(net, mean, components, data, label_map, tuple(SIM_CLASSES), refs)
-    n = int((cal.cells >= calibration.MIN_CELLS).sum())
-    log(f"relevance calibration: {n} of {len(SIM_CLASSES)} classes with a prototype, "
-        f"{time.perf_counter() - t0:.0f} s")
+    cal = calibrate(net, data, text or SimLabelsBackend(), mean, components)
+    log(f"relevance calibration: {int((cal.cells >= MIN_CELLS).sum())} of {len(cal.classes)} classes with a "
+        f"prototype, {time.perf_counter() - t0:.0f} s")
     return cal
 
 

@@ -66,7 +66,7 @@ class TaskSpace:
             negatives=np.asarray(msg.negatives.array(), np.float32).reshape(-1, msg.embedding.shape[0]),
             mean=np.asarray(msg.pca_mean.array(), np.float32),
             components=np.asarray(msg.pca_components.array(), np.float32),
-            scale=float(getattr(msg, "relevance_scale", 1.0)),
+            scale=float(msg.relevance_scale),
         )
 
     @property

@@ -57,14 +57,19 @@ class Targets:
     def build(cls, classes: Sequence[str], sim_classes: Sequence[str], prompt_vecs: np.ndarray,
               owner: Sequence[int], class_vecs: np.ndarray, mean: np.ndarray, components: np.ndarray,
               texts: Sequence[str] = ()) -> "Targets":
-        idx = {c: i for i, c in enumerate(classes)}
-        lm = np.array([idx.get(c, IGNORE) for c in sim_classes], np.int64)
+        lm = label_map(classes, sim_classes)
         C = torch.from_numpy(np.asarray(components, np.float32))
         mu = torch.from_numpy(np.asarray(mean, np.float32))
         T = torch.from_numpy(np.asarray(prompt_vecs, np.float32))
         E = torch.from_numpy(np.asarray(class_vecs, np.float32))
         return cls(tuple(classes), lm, torch.tensor(list(owner), dtype=torch.long), C @ T.T, T @ mu, C @ E.T,
                    E @ mu, C @ mu, float(mu @ mu), list(texts))
+
+
+def label_map(classes: Sequence[str], sim_classes: Sequence[str]) -> np.ndarray:
+    """Sim class id -> index into ``classes`` (IGNORE for a class not among them)."""
+    idx = {c: i for i, c in enumerate(classes)}
+    return np.array([idx.get(c, IGNORE) for c in sim_classes], np.int64)
 
 
 def build_targets(text_backend, mean: np.ndarray, components: np.ndarray) -> Targets:
@@ -254,3 +259,14 @@ def measure_calibration(net, mean: np.ndarray, components: np.ndarray, data: dic
             h, w = f.shape[1:3]
             calibration.accumulate(sums, cells, f, lab[:, :h, :w])
     return calibration.finish(classes, sums, cells, references)
+
+
+def calibrate(net, data: dict[str, np.ndarray], text_backend, mean: np.ndarray,
+              components: np.ndarray) -> calibration.Calibration:
+    """The relevance calibration of ``net`` on a training cache, over the simulator's classes,
+    against the oracle features a ``sim-labels`` backend's text model gives them."""
+    from operators.sim.offline import CLASSES
+    from ..vocabulary import SIM_CLASSES
+    cvecs = np.stack([text_backend.class_embedding(c) for c in SIM_CLASSES])
+    refs = calibration.oracle_references(cvecs, mean, components)
+    return measure_calibration(net, mean, components, data, label_map(SIM_CLASSES, CLASSES), tuple(SIM_CLASSES), refs)
