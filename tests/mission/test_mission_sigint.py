@@ -30,6 +30,14 @@ def _run_processes(out_dir) -> list[psutil.Process]:
     return found
 
 
+def _snapshot(p: psutil.Process) -> tuple[int, float, list[str]] | None:
+    """(pid, creation time, command line) of a process, or None if it is already gone."""
+    try:
+        return p.pid, p.create_time(), p.cmdline()
+    except psutil.Error:
+        return None
+
+
 def _alive(procs: dict[int, float]) -> list[psutil.Process]:
     """Those of ``procs`` (pid -> create time) still running (not a later process with a reused pid)."""
     left = []
@@ -58,10 +66,11 @@ def test_eval_nav_stops_on_sigint_with_two_missions_running(tmp_path):
             m = wait_for_line(r / "logs" / "mission.log", r"task 'find cushions': shortest path", 300,
                               stop=lambda: tool.poll() is not None)
             assert m, log.read_text()[-3000:] + logs_tail(r)
-        tree = psutil.Process(tool.pid).children(recursive=True)
-        before = {p.pid: p.create_time() for p in tree + _run_processes(out)}
-        nodes = [p for p in tree if "atlas_flow.runner" in " ".join(p.cmdline())]
-        assert len(nodes) >= 2 * 9, [p.cmdline()[:4] for p in tree]     # two graphs' nodes (no viewer)
+        # (a short-lived helper process may exit between listing and reading it: skip those)
+        tree = [i for i in map(_snapshot, psutil.Process(tool.pid).children(recursive=True)) if i]
+        before = {pid: created for pid, created, _ in tree + [i for i in map(_snapshot, _run_processes(out)) if i]}
+        nodes = [cmd for _, _, cmd in tree if "atlas_flow.runner" in " ".join(cmd)]
+        assert len(nodes) >= 2 * 9, [cmd[:4] for _, _, cmd in tree]     # two graphs' nodes (no viewer)
         t0 = time.monotonic()
         tool.send_signal(signal.SIGINT)
         try:
