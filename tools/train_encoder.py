@@ -55,7 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="operators/encoder/data/learned_encoder.npz")
     ap.add_argument("--log", default="", help="JSON training log (default: runs/encoder/train_log.json)")
     ap.add_argument("--render-only", action="store_true")
-    ap.add_argument("--init", default="", help="continue training these weights (same architecture)")
+    ap.add_argument("--init", default="", help="continue training these weights")
+    ap.add_argument("--widths", default="", metavar="W4,W8,W16",
+                    help="encoder channels at 1/4, 1/8, 1/16 (default: those of --init, else the network's defaults); "
+                         "with --init, wider than its widths grows it keeping what it computes")
+    ap.add_argument("--decoder", default="", metavar="D8,D4", help="decoder channels at 1/8 and 1/4 (as --widths)")
     ap.add_argument("--calibrate", default="", metavar="WEIGHTS",
                     help="only measure the relevance calibration of these weights on the training frames and "
                          "write it into them (training always ends with it)")
@@ -120,6 +124,11 @@ def main(argv: list[str] | None = None) -> int:
         loaded = netmod.load(a.init)
         init, ncfg, prior = loaded.net, loaded.cfg, loaded.meta
         log(f"continuing {a.init} ({prior.get('steps')} steps so far)")
+    ncfg = _sized(ncfg, a.widths, a.decoder)
+    if init is not None and ncfg != init.cfg:
+        from operators.encoder.learned.widen import widen
+        init = widen(init, ncfg)
+        log(f"widened to widths {ncfg.widths}, decoder {ncfg.decoder}/{ncfg.decoder4} (same codes at step 0)")
     basis = PCABasis.load(SIM_LABELS_PCA).truncate(ncfg.code_dim)
     text = SimLabelsBackend()
     tg = build_targets(text, basis.mean, basis.components)
@@ -169,6 +178,26 @@ def main(argv: list[str] | None = None) -> int:
     log_path.write_text(json.dumps({**m, "history": history}, indent=1))
     log(f"trained {steps_done} steps in {took:.0f} s -> {out} ({out.stat().st_size / 1e6:.1f} MB); log {log_path}")
     return 0
+
+
+def _sized(cfg, widths: str, decoder: str):
+    """``cfg`` with the channel counts given on the command line (empty: unchanged)."""
+    import dataclasses
+
+    def ints(text: str, n: int, flag: str) -> tuple[int, ...]:
+        try:
+            v = tuple(int(x) for x in text.split(","))
+        except ValueError:
+            v = ()
+        if len(v) != n or min(v) < 1:
+            raise SystemExit(f"{flag} wants {n} positive integers separated by commas, got {text!r}")
+        return v
+    if widths:
+        cfg = dataclasses.replace(cfg, widths=ints(widths, 3, "--widths"))
+    if decoder:
+        d8, d4 = ints(decoder, 2, "--decoder")
+        cfg = dataclasses.replace(cfg, decoder=d8, decoder4=d4)
+    return cfg
 
 
 def _calibration(net, mean, components, data, log, text=None):
