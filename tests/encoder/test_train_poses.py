@@ -37,3 +37,20 @@ def test_aimed_views_favour_small_classes_and_pitch_stays_in_the_mount_range():
         R, _t = s.camera()
         pitch = np.degrees(np.arcsin(-R[2, 2]))        # the optical axis' downward angle
         assert -1e-6 <= pitch <= 20.0 + 1e-6
+
+
+def test_close_views_stand_within_the_judges_range_of_what_they_face():
+    world = world_for(1000, "indoor", scale=0.4)
+    s = TrainPoseSampler(world, np.random.default_rng(2), close=1.0)
+    aimed = walls = 0
+    for _ in range(60):
+        x, y, th, aim = s.base()
+        assert world.free(x, y, 0.3)
+        if aim is not None:                  # an object 0.45-1.3 m away, faced
+            aimed += 1
+            assert 0.45 <= aim[1] <= 1.3
+        else:                                # a wall or furniture straight ahead, 0.35-1.3 m
+            walls += 1
+            hit = s._blocked_ahead(x, y, th, 1.3)
+            assert hit is not None and 0.35 <= hit < 1.3
+    assert aimed > 10 and walls > 10, (aimed, walls)

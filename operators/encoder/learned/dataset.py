@@ -24,6 +24,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 TRAIN_SEEDS = range(1000, 2000)
+POSES = ("train", "close", "uniform")
 STRIDE = 4
 
 
@@ -96,12 +97,13 @@ def render_frames(seeds: Iterable[int], frames_per_world: int, width: int = 320,
     """Render ``frames_per_world`` frames from each seed's world into arrays.
 
     ``poses``: "train" (``poses.TrainPoseSampler``: indoor views inside the rooms, aimed at
-    small objects) or "uniform" (``PoseSampler``, as the evaluation draws its views)."""
+    small objects), "close" (the same sampler, every view close up: 0.35–1.3 m from what fills
+    it) or "uniform" (``PoseSampler``, as the evaluation draws its views)."""
     from operators.sim.offline import Renderer
 
     from .poses import TrainPoseSampler
-    if poses not in ("train", "uniform"):
-        raise ValueError(f"poses must be 'train' or 'uniform', got {poses!r}")
+    if poses not in POSES:
+        raise ValueError(f"poses must be one of {POSES}, got {poses!r}")
     if width % 16 or height % 16:
         raise ValueError(f"frame size must be a multiple of 16, got {width}x{height}")
     rgb, depth, lab, full, R, t, kinds, wseeds = [], [], [], [], [], [], [], []
@@ -110,7 +112,7 @@ def render_frames(seeds: Iterable[int], frames_per_world: int, width: int = 320,
     for n, seed in enumerate(seeds):
         w = world_for(seed, kind, scale)
         rng = np.random.default_rng([int(seed), 77])
-        sampler = TrainPoseSampler(w, rng) if poses == "train" else PoseSampler(w, rng)
+        sampler = PoseSampler(w, rng) if poses == "uniform" else TrainPoseSampler(w, rng, close=float(poses == "close"))
         with Renderer(w, width, height, 60.0, max_depth) as r:
             for _ in range(frames_per_world):
                 Rc, tc = sampler.camera()

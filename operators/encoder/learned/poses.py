@@ -12,7 +12,11 @@ training frames showed grass and facades while cushions covered 0.2 % of the cel
   ``inside`` of them; only from where no wall or furniture stands in the line), half of those at a class drawn uniformly
   among the object classes of the world (small ones — cushions, lamps, plants… — weighted up
   by ``small_weight`` and seen from closer), half at a uniformly drawn instance as before;
-- pitches an aimed view towards the object's middle height, within the robot's 0–20° range.
+- pitches an aimed view towards the object's middle height, within the robot's 0–20° range;
+- takes ``close`` of the views close up, 0.35–1.3 m from what fills them — half an object
+  (as drawn above), half the nearest wall or furniture straight ahead of a free point. That is
+  the range the judge decides in (1.2 m): the first caches held almost no such views, and the
+  network read the walls next to the robot at the start of a mission as chairs.
 
 Outdoor worlds have no "inside", so only the aiming changes there.
 """
@@ -41,6 +45,7 @@ class TrainPoseSampler:
     near_object: float = 0.7
     inside: float = 0.8
     small_weight: float = 3.0
+    close: float = 0.0
     _rooms: list = field(default_factory=list, init=False)
     _pools: dict = field(default_factory=dict, init=False)
 
@@ -111,7 +116,12 @@ class TrainPoseSampler:
         x0, y0, x1, y1 = w.bounds
         for _ in range(400):
             aim = None
-            if self._all and rng.random() < self.near_object:
+            if self.close > 0 and rng.random() < self.close:    # (no draw at 0: the cached runs' poses stay)
+                got = self._close_base()
+                if got is None:
+                    continue
+                x, y, th, aim = got
+            elif self._all and rng.random() < self.near_object:
                 inst = self._target()
                 cx, cy, cz = self._centre(inst)
                 a = rng.uniform(0, 2 * math.pi)
@@ -128,6 +138,29 @@ class TrainPoseSampler:
                 return float(x), float(y), float(th), aim
         sx, sy, sth = (float(v) for v in w.start)
         return sx, sy, sth, None
+
+    def _close_base(self) -> tuple[float, float, float, tuple[float, float] | None] | None:
+        """A base 0.35–1.3 m from an object facing it, or facing the first blocked cell (wall,
+        furniture) straight ahead of a free point; None when the draw does not fit."""
+        rng = self.rng
+        if self._all and rng.random() < 0.5:
+            cx, cy, cz = self._centre(self._target())
+            a, d = rng.uniform(0, 2 * math.pi), rng.uniform(0.45, 1.3)
+            x, y = cx + d * math.cos(a), cy + d * math.sin(a)
+            return x, y, math.atan2(cy - y, cx - x) + rng.normal(0, 0.25), (cz, d)
+        x, y = self._free_point()
+        th = rng.uniform(-math.pi, math.pi)
+        hit = self._blocked_ahead(x, y, th, 1.3)
+        return (x, y, th, None) if hit is not None and hit >= 0.35 else None
+
+    def _blocked_ahead(self, x: float, y: float, th: float, reach: float) -> float | None:
+        """Distance to the first blocked occupancy cell along the heading, up to ``reach``."""
+        w = self.world
+        for s in np.arange(0.0, reach, w.grid.resolution / 2):
+            r, c = w.grid.cell_of(x + s * math.cos(th), y + s * math.sin(th))
+            if not w.grid.inside(r, c) or w.occupancy[r, c]:
+                return float(s)
+        return None
 
     def camera(self) -> tuple[np.ndarray, np.ndarray]:
         from operators.sim.offline import camera_pose
