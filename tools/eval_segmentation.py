@@ -8,7 +8,9 @@ For each seed and world kind (indoor, outdoor) the world of that seed is generat
 textures, shades, light and layout; seeds 1000-1999 are refused: they are training seeds).
 2D: random free views (as in training, other draws); each backend's features of a frame are
 scored against the queries, a pixel gets the class of its best query (scores upsampled
-bilinearly to 320×240), against the simulator's labels. 3D (``learned`` and the ``sim-labels``
+bilinearly to 320×240), against the simulator's labels; with ``--close N`` also N close-up
+views per world (0.35–1.3 m from an object or the wall ahead, the range the judge decides in),
+scored apart (``*_2dclose``). 3D (``learned`` and the ``sim-labels``
 oracle): look-around sequences (two spots, eight headings each) are mapped with the Gaussian
 mapper at ground-truth poses, the map's features are rendered back at those poses (160×120)
 and labelled the same way, over the pixels the map covers (silhouette > 0.5) with depth in
@@ -85,7 +87,7 @@ class Scorer:
 
     def __init__(self, n: int) -> None:
         from operators.encoder.learned.segmetrics import Confusion
-        self.c = {f"{d}_{q}": Confusion(n) for d in ("2d", "3d") for q in QUERIES}
+        self.c = {f"{d}_{q}": Confusion(n) for d in ("2d", "2dclose", "3d") for q in QUERIES}
         self.rank_f: list[np.ndarray] = []
         self.rank_l: list[np.ndarray] = []
         self.cover: list[float] = []
@@ -96,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="6-10")
     ap.add_argument("--kinds", default="indoor,outdoor")
     ap.add_argument("--frames", type=int, default=12, help="2D views per world")
+    ap.add_argument("--close", type=int, default=0,
+                    help="2D close-up views per world besides --frames (0.35-1.3 m from an object or the wall "
+                         "ahead: the judge's range), scored apart as *_2dclose")
     ap.add_argument("--spots", type=int, default=2, help="3D: look-around spots per world (8 headings each)")
     ap.add_argument("--iterations", type=int, help="3D: mapper iterations per keyframe (default: the mapper's)")
     ap.add_argument("--backends", default="learned,sim-labels,maskclip,clip-dinoiser")
@@ -123,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     from operators.encoder.backends import Frame, make_backend
     from operators.encoder.learned import prompts as P
     from operators.encoder.learned.dataset import PoseSampler, check_eval_seeds, grid_labels, world_for
+    from operators.encoder.learned.poses import TrainPoseSampler
     from operators.encoder.learned.segmetrics import class_scores, prompt_ranking
     from operators.encoder.pca import SIM_LABELS_PCA, PCABasis
     from operators.encoder.vocabulary import SIM_CLASSES
@@ -181,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     timing = {n: [] for n in names}
     map_kfs = 0 if a.no_map else 8 * a.spots
-    per_world = sum(a.frames + (map_kfs if n in compressed else 0) for n in names)
+    per_world = sum(a.frames + a.close + (map_kfs if n in compressed else 0) for n in names)
     bar = Progress(per_world * len(seeds) * len(kinds), "eval_segmentation", unit="frames encoded")
     for seed in seeds:
         for kind in kinds:
@@ -191,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
             views = render_views(world, [sampler.camera() for _ in range(a.frames)])
             seq_poses = look_around(world, rng, a.spots, 8) if not a.no_map else []
             seq = render_views(world, seq_poses) if seq_poses else []
+            # close-up views from their own draws, so the others stay what they were
+            near = TrainPoseSampler(world, np.random.default_rng([seed, 4242, kinds.index(kind)]), close=1.0)
+            close_views = render_views(world, [near.camera() for _ in range(a.close)]) if a.close else []
             log(f"seed {seed} {kind} (scale {world.scale:.2f}): {len(views)} views, {len(seq)} map keyframes")
             for n in names:
                 sc = scorers[(n, kind)]
@@ -207,6 +216,12 @@ def main(argv: list[str] | None = None) -> int:
                     pick = rng.choice(keep, min(1500, len(keep)), replace=False)
                     sc.rank_f.append(feats.reshape(-1, feats.shape[-1])[pick])
                     sc.rank_l.append(g.ravel()[pick])
+                for f in close_views:
+                    bar.update(note=f"seed {seed} {kind} {n} close")
+                    gt = label_map[f.labels]
+                    _, feats = features_of(n, f)
+                    for which in QUERIES:
+                        sc.c[f"2dclose_{which}"].add(gt, label(n, feats, which, gt.shape))
                 if not seq or n not in compressed:
                     continue
                 mapper = GaussianMapper(mapper_cfg)
@@ -262,12 +277,13 @@ def main(argv: list[str] | None = None) -> int:
             r["unseen_misranked"] = {un_texts[sel[i]]: SIM_CLASSES[b] for i, (o, b, _) in enumerate(ranks) if o != b}
             results[n][kind] = r
         results[n]["ms_per_frame"] = round(1e3 * float(np.median(timing[n])), 1) if timing[n] else None
-    results["meta"] = {"seeds": seeds, "kinds": kinds, "frames_per_world": a.frames, "map_keyframes_per_world": 8 * a.spots,
+    results["meta"] = {"seeds": seeds, "kinds": kinds, "frames_per_world": a.frames, "close_views_per_world": a.close, "map_keyframes_per_world": 8 * a.spots,
                        "mapper_iterations": mapper_cfg.iterations, "quick": a.quick, "wall_s": round(time.perf_counter() - t_start, 1),
                        "weights": a.weights or "shipped", "command": " ".join(["tools/eval_segmentation.py", *(argv or sys.argv[1:])])}
 
-    print(f"\nopen-vocabulary segmentation, seeds {a.seeds}, {a.frames} views + {8 * a.spots} map keyframes per world")
-    cols = ["miou_2d", "macc_2d", "fwiou_2d", "miou_2d_names", "miou_2d_unseen", "miou_3d", "macc_3d", "fwiou_3d",
+    print(f"\nopen-vocabulary segmentation, seeds {a.seeds}, {a.frames} views + {a.close} close-up views + {map_kfs} map keyframes per world")
+    cols = ["miou_2d", "macc_2d", "fwiou_2d", "miou_2d_names", "miou_2d_unseen", *(["miou_2dclose"] if a.close else []),
+            "miou_3d", "macc_3d", "fwiou_3d",
             "miou_3d_names", "miou_3d_unseen", "coverage_3d", "unseen_top1"]
     print(f"{'backend':<14}{'world':<9}" + "".join(f"{c.replace('miou_', ''):>11}" for c in cols))
     for n in names:
