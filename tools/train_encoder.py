@@ -159,7 +159,15 @@ def main(argv: list[str] | None = None) -> int:
                 "worlds": len(seeds), "frames_per_world": a.frames, "poses": a.poses, "frames": int(len(data["rgb"])),
                 "steps": step, "batch": a.batch, "crop": list(crop), "lr": a.lr, "temperature": a.temperature,
                 "distill": a.distill, "weight_power": a.weight_power, "weight_clip": list(wclip), "seed": a.seed, "history": history[-1:] if history else [],
-                "trained": time.strftime("%Y-%m-%d")}
+                "trained": time.strftime("%Y-%m-%d"), **lineage(step)}
+
+    def lineage(step: int) -> dict:
+        """What this run continued (so a partial checkpoint continued later keeps the count)."""
+        if not a.init:
+            return {"steps_total": step}
+        return {"continued_from": {"steps": prior.get("steps"), "train_s": prior.get("train_s"), "lr": prior.get("lr"),
+                                   "history": prior.get("history"), "continued_from": prior.get("continued_from")},
+                "steps_total": int(prior.get("steps_total", prior.get("steps", 0))) + step}
 
     hist_ref: list = []
 
@@ -177,12 +185,6 @@ def main(argv: list[str] | None = None) -> int:
     steps_done = history[-1]["step"] if history else 0
     m = meta(steps_done, history)
     m["time_budget_s"] = a.time_budget
-    if a.init:
-        m["continued_from"] = {"steps": prior.get("steps"), "train_s": prior.get("train_s"), "lr": prior.get("lr"),
-                               "history": prior.get("history"), "continued_from": prior.get("continued_from")}
-        m["steps_total"] = int(prior.get("steps_total", prior.get("steps", 0))) + steps_done
-    else:
-        m["steps_total"] = steps_done
     m["train_s"] = round(took, 1)
     netmod.save(out, net, basis.mean, basis.components, m, _calibration(net, basis.mean, basis.components, data, log, text))
     part = out.with_suffix(".partial.npz")
