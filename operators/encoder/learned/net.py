@@ -34,8 +34,10 @@ MAX_DEPTH = 5.0
 @dataclass(frozen=True)
 class NetConfig:
     code_dim: int = 24            # PCA dimension of the output code
-    widths: tuple[int, int, int] = (24, 48, 96)    # channels at 1/4, 1/8, 1/16 of the input
-    decoder: int = 48             # channels of the decoder at 1/8
+    # the shipped network's (run 5); runs 1-4 had (24, 48, 96) and a 48-channel decoder, grown
+    # with learned.widen keeping what they computed
+    widths: tuple[int, int, int] = (24, 64, 192)   # channels at 1/4, 1/8, 1/16 of the input
+    decoder: int = 80             # channels of the decoder at 1/8
     decoder4: int = 32            # channels of the decoder at 1/4 (the output grid)
     use_depth: bool = True
     width: int = 320              # the frame size it was trained at
