@@ -102,6 +102,8 @@ class TaskEmbedding(Message, kw_only=True):
     privileged: bool = False
     relevance_scale: float = 1.0  # how far this backend's features reach towards the task relative to
                                   # the sim-labels oracle's; the "calibrated" relevance divides by it
+    vocabulary: NDArray | None = None   # V×D float32 unit: the encoder's vocabulary of things (one row per
+                                        # class, the mean of its descriptions), for the judge's class check
 
 
 class FeatureMap(Message, kw_only=True):

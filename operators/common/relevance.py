@@ -58,6 +58,7 @@ class TaskSpace:
     mean: np.ndarray             # D
     components: np.ndarray       # d×D
     scale: float = 1.0           # the backend's relevance scale (``TaskEmbedding.relevance_scale``)
+    vocabulary: np.ndarray | None = None   # V×D the encoder's class embeddings (``TaskEmbedding.vocabulary``)
 
     @classmethod
     def from_msg(cls, msg) -> "TaskSpace":
@@ -67,6 +68,8 @@ class TaskSpace:
             mean=np.asarray(msg.pca_mean.array(), np.float32),
             components=np.asarray(msg.pca_components.array(), np.float32),
             scale=float(msg.relevance_scale),
+            vocabulary=None if msg.vocabulary is None else
+            np.asarray(msg.vocabulary.array(), np.float32).reshape(-1, msg.embedding.shape[0]),
         )
 
     @property
@@ -140,3 +143,23 @@ def relevance(compressed: np.ndarray, task: TaskSpace, mode: str = DEFAULT_MODE,
     # exp(a)/(exp(a)+exp(b)) = sigmoid(a-b); min over negatives = sigmoid of the smallest gap
     gap = pos - cos[:, 1:].max(axis=1)
     return (1.0 / (1.0 + np.exp(-temperature * gap))).reshape(shape)
+
+
+def nearest_class(compressed: np.ndarray, task: TaskSpace) -> np.ndarray:
+    """Index into ``task.vocabulary`` of the class each feature (…×d compressed) is most similar to."""
+    if task.vocabulary is None or not len(task.vocabulary):
+        raise ValueError("the task carries no vocabulary")
+    voc = TaskSpace(task.vocabulary[0], task.vocabulary[1:], task.mean, task.components)
+    z = np.asarray(compressed)
+    return _cosines(z.reshape(-1, z.shape[-1]), voc).argmax(axis=1).reshape(z.shape[:-1])
+
+
+def task_classes(task: TaskSpace, threshold: float) -> np.ndarray:
+    """The vocabulary classes the task names: those whose own embedding, compressed, scores at least
+    ``threshold`` on the calibrated scale without a backend scale (as the oracle's feature of that class
+    would), and always the best one. Indices into ``task.vocabulary``."""
+    if task.vocabulary is None or not len(task.vocabulary):
+        raise ValueError("the task carries no vocabulary")
+    oracle = TaskSpace(task.embedding, task.negatives, task.mean, task.components)
+    r = relevance(task.compress(_unit(task.vocabulary)), oracle, mode="calibrated")
+    return np.union1d(np.nonzero(r >= threshold)[0], [int(np.argmax(r))])

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -14,7 +15,7 @@ from operators.msgs import TaskEmbedding
 
 from .backends import Backend, Frame, make_backend
 from .pca import SIM_LABELS_PCA, PCABasis
-from .vocabulary import NEGATIVES
+from .vocabulary import NEGATIVES, SIM_CLASSES, describe
 
 log = logging.getLogger(__name__)
 
@@ -101,4 +102,13 @@ class EncoderCore:
             negatives=NDArray.of(t.negatives.astype(np.float32)),
             pca_mean=NDArray.of(self.basis.mean.astype(np.float32)),
             pca_components=NDArray.of(self.basis.components.astype(np.float32)),
-            privileged=self.privileged, relevance_scale=t.relevance_scale)
+            privileged=self.privileged, relevance_scale=t.relevance_scale,
+            vocabulary=NDArray.of(self.vocabulary.astype(np.float32)))
+
+    @cached_property
+    def vocabulary(self) -> np.ndarray:
+        """V×D: each class of the vocabulary (``vocabulary.SIM_CLASSES``) as the mean of its
+        descriptions' embeddings, unit norm — what the judge checks hot pixels against."""
+        rows = [self.backend.encode_text(list(describe(c))).vectors.mean(0) for c in SIM_CLASSES]
+        v = np.stack(rows).astype(np.float32)
+        return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-8)

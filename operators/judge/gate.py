@@ -7,6 +7,13 @@ With the camera's ``intrinsics`` (fx, fy, cx, cy in image pixels) the range test
 distance from the camera along each pixel's ray, ``depth·|K⁻¹(u, v, 1)|``, rather than on the z
 depth: at the edge of a 75° view a pixel of depth 3 m is 3.8 m away, and "the target is this close"
 is what a task judge must mean (a mission counts a "yes" only within a radius of the target).
+
+``class_check`` (with a task that carries the encoder's vocabulary): a pixel is hot only if, besides
+scoring above the threshold, the vocabulary class it is most similar to is one the task names
+(``relevance.task_classes``). Relevance alone is one number: a feature halfway between two things
+can clear the threshold for a task that names neither — with the learned encoder, the foot of a
+wall read as a kitchen counter scored 0.85 for "find a chair" and ended three honest missions with
+a false "yes" within 3 s.
 """
 from __future__ import annotations
 
@@ -14,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from operators.common.relevance import TaskSpace, relevance
+from operators.common.relevance import TaskSpace, nearest_class, relevance, task_classes
 
 
 @dataclass
@@ -54,15 +61,19 @@ def ray_factor(shape: tuple[int, int], image_shape: tuple[int, int],
 
 def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold: float,
          max_depth: float = 5.0, mode: str = "pairwise", quantile: float = 0.98,
-         intrinsics: tuple[float, float, float, float] | None = None) -> GateResult:
+         intrinsics: tuple[float, float, float, float] | None = None, class_check: bool = False) -> GateResult:
     fh, fw, _ = features.shape
     d = downsample_depth(np.asarray(depth, np.float32), (fh, fw))
     if intrinsics is not None:
         d = d * ray_factor((fh, fw), np.asarray(depth).shape[:2], intrinsics)     # ray length
     valid = (d > 0.05) & (d <= max_depth)
     rel = np.full((fh, fw), np.nan, np.float32)
+    named = np.ones((fh, fw), bool)          # the pixel's nearest class is one the task names
     if valid.any():
-        rel[valid] = relevance(np.asarray(features, np.float32)[valid], task, mode=mode)
+        f = np.asarray(features, np.float32)[valid]
+        rel[valid] = relevance(f, task, mode=mode)
+        if class_check and task.vocabulary is not None:
+            named[valid] = np.isin(nearest_class(f, task), task_classes(task, threshold))
     n_valid = int(valid.sum())
     if n_valid == 0:
         return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel)
@@ -72,7 +83,7 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
     h, w = depth.shape
     return GateResult(
         score=float(np.quantile(vals, quantile)),
-        hot_fraction=float((vals > threshold).mean()),
+        hot_fraction=float(((vals > threshold) & named[valid]).mean()),
         valid_fraction=n_valid / valid.size,
         peak_uv=(int((c + 0.5) * w / fw), int((r + 0.5) * h / fh)),
         peak_depth=float(d[r, c]),

@@ -29,6 +29,8 @@ class Judge(Operator):
                                             # with room for the footprint's cells: at 1.3 m a "yes"
                                             # came 1.38 m out and scored as a failure
         range_gate: bool = True             # max_depth bounds the ray length, not the z depth
+        class_check: bool = False           # a hot pixel's nearest vocabulary class must be one the task
+                                            # names (judge/gate.py; needs the task's vocabulary)
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02
         min_valid_fraction: float = 0.05
@@ -77,7 +79,7 @@ class Judge(Operator):
         k = frame.intrinsics
         intr = (k.fx, k.fy, k.cx, k.cy) if p.range_gate and k.fx > 0 and k.fy > 0 else None
         g = gate(fm.features.array(), depth, self.task, threshold=p.threshold, max_depth=p.max_depth, mode=p.mode,
-                 intrinsics=intr)
+                 intrinsics=intr, class_check=p.class_check)
         label_name = self._label_at(frame, g.peak_uv)
         if isinstance(self.backend, SimOracleJudge):
             if frame.labels is None:

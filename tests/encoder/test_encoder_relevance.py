@@ -97,3 +97,24 @@ def test_from_message_roundtrip():
     back = TaskSpace.from_msg(decode(TaskEmbedding, encode(msg)))
     z = rng.standard_normal((5, 6)).astype(np.float32)
     np.testing.assert_allclose(relevance(z, back), relevance(z, ts), atol=1e-6)
+
+
+def test_the_task_message_carries_the_vocabulary_and_names_the_tasks_classes():
+    """The encoder sends its vocabulary with every task; the judge's class check reads from it the
+    classes a prompt names (MiniLM, the sim-labels basis)."""
+    from operators.common.relevance import nearest_class, task_classes
+    from operators.encoder.core import EncoderCore
+    from operators.encoder.vocabulary import SIM_CLASSES
+
+    core = EncoderCore.build("sim-labels")
+    ts = TaskSpace.from_msg(decode(TaskEmbedding, encode(core.task_message("find a chair"))))
+    assert ts.vocabulary is not None and ts.vocabulary.shape == (len(SIM_CLASSES), ts.embedding.shape[0])
+    named = {SIM_CLASSES[i] for i in task_classes(ts, 0.79)}
+    assert "chair" in named and not named & {"wall", "floor", "counter", "door"}
+    # each class's own compressed embedding is nearest to itself
+    z = ts.compress(ts.vocabulary)
+    assert (nearest_class(z, ts) == np.arange(len(SIM_CLASSES))).mean() > 0.9
+    # a message without a vocabulary (older recordings) still decodes
+    old = TaskEmbedding(text="t", embedding=NDArray.of(ts.embedding), negatives=NDArray.of(ts.negatives),
+                        pca_mean=NDArray.of(ts.mean), pca_components=NDArray.of(ts.components))
+    assert TaskSpace.from_msg(decode(TaskEmbedding, encode(old))).vocabulary is None

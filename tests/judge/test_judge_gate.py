@@ -100,3 +100,32 @@ def test_range_gate_measures_along_the_ray():
     assert near.hot_fraction > 0
     with pytest.raises(ValueError):
         gate(feats, depth, ts, threshold=0.6, intrinsics=(0.0, 24.0, 31.5, 23.5))
+
+
+def test_class_check_keeps_only_pixels_whose_nearest_class_the_task_names():
+    """A feature between the target and another class can clear the threshold; with the class
+    check it counts only if its nearest vocabulary class is one the task names."""
+    import dataclasses
+    rng = np.random.default_rng(3)
+    ts = _space(rng)
+    comps = ts.components
+    target, other, wall = comps[0], comps[3], comps[1]
+    vocab = np.stack([target, other, wall]).astype(np.float32)       # "chair", "counter", "wall"
+    ts = dataclasses.replace(ts, vocabulary=vocab)
+    feats = np.zeros((12, 16, 4), np.float32)
+    feats[..., 1] = 1.0                                              # walls
+    feats[2:6, 2:6, 0] = 1.0                                         # a chair: nearest class the target
+    feats[2:6, 2:6, 1] = 0.0
+    feats[8:12, 8:14, 0], feats[8:12, 8:14, 3] = 0.8, 1.0            # nearer "counter", close to the target
+    feats[8:12, 8:14, 1] = 0.0
+    depth = np.full((48, 64), 1.0, np.float32)
+    cos_between = 0.8 / np.hypot(0.8, 1.0)                           # 0.62: above the threshold below
+    plain = gate(feats, depth, ts, threshold=0.55, max_depth=3.0, mode="cosine")
+    checked = gate(feats, depth, ts, threshold=0.55, max_depth=3.0, mode="cosine", class_check=True)
+    assert cos_between > 0.55
+    assert plain.hot_fraction == pytest.approx((16 + 24) / 192)
+    assert checked.hot_fraction == pytest.approx(16 / 192)
+    # without a vocabulary the check cannot apply: the gate is the plain one
+    bare = gate(feats, depth, dataclasses.replace(ts, vocabulary=None), threshold=0.55, max_depth=3.0,
+                mode="cosine", class_check=True)
+    assert bare.hot_fraction == plain.hot_fraction
