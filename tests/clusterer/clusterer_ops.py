@@ -56,7 +56,7 @@ class Feed(Operator):
 
 class Tap(Operator):
     """Writes one JSON line per region graph (received time, task, per-region ids and scores);
-    ends the graph on the first graph scored for ``until``."""
+    ends the graph once it has both the task ``until`` and a graph scored for it."""
 
     class Params(msgspec.Struct, forbid_unknown_fields=True):
         path: str = ""
@@ -65,6 +65,9 @@ class Tap(Operator):
     inputs = {"graph": RegionGraph, "task": TaskEmbedding}
     outputs = {}
 
+    def setup(self) -> None:
+        self.seen: set[str] = set()          # which inputs have carried the task ``until``
+
     def on_input(self, name, msg) -> None:
         rec = {"input": name, "now": self.ctx.now(), "stamp": msg.header.stamp, "task": getattr(msg, "task", msg.text if name == "task" else "")}
         if name == "graph":
@@ -72,5 +75,9 @@ class Tap(Operator):
                        parents=[r.parent for r in msg.regions], scores=[r.score for r in msg.regions])
         with open(self.params.path, "a", encoding="utf-8") as f:
             f.write(json.dumps(rec) + "\n")
-        if name == "graph" and msg.task == self.params.until:
+        # the two inputs are separate subscriptions: the re-scored graph can arrive before the task
+        # that caused it, so stop only once both are in
+        if rec["task"] == self.params.until:
+            self.seen.add(name)
+        if self.seen == {"graph", "task"}:
             self.ctx.request_stop(0)
