@@ -16,7 +16,7 @@ training frames showed grass and facades while cushions covered 0.2 % of the cel
 - takes ``close`` of the views close up, 0.35–1.3 m from what fills them — half an object
   (as drawn above), half the nearest wall or furniture straight ahead of a free point. That is
   the range the judge decides in (1.2 m): the first caches held almost no such views, and the
-  network read the walls next to the robot at the start of a mission as chairs.
+  judge's false "yes" for "find a chair" came from walls next to the robot at the start.
 
 Outdoor worlds have no "inside", so only the aiming changes there.
 """

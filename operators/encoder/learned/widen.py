@@ -29,8 +29,7 @@ def widen(net: DenseEncoderNet, cfg: NetConfig) -> DenseEncoderNet:
     old = net.cfg
     if (cfg.code_dim, cfg.use_depth, cfg.width, cfg.height) != (old.code_dim, old.use_depth, old.width, old.height):
         raise ValueError("only the widths can change when widening (code size, depth input and frame size stay)")
-    grow = [(a, b) for a, b in zip(old.widths + (old.decoder, old.decoder4), cfg.widths + (cfg.decoder, cfg.decoder4))]
-    if any(b < a for a, b in grow):
+    if any(b < a for a, b in zip(old.widths + (old.decoder, old.decoder4), cfg.widths + (cfg.decoder, cfg.decoder4))):
         raise ValueError(f"cannot narrow a network: {old.to_json()} -> {cfg.to_json()}")
     wide = DenseEncoderNet(cfg)
     src = net.state_dict()
