@@ -109,6 +109,8 @@ class EncoderCore:
     def vocabulary(self) -> np.ndarray:
         """V×D: each class of the vocabulary (``vocabulary.SIM_CLASSES``) as the mean of its
         descriptions' embeddings, unit norm — what the judge checks hot pixels against."""
-        rows = [self.backend.encode_text(list(describe(c))).vectors.mean(0) for c in SIM_CLASSES]
-        v = np.stack(rows).astype(np.float32)
+        texts = [list(describe(c)) for c in SIM_CLASSES]
+        vecs = self.backend.encode_text([t for ts in texts for t in ts]).vectors     # one batch
+        ends = np.cumsum([len(ts) for ts in texts])
+        v = np.stack([vecs[e - len(ts):e].mean(0) for ts, e in zip(texts, ends)]).astype(np.float32)
         return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-8)
