@@ -99,6 +99,14 @@ class TaskSpace:
             float(self.mean @ self.mean)
 
 
+    @cached_property
+    def _vocabulary_space(self) -> "TaskSpace":
+        """The vocabulary as the query rows of a TaskSpace (first class, then the rest), so that
+        ``_cosines`` scores a feature against every class with projections made once per task."""
+        v = self.vocabulary
+        return TaskSpace(v[0], v[1:], self.mean, self.components)
+
+
 def _unit(x: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(x, axis=-1, keepdims=True)
     return x / np.maximum(n, 1e-8)
@@ -149,9 +157,8 @@ def nearest_class(compressed: np.ndarray, task: TaskSpace) -> np.ndarray:
     """Index into ``task.vocabulary`` of the class each feature (…×d compressed) is most similar to."""
     if task.vocabulary is None or not len(task.vocabulary):
         raise ValueError("the task carries no vocabulary")
-    voc = TaskSpace(task.vocabulary[0], task.vocabulary[1:], task.mean, task.components)
     z = np.asarray(compressed)
-    return _cosines(z.reshape(-1, z.shape[-1]), voc).argmax(axis=1).reshape(z.shape[:-1])
+    return _cosines(z.reshape(-1, z.shape[-1]), task._vocabulary_space).argmax(axis=1).reshape(z.shape[:-1])
 
 
 def task_classes(task: TaskSpace, threshold: float) -> np.ndarray:

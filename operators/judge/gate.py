@@ -8,9 +8,9 @@ distance from the camera along each pixel's ray, ``depth·|K⁻¹(u, v, 1)|``, r
 depth: at the edge of a 75° view a pixel of depth 3 m is 3.8 m away, and "the target is this close"
 is what a task judge must mean (a mission counts a "yes" only within a radius of the target).
 
-``class_check`` (with a task that carries the encoder's vocabulary): a pixel is hot only if, besides
-scoring above the threshold, the vocabulary class it is most similar to is one the task names
-(``relevance.task_classes``). Relevance alone is one number: a feature halfway between two things
+``named_classes`` (indices into the task's vocabulary, ``relevance.task_classes``, computed once per
+task by the judge): a pixel is hot only if, besides scoring above the threshold, the vocabulary class
+it is most similar to is among them. Relevance alone is one number: a feature halfway between two things
 can clear the threshold for a task that names neither — with the learned encoder, the foot of a
 wall read as a kitchen counter scored 0.85 for "find a chair" and ended three honest missions with
 a false "yes" within 3 s.
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from operators.common.relevance import TaskSpace, nearest_class, relevance, task_classes
+from operators.common.relevance import TaskSpace, nearest_class, relevance
 
 
 @dataclass
@@ -61,7 +61,8 @@ def ray_factor(shape: tuple[int, int], image_shape: tuple[int, int],
 
 def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold: float,
          max_depth: float = 5.0, mode: str = "pairwise", quantile: float = 0.98,
-         intrinsics: tuple[float, float, float, float] | None = None, class_check: bool = False) -> GateResult:
+         intrinsics: tuple[float, float, float, float] | None = None,
+         named_classes: np.ndarray | None = None) -> GateResult:
     fh, fw, _ = features.shape
     d = downsample_depth(np.asarray(depth, np.float32), (fh, fw))
     if intrinsics is not None:
@@ -72,8 +73,8 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
     if valid.any():
         f = np.asarray(features, np.float32)[valid]
         rel[valid] = relevance(f, task, mode=mode)
-        if class_check and task.vocabulary is not None:
-            named[valid] = np.isin(nearest_class(f, task), task_classes(task, threshold))
+        if named_classes is not None:
+            named[valid] = np.isin(nearest_class(f, task), named_classes)
     n_valid = int(valid.sum())
     if n_valid == 0:
         return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel)

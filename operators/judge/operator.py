@@ -9,7 +9,7 @@ import numpy as np
 
 from atlas_flow.messages import NDArray
 from atlas_flow.operator import Operator
-from operators.common.relevance import TaskSpace
+from operators.common.relevance import TaskSpace, task_classes
 from operators.msgs import RGBD, FeatureMap, TaskEmbedding, Verdict
 
 from .backends import LlavaOneVisionJudge, RelevanceJudge, SimOracleJudge
@@ -55,6 +55,7 @@ class Judge(Operator):
         self.frames: OrderedDict[int, RGBD] = OrderedDict()
         self.task: TaskSpace | None = None
         self.task_text = ""
+        self.named = None
         self.said_yes = False
 
     def on_input(self, name: str, msg) -> None:
@@ -63,6 +64,9 @@ class Judge(Operator):
                 self.backend.reset()
                 self.said_yes = False
             self.task, self.task_text = TaskSpace.from_msg(msg), msg.text
+            # the class check's classes, once per task (None: no check, or no vocabulary sent)
+            self.named = task_classes(self.task, self.params.threshold) \
+                if self.params.class_check and self.task.vocabulary is not None else None
         elif name == "rgbd":
             self.frames[msg.header.stamp] = msg
             while len(self.frames) > 8:
@@ -79,7 +83,7 @@ class Judge(Operator):
         k = frame.intrinsics
         intr = (k.fx, k.fy, k.cx, k.cy) if p.range_gate and k.fx > 0 and k.fy > 0 else None
         g = gate(fm.features.array(), depth, self.task, threshold=p.threshold, max_depth=p.max_depth, mode=p.mode,
-                 intrinsics=intr, class_check=p.class_check)
+                 intrinsics=intr, named_classes=self.named)
         label_name = self._label_at(frame, g.peak_uv)
         if isinstance(self.backend, SimOracleJudge):
             if frame.labels is None:

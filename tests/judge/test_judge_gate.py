@@ -106,6 +106,8 @@ def test_class_check_keeps_only_pixels_whose_nearest_class_the_task_names():
     """A feature between the target and another class can clear the threshold; with the class
     check it counts only if its nearest vocabulary class is one the task names."""
     import dataclasses
+
+    from operators.common.relevance import task_classes
     rng = np.random.default_rng(3)
     ts = _space(rng)
     comps = ts.components
@@ -121,11 +123,41 @@ def test_class_check_keeps_only_pixels_whose_nearest_class_the_task_names():
     depth = np.full((48, 64), 1.0, np.float32)
     cos_between = 0.8 / np.hypot(0.8, 1.0)                           # 0.62: above the threshold below
     plain = gate(feats, depth, ts, threshold=0.55, max_depth=3.0, mode="cosine")
-    checked = gate(feats, depth, ts, threshold=0.55, max_depth=3.0, mode="cosine", class_check=True)
+    named = task_classes(ts, 0.55)
+    assert list(named) == [0]                                        # the task names only "chair"
+    checked = gate(feats, depth, ts, threshold=0.55, max_depth=3.0, mode="cosine", named_classes=named)
     assert cos_between > 0.55
     assert plain.hot_fraction == pytest.approx((16 + 24) / 192)
     assert checked.hot_fraction == pytest.approx(16 / 192)
-    # without a vocabulary the check cannot apply: the gate is the plain one
-    bare = gate(feats, depth, dataclasses.replace(ts, vocabulary=None), threshold=0.55, max_depth=3.0,
-                mode="cosine", class_check=True)
-    assert bare.hot_fraction == plain.hot_fraction
+    with pytest.raises(ValueError, match="vocabulary"):                # no vocabulary, no classes to name
+        task_classes(dataclasses.replace(ts, vocabulary=None), 0.55)
+
+
+def test_judge_operator_applies_the_class_check_from_the_tasks_vocabulary():
+    """With ``class_check`` the judge reads the task's vocabulary once per task: a target whose
+    nearest class the task does not name never makes it say yes; without the check it does."""
+    rng = np.random.default_rng(2)
+    ts = _space(rng)
+    comps = ts.components
+    # the hot box's features (comps[0]) are nearest the second class, which the task does not name
+    # (cos 0.64 with the task, over the threshold; 0.89 with that class, whose own score is 0.57)
+    vocab = np.stack([(comps[0] + 1.2 * comps[3]) / np.hypot(1.0, 1.2),
+                      (comps[0] + 0.5 * comps[2]) / np.hypot(1.0, 0.5)]).astype(np.float32)
+    intr = Intrinsics(fx=50, fy=50, cx=32, cy=24, width=64, height=48)
+    done = {}
+    for check in (False, True):
+        h = Harness(Judge, {"frames": 2, "threshold": 0.6, "max_depth": 2.3, "mode": "cosine", "class_check": check})
+        h.feed("task", TaskEmbedding(text="find it", backend="test", embedding=NDArray.of(vocab[0]),
+                                     negatives=NDArray.of(ts.negatives), pca_mean=NDArray.of(ts.mean),
+                                     pca_components=NDArray.of(comps), vocabulary=NDArray.of(vocab)))
+        for k in range(3):
+            frame = RGBD(rgb=NDArray.of(np.full((48, 64, 3), 100, np.uint8)),
+                         depth=NDArray.of(np.full((48, 64), 2.0, np.float32)), intrinsics=intr, pose=Pose())
+            frame.header.stamp = 1000 + k
+            fm = FeatureMap(features=NDArray.of(_features(12, 16, 4, (4, 8, 10, 14)).astype(np.float16)), dim=4,
+                            full_dim=16)
+            fm.header.stamp = 1000 + k
+            h.feed("rgbd", frame)
+            h.feed("features", fm)
+        done[check] = any(v.done for v in h.take("verdict"))
+    assert done == {False: True, True: False}
