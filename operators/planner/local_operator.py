@@ -17,6 +17,7 @@ from operators.msgs import RGBD, Coverage, LocalGoal, LocalMap, Odometry, Trajec
 
 from .bumps import BumpConfig, BumpDetector
 from .collision import CollisionModel, GaussianIndex, check_radius, safe_distance, select_obstacles
+from .command_guard import CommandGuardConfig, command_blocked
 from .depth_guard import DepthGuardConfig, DepthObstacles
 from .local_planner import Checker, CostGrid, LocalPlannerConfig, LocalPlannerCore, PlanResult
 from .safety_grid import SafetyGrid
@@ -75,6 +76,10 @@ class LocalPlanner(Operator):
         depth_min_hits: int = DepthGuardConfig.min_hits
         depth_stride: int = DepthGuardConfig.stride
         depth_sigma: float = DepthGuardConfig.sigma_m
+        # each command is also checked as the arc it would drive if held this long (sim s; 0: off;
+        # operators/planner/command_guard.py): forward speed that would take the robot into what
+        # the map or the newest depth frames show is dropped, and the trajectory re-planned
+        command_guard_s: float = CommandGuardConfig.horizon_s
 
     inputs = {"local_goal": LocalGoal, "odom": Odometry, "local_map": LocalMap, "coverage": Coverage,
               "rgbd": RGBD, "tick": Tick}
@@ -112,6 +117,10 @@ class LocalPlanner(Operator):
             min_hits=p.depth_min_hits, keep_s=p.depth_keep_s, sigma_m=p.depth_sigma)) if p.depth_guard else None
         self._depth_replan_ns: int | None = None
         self.depth_stops = 0
+        self.guard = CommandGuardConfig(horizon_s=p.command_guard_s) if p.command_guard_s > 0 else None
+        self._seen: GaussianIndex | None = None      # the recent depth frames' points, for the guard
+        self._guard_replan_ns: int | None = None
+        self.guard_stops = 0
 
     # ------------------------------------------------------------------ inputs
     def on_input(self, name: str, msg) -> None:
@@ -182,14 +191,15 @@ class LocalPlanner(Operator):
             return
         now = self.ctx.now()
         cells = self.depth.add(now / NS, msg.depth.array(), msg.intrinsics, msg.pose)
+        p = self.params
+        if self.guard is not None:
+            recent = self.depth.points(now / NS)
+            self._seen = GaussianIndex(recent, np.full(len(recent), p.depth_sigma), self._depth_model())
         if not len(cells) or self.status != "ok" or self.traj is None or self.robot is None or \
                 self._last_map is None or \
                 (self._depth_replan_ns is not None and now - self._depth_replan_ns < 0.5 * NS):
             return
-        p = self.params
-        seen = GaussianIndex(cells, np.full(len(cells), p.depth_sigma),
-                             CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=max(p.r_star_m, 1.0),
-                                            mode=p.collision_mode, z_min=p.z_min, z_max=p.z_max))
+        seen = GaussianIndex(cells, np.full(len(cells), p.depth_sigma), self._depth_model())
         t = (now - self.traj_t0) / NS
         tr = self.traj
         ahead = tr.states[(tr.times >= t) & (tr.times <= t + 3.0)]
@@ -206,6 +216,11 @@ class LocalPlanner(Operator):
                           "(%d seen cells); re-planning", len(cells))
             self._build_index(self._last_map)
             self._plan()
+
+    def _depth_model(self) -> CollisionModel:
+        p = self.params
+        return CollisionModel(r0=p.r0, c=p.c, delta=p.delta, r_star=max(p.r_star_m, 1.0),
+                              mode=p.collision_mode, z_min=p.z_min, z_max=p.z_max)
 
     def _bumped(self) -> None:
         x, y = self.bumps.points[-1]
@@ -340,8 +355,26 @@ class LocalPlanner(Operator):
             r = self._reference(t)
             if r is not None:
                 v, w = self._track(r[0], r[1])
+                if self.guard is not None and command_blocked(
+                        (self.checker.index if self.checker is not None else None, self._seen),
+                        self.robot, v, w, self.guard, float(self.traj.times[-1]) - t):
+                    v = 0.0
+                    self._guard_stop()
         self.last_cmd_v = float(v)
         self.send("cmd_vel", Twist(header=self.ctx.header(), v=float(v), w=float(w)))
+
+    def _guard_stop(self) -> None:
+        """The command just sent would run into something: re-plan from here, at most twice a
+        second (the stop itself is the command; re-planning sends the next one)."""
+        now = self.ctx.now()
+        if self._guard_replan_ns is not None and now - self._guard_replan_ns < 0.5 * NS:
+            return
+        self._guard_replan_ns = now
+        self.guard_stops += 1
+        self.log.info("command guard: holding the command would run into an obstacle; stopped, re-planning")
+        if self._last_map is not None:
+            self._build_index(self._last_map)
+        self._plan()
 
     def _track(self, ref: np.ndarray, u: np.ndarray) -> tuple[float, float]:
         """Kanayama-style tracking of the reference state with its feed-forward control."""
