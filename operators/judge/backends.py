@@ -25,23 +25,27 @@ class Answer:
 class RelevanceJudge:
     name = "relevance"
 
-    def __init__(self, frames: int = 3, min_hot_fraction: float = 0.02, min_valid_fraction: float = 0.05) -> None:
+    def __init__(self, frames: int = 3, min_hot_fraction: float = 0.02, min_valid_fraction: float = 0.05,
+                 beyond_margin: float | None = None) -> None:
         self.frames = frames
         self.min_hot = min_hot_fraction
         self.min_valid = min_valid_fraction
+        self.beyond_margin = beyond_margin     # None: what lies beyond the range is not looked at
         self.history: deque[bool] = deque(maxlen=frames)
 
     def reset(self) -> None:
         self.history.clear()
 
     def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None) -> Answer:
-        hot = g.hot_fraction >= self.min_hot and g.valid_fraction >= self.min_valid
+        hot = g.hot_fraction >= self.min_hot and g.valid_fraction >= self.min_valid and \
+            not (self.beyond_margin is not None and g.best_is_beyond(self.beyond_margin))
         self.history.append(hot)
         done = len(self.history) == self.frames and all(self.history)
-        what = f"the {label_name}" if label_name else "the most relevant region"
-        desc = (f"{what} at {g.peak_depth:.1f} m (pixel {g.peak_uv[0]},{g.peak_uv[1]}) matches {task!r}: "
-                f"{g.hot_fraction:.0%} of the view in range scores above threshold, 98th percentile {g.score:.2f}, "
-                f"{sum(self.history)}/{self.frames} recent frames.")
+        # the simulator's label at the peak is for the reader only (it never decides): said as such
+        label = f" [sim label there: {label_name}]" if label_name else ""
+        desc = (f"the best match at {g.peak_depth:.1f} m (pixel {g.peak_uv[0]},{g.peak_uv[1]}){label} matches "
+                f"{task!r}: {g.hot_fraction:.0%} of the view in range scores above threshold, 98th percentile "
+                f"{g.score:.2f}, {sum(self.history)}/{self.frames} recent frames.")
         return Answer(done, desc, g.score)
 
 

@@ -14,6 +14,12 @@ it is most similar to is among them. Relevance alone is one number: a feature ha
 can clear the threshold for a task that names neither — with the learned encoder, the foot of a
 wall read as a kitchen counter scored 0.85 for "find a chair" and ended three honest missions with
 a false "yes" within 3 s.
+
+``look_depth`` (> ``max_depth``): the pixels between the two ranges are scored too, and
+``beyond_peak`` is the best of them. A view whose best match lies beyond the range has not
+reached the target yet: a cushion on a couch scores above the couch, and a judge that takes the
+couch at 1.2 m for the cushion 1.5 m behind it says "yes" outside the target region (three of
+ten tuning missions in session 9 ended that way).
 """
 from __future__ import annotations
 
@@ -32,6 +38,13 @@ class GateResult:
     peak_uv: tuple[int, int]  # image pixel (u, v) of the best-scoring in-range cell
     peak_depth: float
     rel: np.ndarray         # H'×W' relevance, NaN where masked
+    peak: float = float("-inf")         # best relevance in range
+    beyond_peak: float = float("-inf")  # best relevance between max_depth and look_depth
+
+    def best_is_beyond(self, margin: float) -> bool:
+        """True when something out of range matches the task better than anything in range
+        (by more than ``margin``): the view's best match has not been reached yet."""
+        return self.beyond_peak > self.peak + margin
 
 
 def downsample_depth(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -62,12 +75,15 @@ def ray_factor(shape: tuple[int, int], image_shape: tuple[int, int],
 def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold: float,
          max_depth: float = 5.0, mode: str = "pairwise", quantile: float = 0.98,
          intrinsics: tuple[float, float, float, float] | None = None,
-         named_classes: np.ndarray | None = None) -> GateResult:
+         named_classes: np.ndarray | None = None, look_depth: float = 0.0) -> GateResult:
     fh, fw, _ = features.shape
     d = downsample_depth(np.asarray(depth, np.float32), (fh, fw))
     if intrinsics is not None:
         d = d * ray_factor((fh, fw), np.asarray(depth).shape[:2], intrinsics)     # ray length
     valid = (d > 0.05) & (d <= max_depth)
+    beyond = (d > max_depth) & (d <= look_depth)
+    beyond_peak = float(relevance(np.asarray(features, np.float32)[beyond], task, mode=mode).max()) \
+        if beyond.any() else float("-inf")
     rel = np.full((fh, fw), np.nan, np.float32)
     named = np.ones((fh, fw), bool)          # the pixel's nearest class is one the task names
     if valid.any():
@@ -77,7 +93,7 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
             named[valid] = np.isin(nearest_class(f, task), named_classes)
     n_valid = int(valid.sum())
     if n_valid == 0:
-        return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel)
+        return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel, beyond_peak=beyond_peak)
     vals = rel[valid]
     k = int(np.nanargmax(np.where(valid, rel, -np.inf)))
     r, c = divmod(k, fw)
@@ -89,4 +105,6 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         peak_uv=(int((c + 0.5) * w / fw), int((r + 0.5) * h / fh)),
         peak_depth=float(d[r, c]),
         rel=rel,
+        peak=float(rel[r, c]),
+        beyond_peak=beyond_peak,
     )

@@ -43,6 +43,29 @@ def test_gate_masks_far_pixels_and_finds_the_target():
     assert g2.hot_fraction == 0.0 and g2.valid_fraction == pytest.approx(0.5)
 
 
+def test_a_view_whose_best_match_lies_beyond_the_range_is_not_hot_yet():
+    """A couch in range looks half like the cushion task, the cushion itself lies 1.5 m away:
+    not done while the better match is further on; done once it is in range."""
+    rng = np.random.default_rng(2)
+    ts = _space(rng)
+    f = _features(12, 16, 4, (6, 12, 0, 16))          # the cushion: bottom half of the view
+    f[0:6] = 0
+    f[0:6, :, 0] = 0.8                                 # the couch: the top half, mostly the target ...
+    f[0:6, :, 1] = 0.6                                 # ... partly a negative
+    depth = np.full((48, 64), 1.0, np.float32)         # the couch at 1.0 m ...
+    depth[24:] = 1.5                                   # ... the cushion at 1.5 m
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    g = gate(f, depth, ts, threshold=0.5, max_depth=1.2, look_depth=3.0)
+    assert g.hot_fraction > 0.4 and g.best_is_beyond(0.02)
+    blind = gate(f, depth, ts, threshold=0.5, max_depth=1.2)           # without look_depth
+    assert blind.beyond_peak == float("-inf") and not blind.best_is_beyond(0.02)
+    looking, plain = RelevanceJudge(frames=1, beyond_margin=0.02), RelevanceJudge(frames=1)
+    assert not looking.judge("t", g, rgb, None).done
+    assert plain.judge("t", g, rgb, None).done        # the couch alone would have ended the task
+    near = gate(f, np.full((48, 64), 1.0, np.float32), ts, threshold=0.5, max_depth=1.2, look_depth=3.0)
+    assert not near.best_is_beyond(0.02) and looking.judge("t", near, rgb, None).done
+
+
 def test_relevance_backend_needs_consecutive_hot_frames():
     rng = np.random.default_rng(1)
     ts = _space(rng)
