@@ -348,6 +348,7 @@ class LocalPlanner(Operator):
 
     def _send_cmd(self) -> None:
         v = w = 0.0
+        blocked = False
         if self.status == "scan":
             w = float(np.clip(self.params.scan_w, -self.params.w_max, self.params.w_max))
         elif self.status == "ok" and self.robot is not None:
@@ -358,14 +359,15 @@ class LocalPlanner(Operator):
                 if self.guard is not None and command_blocked(
                         (self.checker.index if self.checker is not None else None, self._seen),
                         self.robot, v, w, self.guard, float(self.traj.times[-1]) - t):
-                    v = 0.0
-                    self._guard_stop()
+                    v, blocked = 0.0, True
         self.last_cmd_v = float(v)
         self.send("cmd_vel", Twist(header=self.ctx.header(), v=float(v), w=float(w)))
+        if blocked:
+            self._guard_stop()
 
     def _guard_stop(self) -> None:
-        """The command just sent would run into something: re-plan from here, at most twice a
-        second (the stop itself is the command; re-planning sends the next one)."""
+        """The command just sent would have run into something (it went without its forward
+        speed): re-plan from here, at most twice a second; the new plan sends the next command."""
         now = self.ctx.now()
         if self._guard_replan_ns is not None and now - self._guard_replan_ns < 0.5 * NS:
             return

@@ -78,7 +78,7 @@ def test_a_robot_off_its_trajectory_stops_short_of_the_jamb(guard_s):
     # tracker turns it back, but not before the held command would reach the jamb
     x, y = 0.5, 0.4
     h.feed("odom", odom(x, y, math.atan2(jamb[1] - y, jamb[0] - x)), at_ns=8 * NS // 10)
-    cmd = h.take("cmd_vel")[-1]
+    cmd = h.take("cmd_vel")[0]                        # the command for this pose (a re-plan may follow)
     if guard_s > 0:
         assert cmd.v == 0.0 and h.op.guard_stops == 1
     else:
