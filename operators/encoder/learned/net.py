@@ -34,7 +34,7 @@ MAX_DEPTH = 5.0
 @dataclass(frozen=True)
 class NetConfig:
     code_dim: int = 24            # PCA dimension of the output code
-    # the shipped network's (run 5); runs 1-4 had (24, 48, 96) and a 48-channel decoder, grown
+    # the shipped network's (runs 5 and 6); runs 1-4 had (24, 48, 96) and a 48-channel decoder, grown
     # with learned.widen keeping what they computed
     widths: tuple[int, int, int] = (24, 64, 192)   # channels at 1/4, 1/8, 1/16 of the input
     decoder: int = 80             # channels of the decoder at 1/8
