@@ -26,11 +26,11 @@ class RelevanceJudge:
     name = "relevance"
 
     def __init__(self, frames: int = 3, min_hot_fraction: float = 0.02, min_valid_fraction: float = 0.05,
-                 beyond_margin: float | None = None) -> None:
+                 beyond_margin: float = 0.02) -> None:
         self.frames = frames
         self.min_hot = min_hot_fraction
         self.min_valid = min_valid_fraction
-        self.beyond_margin = beyond_margin     # None: what lies beyond the range is not looked at
+        self.beyond_margin = beyond_margin     # used where the gate looked beyond its range (look_depth)
         self.history: deque[bool] = deque(maxlen=frames)
 
     def reset(self) -> None:
@@ -38,7 +38,7 @@ class RelevanceJudge:
 
     def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None) -> Answer:
         hot = g.hot_fraction >= self.min_hot and g.valid_fraction >= self.min_valid and \
-            not (self.beyond_margin is not None and g.best_is_beyond(self.beyond_margin))
+            not g.best_is_beyond(self.beyond_margin)
         self.history.append(hot)
         done = len(self.history) == self.frames and all(self.history)
         # the simulator's label at the peak is for the reader only (it never decides): said as such

@@ -82,15 +82,15 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         d = d * ray_factor((fh, fw), np.asarray(depth).shape[:2], intrinsics)     # ray length
     valid = (d > 0.05) & (d <= max_depth)
     beyond = (d > max_depth) & (d <= look_depth)
-    beyond_peak = float(relevance(np.asarray(features, np.float32)[beyond], task, mode=mode).max()) \
-        if beyond.any() else float("-inf")
+    scored = valid | beyond
     rel = np.full((fh, fw), np.nan, np.float32)
     named = np.ones((fh, fw), bool)          # the pixel's nearest class is one the task names
-    if valid.any():
-        f = np.asarray(features, np.float32)[valid]
-        rel[valid] = relevance(f, task, mode=mode)
-        if named_classes is not None:
-            named[valid] = np.isin(nearest_class(f, task), named_classes)
+    if scored.any():
+        rel[scored] = relevance(np.asarray(features, np.float32)[scored], task, mode=mode)
+        if named_classes is not None and valid.any():
+            named[valid] = np.isin(nearest_class(np.asarray(features, np.float32)[valid], task), named_classes)
+    beyond_peak = float(rel[beyond].max()) if beyond.any() else float("-inf")
+    rel[beyond] = np.nan                     # the returned map is the range's only
     n_valid = int(valid.sum())
     if n_valid == 0:
         return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel, beyond_peak=beyond_peak)

@@ -29,9 +29,10 @@ class Judge(Operator):
                                             # with room for the footprint's cells: at 1.3 m a "yes"
                                             # came 1.38 m out and scored as a failure
         range_gate: bool = True             # max_depth bounds the ray length, not the z depth
-        look_depth: float = 3.0             # relevance backend: the pixels out to here are scored too,
-        beyond_margin: float = 0.02         # and a frame whose best match lies beyond max_depth (by more
-                                            # than this) is not hot: the target is further on (gate.py)
+        look_depth: float = 3.0             # relevance backend: the pixels out to here are scored too
+                                            # (<= max_depth: none), and a frame whose best match lies
+        beyond_margin: float = 0.02         # beyond max_depth (by more than this) is not hot: the target
+                                            # is further on (gate.py)
         class_check: bool = False           # a hot pixel's nearest vocabulary class must be one the task
                                             # names (judge/gate.py; needs the task's vocabulary)
         frames: int = 3                     # relevance backend: consecutive hot frames
@@ -48,8 +49,7 @@ class Judge(Operator):
     def setup(self) -> None:
         p = self.params
         if p.backend == "relevance":
-            self.backend = RelevanceJudge(p.frames, p.min_hot_fraction, p.min_valid_fraction,
-                                          p.beyond_margin if p.look_depth > p.max_depth else None)
+            self.backend = RelevanceJudge(p.frames, p.min_hot_fraction, p.min_valid_fraction, p.beyond_margin)
         elif p.backend == "sim-oracle":
             self.backend = SimOracleJudge(p.oracle_min_pixels)
         elif p.backend == "llava-onevision":

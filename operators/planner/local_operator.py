@@ -214,8 +214,7 @@ class LocalPlanner(Operator):
             self.depth_stops += 1
             self.log.info("depth guard: the trajectory runs into something the newest depth frame shows "
                           "(%d seen cells); re-planning", len(cells))
-            self._build_index(self._last_map)
-            self._plan()
+            self._replan_with_what_was_seen()
 
     def _depth_model(self) -> CollisionModel:
         p = self.params
@@ -226,6 +225,11 @@ class LocalPlanner(Operator):
         x, y = self.bumps.points[-1]
         self.log.warning("blocked: driving commanded for %.1f s without motion; obstacle ahead at (%.2f, %.2f) "
                          "(%d felt so far)", self.params.bump_s, x, y, len(self.bumps.points))
+        self._replan_with_what_was_seen()
+
+    def _replan_with_what_was_seen(self) -> None:
+        """Re-plan at once, the index rebuilt first so that it holds the newest depth points and
+        felt obstacles (a map update alone would bring them only at its next arrival)."""
         if self._last_map is not None:
             self._build_index(self._last_map)
         self._plan()
@@ -374,9 +378,7 @@ class LocalPlanner(Operator):
         self._guard_replan_ns = now
         self.guard_stops += 1
         self.log.info("command guard: holding the command would run into an obstacle; stopped, re-planning")
-        if self._last_map is not None:
-            self._build_index(self._last_map)
-        self._plan()
+        self._replan_with_what_was_seen()
 
     def _track(self, ref: np.ndarray, u: np.ndarray) -> tuple[float, float]:
         """Kanayama-style tracking of the reference state with its feed-forward control."""

@@ -59,9 +59,11 @@ def test_a_view_whose_best_match_lies_beyond_the_range_is_not_hot_yet():
     assert g.hot_fraction > 0.4 and g.best_is_beyond(0.02)
     blind = gate(f, depth, ts, threshold=0.5, max_depth=1.2)           # without look_depth
     assert blind.beyond_peak == float("-inf") and not blind.best_is_beyond(0.02)
-    looking, plain = RelevanceJudge(frames=1, beyond_margin=0.02), RelevanceJudge(frames=1)
+    looking = RelevanceJudge(frames=1, beyond_margin=0.02)
     assert not looking.judge("t", g, rgb, None).done
-    assert plain.judge("t", g, rgb, None).done        # the couch alone would have ended the task
+    assert RelevanceJudge(frames=1).judge("t", blind, rgb, None).done   # the couch alone would have ended it
+    assert np.isnan(g.rel[6:]).all() and not np.isnan(g.rel[:6]).any()  # the map returned is the range's
+    assert g.hot_fraction == blind.hot_fraction and g.score == blind.score
     near = gate(f, np.full((48, 64), 1.0, np.float32), ts, threshold=0.5, max_depth=1.2, look_depth=3.0)
     assert not near.best_is_beyond(0.02) and looking.judge("t", near, rgb, None).done
 
