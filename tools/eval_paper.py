@@ -4,6 +4,7 @@
     .venv/bin/python tools/eval_paper.py --quick --json docs/results/paper-quick.json
     .venv/bin/python tools/eval_paper.py --experiments indoor-1,outdoor-3 --seeds 6,7 --jobs 2
     .venv/bin/python tools/eval_paper.py --preset oracle --quick       # the upper bound
+    .venv/bin/python tools/eval_paper.py --seeds 6,7,8,9,10 --json R.json --resume   # grow R.json sitting by sitting
 
 Experiments (the paper's tasks, worlds at full size: the 180 × 120 m park is 21,600 m², the
 paper's largest area 21,870 m²; the building ~49 × 20 m, the paper's 973 m²):
@@ -35,7 +36,9 @@ judge said yes while the robot was inside that region; ``map_sp_m`` is the paper
 robot's final planning graph). Writes a table beside the paper's rows, a PNG per run (the
 trajectory over the ground-truth floor plan), ``plots/experiments.png`` (per experiment our PL
 and SP/PL beside the paper's; ``--plots-from RESULTS.json`` draws it again from a JSON without
-running anything) and JSON (``--json``; also results.json in --out).
+running anything) and JSON (``--json``; also results.json in --out). The whole benchmark (70 missions and 5 map
+builds) outlasts one sitting: ``--resume`` keeps the missions already in the JSON and runs the
+rest, each row naming the commit it ran at (``commits`` lists them all).
 
 Bad input (an unknown experiment id, a task whose targets are not in the world, a seed with no
 start in range) is reported in one line naming it; the other experiments still run, and the
@@ -466,6 +469,22 @@ def summarize(rows: list[dict], methods: list[str]) -> dict:
     return out
 
 
+def row_order(key: tuple[str, int, str]) -> tuple:
+    """Results in the paper's order of experiments, then seed, then ATLAS before its baseline."""
+    exp, seed, method = key
+    order = list(BY_ID)
+    return (order.index(exp) if exp in order else len(order), exp, seed, list(METHODS).index(method)
+            if method in METHODS else len(METHODS), method)
+
+
+def previous_results(path: Path) -> tuple[dict, dict[tuple[str, int, str], dict]]:
+    """An earlier results JSON and its missions by (experiment, seed, method); nothing when it is not there yet."""
+    if not path.exists():
+        return {}, {}
+    before = json.loads(path.read_text())
+    return before, {(r["id"], int(r["seed"]), r["method"]): r for r in before["experiments"]}
+
+
 def _commit() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
@@ -488,6 +507,9 @@ def main(argv: list[str] | None = None) -> int:
                                                        "(ground-truth poses, clean depth, sim labels)")
     ap.add_argument("--jobs", "-j", type=int, default=1, help="missions at a time")
     ap.add_argument("--json", help="write the results here (also results.json in --out)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the missions already in the results (--json, else --out's results.json) and run "
+                         "only the others: a benchmark too long for one sitting grows run by run")
     ap.add_argument("--out", help="directory of the runs and plots (default runs/eval_paper-<stamp>)")
     ap.add_argument("--wall-factor", type=float, default=2.0,
                     help="wall-clock limit per mission = FACTOR × its sim-time limit at half speed + 600 s")
@@ -536,25 +558,43 @@ def main(argv: list[str] | None = None) -> int:
 
     out = Path(args.out or ROOT / "runs" / f"eval_paper-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
+    command = "tools/eval_paper.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    done: dict[tuple[str, int, str], dict] = {}
+    before: dict = {}
+    if args.resume:
+        try:
+            before, done = previous_results(Path(args.json) if args.json else out / "results.json")
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            print(f"eval_paper: --resume: {e}", file=sys.stderr)
+            return 2
+        if before.get("sensing", args.preset) != args.preset:
+            print(f"eval_paper: --resume: those results are {before['sensing']} sensing, not {args.preset}",
+                  file=sys.stderr)
+            return 2
+        print(f"[eval_paper] resuming: {len(done)} mission(s) kept", flush=True)
     meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "commit": _commit(),
-            "command": "tools/eval_paper.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-            "sensing": args.preset, "sets": args.set, "seeds": seeds, "errors": errors,
-            "paper": {e.id: {"task": " -> ".join(e.tasks), **asdict(e.paper)} for e in EXPERIMENTS if e.id in ids},
-            "notes": {e.id: e.note for e in EXPERIMENTS if e.id in ids and e.note}}
-    jobs = [(k, p, m) for k, p in enumerate(plans) for m in methods]
-    done: dict[tuple[int, str], dict] = {}
+            "commands": before.get("commands", [before["command"]] if "command" in before else []) + [command],
+            "sensing": args.preset, "sets": args.set, "errors": errors}
+    jobs = [(p, m) for p in plans for m in methods if (p.exp.id, p.seed, m) not in done]
     lock = threading.Lock()
 
     def write() -> dict:
-        rows = [done[k] for k in sorted(done, key=lambda k: (k[0], methods.index(k[1])))]
-        result = {**meta, "experiments": rows, "summary": summarize(rows, methods)}
+        rows = [done[k] for k in sorted(done, key=row_order)]
+        every = list(dict.fromkeys(methods + [r["method"] for r in rows]))
+        ran = list(dict.fromkeys(r["id"] for r in rows))
+        result = {**meta, "commits": sorted({r.get("commit", "") for r in rows} - {""}),
+                  "seeds": sorted({r["seed"] for r in rows} | set(seeds)),
+                  "paper": {e.id: {"task": " -> ".join(e.tasks), **asdict(e.paper)} for e in EXPERIMENTS
+                            if e.id in ran or e.id in ids},
+                  "notes": {e.id: e.note for e in EXPERIMENTS if (e.id in ran or e.id in ids) and e.note},
+                  "experiments": rows, "summary": summarize(rows, every)}
         for path in filter(None, [out / "results.json", args.json]):
             Path(path).parent.mkdir(parents=True, exist_ok=True)
             Path(path).write_text(json.dumps(result, indent=2, default=float))
         return result
 
     def one(job) -> None:
-        k, p, m = job
+        p, m = job
         if interrupted():
             return
         print(f"[eval_paper] {m}: {p.exp.id} seed {p.seed} '{p.task}' from {p.start} (SP {p.sp_m:.1f} m, "
@@ -566,8 +606,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[eval_paper]   {m} {p.exp.id} seed {p.seed}: {'success' if r['success'] else 'FAILED'}: "
               f"PL {r['pl_m']:.1f} m, SP {r['sp_m']:.1f} m, SP/PL {r['sp_pl']:.2f}, {r['collisions']} collisions, "
               f"{r['wall_s']:.0f} s wall ({r['reason']})", flush=True)
+        r["commit"] = meta["commit"]
         with lock:
-            done[(k, m)] = r
+            done[(p.exp.id, p.seed, m)] = r
             write()
             bar.update(note=f"last: {m} {p.exp.id} s{p.seed} {'success' if r['success'] else 'failed'}")
 
@@ -596,7 +637,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bars against the paper: {plot_bars(result, out / 'plots')}")
     except (ValueError, KeyError) as e:
         print(f"eval_paper: no experiments.png: {e}", file=sys.stderr)
-    print("\n" + table(result["experiments"], ids))
+    print("\n" + table(result["experiments"], list(result["paper"])))
     print()
     for m, s in result["summary"].items():
         print(f"{m:9} runs {s['missions_total']:3d}  success {s['success_rate']:.0%}  SP/PL {s['sp_pl']:.2f} "

@@ -89,3 +89,34 @@ def test_summary_counts_failures_as_zero(ev):
     s = ev.summarize(rows, ["atlas", "frontier"])
     assert s["atlas"]["success_rate"] == 0.5 and math.isclose(s["atlas"]["sp_pl"], 0.3)
     assert s["atlas"]["collisions"] == 3 and s["frontier"]["sp_pl"] == 0.0
+
+
+def _row(exp: str, seed: int, method: str, success: bool, sp_pl: float) -> dict:
+    return dict(id=exp, task="t", world="indoor", seed=seed, method=method, success=success, pl_m=40.0, sp_m=30.0,
+                sp_pl=sp_pl, map_sp_m=31.0, collisions=0, gaussians=1e5, area_m2=500.0, wall_s=200.0, sim_s=150.0,
+                reason="", run_dir="r", segments=[], commit="abc1234")
+
+
+def test_resume_keeps_earlier_missions_and_runs_only_the_rest(ev, tmp_path, capsys):
+    import json
+
+    results = tmp_path / "results.json"
+    earlier = [_row("indoor-1", 6, "frontier", False, 0.0), _row("outdoor-3", 7, "atlas", True, 0.5),
+               _row("indoor-1", 6, "atlas", True, 0.7)]
+    results.write_text(json.dumps({"command": "tools/eval_paper.py --quick", "sensing": "honest",
+                                   "experiments": earlier}))
+    # every planned mission is already there: nothing runs, the table and summary cover all three
+    code = ev.main(["--experiments", "indoor-1", "--seeds", "6", "--resume", "--json", str(results),
+                    "--out", str(tmp_path / "out")])
+    assert code == 0
+    out = json.loads(results.read_text())
+    assert [(r["id"], r["seed"], r["method"]) for r in out["experiments"]] == [
+        ("indoor-1", 6, "atlas"), ("indoor-1", 6, "frontier"), ("outdoor-3", 7, "atlas")]
+    assert out["commands"][0] == "tools/eval_paper.py --quick" and "--resume" in out["commands"][1]
+    assert out["summary"]["atlas"]["missions_total"] == 2 and math.isclose(out["summary"]["atlas"]["sp_pl"], 0.6)
+    assert out["seeds"] == [6, 7] and out["commits"] == ["abc1234"] and set(out["paper"]) == {"indoor-1", "outdoor-3"}
+    assert "resuming: 3 mission(s) kept" in capsys.readouterr().out
+    # other sensing cannot be mixed in
+    assert ev.main(["--experiments", "indoor-1", "--seeds", "6", "--resume", "--json", str(results),
+                    "--out", str(tmp_path / "out"), "--preset", "oracle"]) == 2
+    assert "not oracle" in capsys.readouterr().err
