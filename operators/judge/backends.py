@@ -1,6 +1,7 @@
 """Task-completion backends: given a gated frame, answer yes/no with a one-sentence description.
 
-- ``relevance`` (offline default): yes when the gate stays hot over several consecutive frames.
+- ``relevance`` (offline default): yes when the gate stays hot over several consecutive frames
+  (hot: enough of the view in range matches, or the robot stands on ground seen as a match).
 - ``sim-oracle`` (evaluation only): yes when enough pixels in range carry a target class label.
 - ``llava-onevision``: transformers' LLaVA-OneVision from a local directory (``model_path``); see
   ``llava_inputs`` for how it runs without torchvision.
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .gate import GateResult
+from .ground import Standing
 
 
 @dataclass
@@ -36,16 +38,24 @@ class RelevanceJudge:
     def reset(self) -> None:
         self.history.clear()
 
-    def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None) -> Answer:
-        hot = g.hot_fraction >= self.min_hot and g.valid_fraction >= self.min_valid and \
+    def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None,
+              standing: Standing | None = None) -> Answer:
+        """``standing``: the ground memory's view of the ground under the robot (judge/ground.py);
+        standing on ground seen hot makes the frame hot too (a place is never in range)."""
+        in_view = g.hot_fraction >= self.min_hot and g.valid_fraction >= self.min_valid and \
             not g.best_is_beyond(self.beyond_margin)
-        self.history.append(hot)
+        on_it = standing is not None and standing.hot_now
+        self.history.append(in_view or on_it)
         done = len(self.history) == self.frames and all(self.history)
         # the simulator's label at the peak is for the reader only (it never decides): said as such
         label = f" [sim label there: {label_name}]" if label_name else ""
         desc = (f"the best match at {g.peak_depth:.1f} m (pixel {g.peak_uv[0]},{g.peak_uv[1]}){label} matches "
                 f"{task!r}: {g.hot_fraction:.0%} of the view in range scores above threshold, 98th percentile "
-                f"{g.score:.2f}, {sum(self.history)}/{self.frames} recent frames.")
+                f"{g.score:.2f}")
+        if standing is not None:
+            desc += (f"; the ground under the robot: {standing.seen:.0%} seen, {standing.hot:.0%} of it "
+                     f"a match{' (standing on it)' if on_it else ''}")
+        desc += f", {sum(self.history)}/{self.frames} recent frames."
         return Answer(done, desc, g.score)
 
 
@@ -101,7 +111,8 @@ class LlavaOneVisionJudge:
     def build_inputs(self, task: str, rgb: np.ndarray):
         return self.processor(images=rgb, text=self.prompt(task), return_tensors="pt").to(self.device)
 
-    def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None) -> Answer:
+    def judge(self, task: str, g: GateResult, rgb: np.ndarray, label_name: str | None,
+              standing: Standing | None = None) -> Answer:   # the model looks at the image alone
         import torch
 
         inputs = self.build_inputs(task, rgb)

@@ -40,6 +40,7 @@ class GateResult:
     rel: np.ndarray         # H'×W' relevance, NaN where masked
     peak: float = float("-inf")         # best relevance in range
     beyond_peak: float = float("-inf")  # best relevance between max_depth and look_depth
+    look: np.ndarray | None = None      # H'×W' relevance out to look_depth (in range and beyond), NaN elsewhere
 
     def best_is_beyond(self, margin: float) -> bool:
         """True when something out of range matches the task better than anything in range
@@ -90,10 +91,11 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         if named_classes is not None and valid.any():
             named[valid] = np.isin(nearest_class(np.asarray(features, np.float32)[valid], task), named_classes)
     beyond_peak = float(rel[beyond].max()) if beyond.any() else float("-inf")
+    look = rel.copy() if beyond.any() else rel
     rel[beyond] = np.nan                     # the returned map is the range's only
     n_valid = int(valid.sum())
     if n_valid == 0:
-        return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel, beyond_peak=beyond_peak)
+        return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel, beyond_peak=beyond_peak, look=look)
     vals = rel[valid]
     k = int(np.nanargmax(np.where(valid, rel, -np.inf)))
     r, c = divmod(k, fw)
@@ -107,4 +109,5 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         rel=rel,
         peak=float(rel[r, c]),
         beyond_peak=beyond_peak,
+        look=look,
     )

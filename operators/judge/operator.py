@@ -14,6 +14,7 @@ from operators.msgs import RGBD, FeatureMap, TaskEmbedding, Verdict
 
 from .backends import LlavaOneVisionJudge, RelevanceJudge, SimOracleJudge
 from .gate import gate
+from .ground import GroundMemory
 
 
 class Judge(Operator):
@@ -35,6 +36,9 @@ class Judge(Operator):
                                             # is further on (gate.py)
         class_check: bool = False           # a hot pixel's nearest vocabulary class must be one the task
                                             # names (judge/gate.py; needs the task's vocabulary)
+        ground_memory: bool = True          # relevance backend: a frame is hot also when the robot stands on
+                                            # ground it saw hot (judge/ground.py: a place such as a
+                                            # parking lot is never in range: the camera sees no ground within 1.2 m)
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02
         min_valid_fraction: float = 0.05
@@ -61,12 +65,15 @@ class Judge(Operator):
         self.task_text = ""
         self.named = None
         self.said_yes = False
+        self.ground = GroundMemory() if p.ground_memory and p.backend == "relevance" else None
 
     def on_input(self, name: str, msg) -> None:
         if name == "task":
             if msg.text != self.task_text:
                 self.backend.reset()
                 self.said_yes = False
+                if self.ground is not None:
+                    self.ground.reset()
             self.task, self.task_text = TaskSpace.from_msg(msg), msg.text
             # the class check's classes, once per task (None: no check, or no vocabulary sent)
             self.named = task_classes(self.task, self.params.threshold) \
@@ -96,7 +103,11 @@ class Judge(Operator):
         elif g.hot_fraction < p.min_hot_fraction and isinstance(self.backend, LlavaOneVisionJudge):
             return  # the gate keeps the VLM for frames that look relevant
         else:
-            ans = self.backend.judge(self.task_text, g, rgb, label_name)
+            standing = None
+            if self.ground is not None and g.look is not None and k.fx > 0 and k.fy > 0:
+                self.ground.add(g.look, depth, (k.fx, k.fy, k.cx, k.cy), frame.pose.t, frame.pose.q, p.threshold)
+                standing = self.ground.under(frame.pose.t[:2])
+            ans = self.backend.judge(self.task_text, g, rgb, label_name, standing)
         if ans.done:
             self.said_yes = True
             self.log.info("task %r: YES — %s", self.task_text, ans.description)

@@ -73,6 +73,11 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     stuck_progress_m: float = 0.5
     collapse_timeout_s: float = 5.0       # give a target up when the path to it ends at the robot
     retry_after_s: float = 60.0           # ... and retry it after this long
+    area_radius_m: float = 8.0            # relevance targets this close to where a search began are one area;
+    area_budget_s: float = 120.0          # one area holds the robot at most this long (targets, dwells) without
+                                          # a "yes", then it and its frontiers are left for area_retry_s (a road
+                                          # read as a parking lot held outdoor-3 seed 1 for 600 s); 0: no bound
+    area_retry_s: float = 300.0
     target_hysteresis: float = 0.2
     target_threshold: float | None = 0.76  # relevance of the thing itself: a tier above associations
                                           # (calibrated: targets' local-grid cells 0.77-0.95); None: off
@@ -154,6 +159,8 @@ class GlobalPlannerCore:
         self._grid_cache: tuple | None = None
         self._next_look = -math.inf               # rate limit of the check for a scan on the way
         self._last_lr, self._last_task = None, ""
+        self.areas: list[list[float]] = []      # [x, y, seconds spent on targets there]
+        self._charged_at: float | None = None
 
     # ------------------------------------------------------------------ candidates
     def _deferred(self) -> list[tuple[float, float, float]]:
@@ -434,7 +441,10 @@ class GlobalPlannerCore:
         self._now = now
         p = self.plan
         if p is None or p.kind == "none":
+            self._charged_at = None
             return False
+        if self._charge_area(now, p):
+            return True
         if p.kind == "scan":
             t = self.turn
             if t is None:
@@ -501,6 +511,28 @@ class GlobalPlannerCore:
         grid = self._grid(self._last_lr, self._last_task)
         passable = grid.passable(self._local_threshold()) if grid is not None else None
         return bool(clear_lines(info, robot[None, :2], p.target[None], 0.5, passable)[0])
+
+    def _charge_area(self, now: float, p: Plan) -> bool:
+        """Time on a relevance target (and its dwell) is charged to its area; an area over budget is
+        left (it and its frontiers deferred) and True says re-plan.  Bounds the hovering over a
+        large thing that looks relevant and never passes the judge."""
+        cfg = self.cfg
+        last, self._charged_at = self._charged_at, now
+        if cfg.area_budget_s <= 0 or p.kind not in ("relevance", "local") or last is None:
+            return False
+        x, y = float(p.target[0]), float(p.target[1])
+        near = [a for a in self.areas if math.hypot(a[0] - x, a[1] - y) <= cfg.area_radius_m]
+        area = min(near, key=lambda a: math.hypot(a[0] - x, a[1] - y)) if near else None
+        if area is None:
+            area = [x, y, 0.0]
+            self.areas.append(area)
+        area[2] += min(max(now - last, 0.0), 1.0)     # a pause in the pose stream is not time spent
+        if area[2] <= cfg.area_budget_s:
+            return False
+        self.areas.remove(area)
+        self.deferred.append((area[0], area[1], cfg.area_radius_m, now + cfg.area_retry_s))
+        self.plan, self.dwell_until, self._charged_at = None, -math.inf, None
+        return True
 
     def _give_up(self, p: Plan, now: float, why: str) -> bool:
         x, y = float(p.target[0]), float(p.target[1])

@@ -277,3 +277,38 @@ def test_local_planner_keeps_its_trajectory_unless_a_new_plan_is_clearly_better(
     assert kept == [] and cmds[-1].v > 0          # still following the first plan
     replaced, _ = run(0.0)
     assert len(replaced) == 1 and replaced[0].status == "ok"
+
+
+# ------------------------------------------------------------------ the area budget
+
+def test_an_area_that_holds_the_robot_past_its_budget_is_left():
+    from operators.planner.global_core import GlobalConfig, GlobalPlannerCore, Plan
+
+    core = GlobalPlannerCore(GlobalConfig(area_budget_s=30.0, area_radius_m=8.0, stuck_timeout_s=1e9,
+                                          collapse_timeout_s=1e9, retry_after_s=1e9))
+    robot = np.array([0.0, 0.0, 0.0])
+
+    def aim(x, y):
+        core.plan = Plan("relevance", "ok", np.array([[0.0, 0.0], [x, y]]), np.array([x, y]), 1.0)
+
+    # targets hopping about one place (a road read as the parking lot): one budget between them
+    targets = [(20.0, 0.0), (24.0, 3.0), (21.0, -4.0)]
+    left_at = None
+    for k in range(200):
+        if k % 10 == 0:
+            aim(*targets[(k // 10) % 3])
+        if core.on_pose(k * 0.5, robot):
+            left_at = k * 0.5
+            break
+    assert left_at is not None and 30.0 <= left_at <= 31.0
+    assert core.plan is None and core.areas == []
+    x, y, r = core._deferred()[-1]
+    assert (x, y, r) == (20.0, 0.0, 8.0)
+    # elsewhere is a new area with its own budget; time on frontiers is not charged
+    aim(40.0, 0.0)
+    assert not any(core.on_pose(left_at + 1 + k * 0.5, robot) for k in range(40))
+    assert [round(a[2]) for a in core.areas] == [20]
+    core.plan = Plan("explore", "explore", np.array([[0.0, 0.0], [0.0, 9.0]]), np.array([0.0, 9.0]))
+    for k in range(40):
+        core.on_pose(left_at + 30 + k * 0.5, robot)
+    assert [round(a[2]) for a in core.areas] == [20]

@@ -1,0 +1,71 @@
+"""The judge's ground memory: a place the robot stands on is confirmed from what it saw of it
+before (the camera never sees ground within the judge's 1.2 m range)."""
+import math
+
+import numpy as np
+
+from operators.common.camera import PinholeCamera
+from operators.common.geometry import matrix_to_quat
+from operators.judge.backends import RelevanceJudge
+from operators.judge.gate import GateResult
+from operators.judge.ground import GroundMemory
+from operators.sim.geometry import camera_pose
+
+CAM = PinholeCamera.from_fovy(320, 240, 60.0)     # the sim's robot camera
+
+
+def _ground_frame(x: float, height=0.8, pitch_deg=10.0, wall_at: float | None = None):
+    """z depth of a flat ground (and optionally a wall across the view at x = wall_at) seen by the
+    robot's camera at (x, 0) heading +x; returns depth, t, q."""
+    R, t = camera_pose(x, 0.0, 0.0, height, math.radians(pitch_deg), 0.15)
+    v, u = np.mgrid[0:CAM.height, 0:CAM.width]
+    rays_c = np.stack([(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, np.ones_like(u, float)], -1)
+    rays_w = rays_c @ R.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(rays_w[..., 2] < 0, -t[2] / rays_w[..., 2], np.inf)     # z depth scale to the ground
+        if wall_at is not None:
+            sw = np.where(rays_w[..., 0] > 0, (wall_at - t[0]) / rays_w[..., 0], np.inf)
+            s = np.minimum(s, sw)
+    depth = np.where(np.isfinite(s) & (s < 5.0), s, 0.0).astype(np.float32)
+    return depth, t, matrix_to_quat(R)
+
+
+def test_the_camera_sees_no_ground_within_the_judges_range():
+    depth, _, _ = _ground_frame(0.0)
+    ray = depth * np.sqrt(1 + ((np.arange(320) - CAM.cx) / CAM.fx) ** 2 + ((np.arange(240)[:, None] - CAM.cy) / CAM.fy) ** 2)
+    assert ray[depth > 0].min() > 1.2
+
+
+def test_standing_on_ground_seen_hot_before():
+    mem = GroundMemory()
+    depth, t, q = _ground_frame(0.0)
+    rel = np.full((60, 80), 0.9, np.float32)            # every scored pixel matches the task
+    assert mem.add(rel, depth, (CAM.fx, CAM.fy, CAM.cx, CAM.cy), t, q, threshold=0.79) > 50
+    here = mem.under(t[:2])
+    assert here.seen == 0.0 and not here.hot_now        # it never saw where it stands
+    ahead = mem.under((t[0] + 1.8, 0.0))                # two metres on: ground it saw
+    assert ahead.seen > 0.9 and ahead.hot == 1.0 and ahead.hot_now
+    # seen, but cold: not standing on the thing
+    cold = GroundMemory()
+    cold.add(np.full((60, 80), 0.3, np.float32), depth, (CAM.fx, CAM.fy, CAM.cx, CAM.cy), t, q, threshold=0.79)
+    s = cold.under((t[0] + 1.8, 0.0))
+    assert s.seen > 0.9 and s.hot == 0.0 and not s.hot_now
+    # a wall is not ground: it is never remembered
+    wall = GroundMemory()
+    d, t2, q2 = _ground_frame(0.0, wall_at=1.5)
+    wall.add(np.full((60, 80), 0.9, np.float32), d, (CAM.fx, CAM.fy, CAM.cx, CAM.cy), t2, q2, threshold=0.79)
+    assert wall.under((t2[0] + 3.0, 0.0)).seen == 0.0
+
+
+def test_the_relevance_judge_counts_standing_on_it_as_hot():
+    mem = GroundMemory()
+    depth, t, q = _ground_frame(0.0)
+    mem.add(np.full((60, 80), 0.9, np.float32), depth, (CAM.fx, CAM.fy, CAM.cx, CAM.cy), t, q, threshold=0.79)
+    nothing = GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, np.full((60, 80), np.nan, np.float32))
+    rgb = np.zeros((240, 320, 3), np.uint8)
+    j = RelevanceJudge(frames=3)
+    before = [j.judge("find the parking lot", nothing, rgb, None, mem.under(t[:2])).done for _ in range(3)]
+    assert before == [False] * 3
+    on = [j.judge("find the parking lot", nothing, rgb, None, mem.under((t[0] + 1.8, 0.0))) for _ in range(3)]
+    assert [a.done for a in on] == [False, False, True]
+    assert "standing on it" in on[-1].description
