@@ -7,6 +7,10 @@ near road" — could never be confirmed by what is in range (session 10: outdoor
 "0 % of the view in range" for 640 s).  So the judge remembers, on a 2-D grid of the world, how
 often each ground cell it saw (out to ``look_depth``) scored above the threshold, and a frame
 also counts as hot when the cells under the camera — the robot drove onto them — were seen hot.
+A ground pixel is hot only when it clears the threshold *and* the vocabulary class it is nearest
+to is one the task names (the judge's class check): a road beside parked cars scores above the
+threshold for "find the parking lot", but is nearer "road" (outdoor-3 seeds 1 and 2 said a false
+"yes" on the street at the start without it).
 
 Plain numpy; the frame's pose is the odometry's (it may drift: what the robot stands on was seen
 a metre or two earlier, so the drift in between is small).
@@ -48,15 +52,17 @@ class GroundMemory:
     def reset(self) -> None:
         self.views.clear()
 
-    def add(self, rel: np.ndarray, depth: np.ndarray, intrinsics: tuple[float, float, float, float],
-            t_wc: list[float] | np.ndarray, q_wc: list[float] | np.ndarray, threshold: float) -> int:
-        """Record a frame: ``rel`` (H'×W', NaN where not scored) at the feature grid, ``depth`` the
-        frame's z depth (H×W), pinhole ``intrinsics`` at image resolution, camera-to-world pose.
-        Returns how many ground cells the frame saw."""
-        fh, fw = rel.shape
+    def add(self, scored: np.ndarray, hot: np.ndarray, depth: np.ndarray,
+            intrinsics: tuple[float, float, float, float], t_wc: list[float] | np.ndarray,
+            q_wc: list[float] | np.ndarray) -> int:
+        """Record a frame: ``scored`` and ``hot`` (H'×W' bool at the feature grid: the pixels the gate
+        scored, those that match the task), ``depth`` the frame's z depth (H×W), pinhole
+        ``intrinsics`` at image resolution, camera-to-world pose.  Returns how many ground cells
+        the frame saw."""
+        fh, fw = scored.shape
         h, w = depth.shape[:2]
         d = downsample_depth(np.asarray(depth, np.float32), (fh, fw)).astype(np.float64)
-        ok = np.isfinite(rel) & (d > 0.05)
+        ok = scored & (d > 0.05)
         if not ok.any():
             return 0
         fx, fy, cx, cy = (float(v) for v in intrinsics)
@@ -70,12 +76,12 @@ class GroundMemory:
         if not ground.any():
             return 0
         cells = np.floor(pw[ground, :2] / self.cfg.cell_m).astype(np.int64)
-        hot = rel[r, c][ground] > threshold
+        hits_px = hot[r, c][ground]
         keys, inv = np.unique(cells, axis=0, return_inverse=True)
         inv = inv.reshape(-1)
         # one vote per cell and frame: hot when most of the frame's pixels in it are
         n = np.bincount(inv, minlength=len(keys))
-        k = np.bincount(inv, weights=hot.astype(np.float64), minlength=len(keys))
+        k = np.bincount(inv, weights=hits_px.astype(np.float64), minlength=len(keys))
         for (i, j), votes, hits in zip(keys.tolist(), n, k):
             v = self.views.setdefault((i, j), [0, 0])
             v[0] += 1

@@ -9,7 +9,7 @@ import numpy as np
 
 from atlas_flow.messages import NDArray
 from atlas_flow.operator import Operator
-from operators.common.relevance import TaskSpace, task_classes
+from operators.common.relevance import TaskSpace, nearest_class, task_classes
 from operators.msgs import RGBD, FeatureMap, TaskEmbedding, Verdict
 
 from .backends import LlavaOneVisionJudge, RelevanceJudge, SimOracleJudge
@@ -66,6 +66,7 @@ class Judge(Operator):
         self.named = None
         self.said_yes = False
         self.ground = GroundMemory() if p.ground_memory and p.backend == "relevance" else None
+        self.ground_named: np.ndarray | None = None
 
     def on_input(self, name: str, msg) -> None:
         if name == "task":
@@ -76,8 +77,9 @@ class Judge(Operator):
                     self.ground.reset()
             self.task, self.task_text = TaskSpace.from_msg(msg), msg.text
             # the class check's classes, once per task (None: no check, or no vocabulary sent)
-            self.named = task_classes(self.task, self.params.threshold) \
-                if self.params.class_check and self.task.vocabulary is not None else None
+            named = task_classes(self.task, self.params.threshold) if self.task.vocabulary is not None else None
+            self.named = named if self.params.class_check else None
+            self.ground_named = named       # the ground memory always checks the class (judge/ground.py)
         elif name == "rgbd":
             self.frames[msg.header.stamp] = msg
             while len(self.frames) > 8:
@@ -104,8 +106,9 @@ class Judge(Operator):
             return  # the gate keeps the VLM for frames that look relevant
         else:
             standing = None
-            if self.ground is not None and g.look is not None and k.fx > 0 and k.fy > 0:
-                self.ground.add(g.look, depth, (k.fx, k.fy, k.cx, k.cy), frame.pose.t, frame.pose.q, p.threshold)
+            if self.ground is not None and self.ground_named is not None and g.look is not None and k.fx > 0:
+                self.ground.add(*self._ground_hot(fm.features.array(), g.look), depth, (k.fx, k.fy, k.cx, k.cy),
+                                frame.pose.t, frame.pose.q)
                 standing = self.ground.under(frame.pose.t[:2])
             ans = self.backend.judge(self.task_text, g, rgb, label_name, standing)
         if ans.done:
@@ -114,6 +117,14 @@ class Judge(Operator):
         self.send("verdict", Verdict(done=ans.done, task=self.task_text, description=ans.description, score=ans.score,
                                      backend=p.backend, evidence=NDArray.of(_thumbnail(rgb, p.evidence_width)) if ans.done else None,
                                      header=self.ctx.header(stamp=frame.header.stamp)))
+
+    def _ground_hot(self, features: np.ndarray, look: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Scored and hot pixels for the ground memory: above the threshold and nearest a named class."""
+        scored = np.isfinite(look)
+        hot = scored & (np.nan_to_num(look, nan=-np.inf) > self.params.threshold)
+        if hot.any():
+            hot[hot] = np.isin(nearest_class(np.asarray(features, np.float32)[hot], self.task), self.ground_named)
+        return scored, hot
 
     @staticmethod
     def _label_at(frame: RGBD, uv: tuple[int, int]) -> str | None:

@@ -12,6 +12,8 @@ from operators.judge.ground import GroundMemory
 from operators.sim.geometry import camera_pose
 
 CAM = PinholeCamera.from_fovy(320, 240, 60.0)     # the sim's robot camera
+K = (CAM.fx, CAM.fy, CAM.cx, CAM.cy)
+ALL = np.ones((60, 80), bool)                     # the 80×60 feature grid
 
 
 def _ground_frame(x: float, height=0.8, pitch_deg=10.0, wall_at: float | None = None):
@@ -39,28 +41,27 @@ def test_the_camera_sees_no_ground_within_the_judges_range():
 def test_standing_on_ground_seen_hot_before():
     mem = GroundMemory()
     depth, t, q = _ground_frame(0.0)
-    rel = np.full((60, 80), 0.9, np.float32)            # every scored pixel matches the task
-    assert mem.add(rel, depth, (CAM.fx, CAM.fy, CAM.cx, CAM.cy), t, q, threshold=0.79) > 50
+    assert mem.add(ALL, ALL, depth, K, t, q) > 50       # every scored pixel matches the task
     here = mem.under(t[:2])
     assert here.seen == 0.0 and not here.hot_now        # it never saw where it stands
     ahead = mem.under((t[0] + 1.8, 0.0))                # two metres on: ground it saw
     assert ahead.seen > 0.9 and ahead.hot == 1.0 and ahead.hot_now
     # seen, but cold: not standing on the thing
     cold = GroundMemory()
-    cold.add(np.full((60, 80), 0.3, np.float32), depth, (CAM.fx, CAM.fy, CAM.cx, CAM.cy), t, q, threshold=0.79)
+    cold.add(ALL, ~ALL, depth, K, t, q)
     s = cold.under((t[0] + 1.8, 0.0))
     assert s.seen > 0.9 and s.hot == 0.0 and not s.hot_now
     # a wall is not ground: it is never remembered
     wall = GroundMemory()
     d, t2, q2 = _ground_frame(0.0, wall_at=1.5)
-    wall.add(np.full((60, 80), 0.9, np.float32), d, (CAM.fx, CAM.fy, CAM.cx, CAM.cy), t2, q2, threshold=0.79)
+    wall.add(ALL, ALL, d, K, t2, q2)
     assert wall.under((t2[0] + 3.0, 0.0)).seen == 0.0
 
 
 def test_the_relevance_judge_counts_standing_on_it_as_hot():
     mem = GroundMemory()
     depth, t, q = _ground_frame(0.0)
-    mem.add(np.full((60, 80), 0.9, np.float32), depth, (CAM.fx, CAM.fy, CAM.cx, CAM.cy), t, q, threshold=0.79)
+    mem.add(ALL, ALL, depth, K, t, q)
     nothing = GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, np.full((60, 80), np.nan, np.float32))
     rgb = np.zeros((240, 320, 3), np.uint8)
     j = RelevanceJudge(frames=3)
