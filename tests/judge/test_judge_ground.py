@@ -70,3 +70,45 @@ def test_the_relevance_judge_counts_standing_on_it_as_hot():
     on = [j.judge("find the parking lot", nothing, rgb, None, mem.under((t[0] + 1.8, 0.0))) for _ in range(3)]
     assert [a.done for a in on] == [False, False, True]
     assert "standing on it" in on[-1].description
+
+
+def test_the_judge_operator_says_yes_on_the_place_and_not_on_ground_nearer_another_class():
+    """Through the operator: frames of a flat ground from the robot's camera, then the robot 1.8 m
+    on.  Ground whose features are the task's class ends the task; ground that scores above the
+    threshold but is nearer another class of the vocabulary (a road for "parking lot") does not."""
+    from atlas_flow.harness import Harness
+    from atlas_flow.messages import NDArray
+    from operators.judge.operator import Judge
+    from operators.msgs import RGBD, FeatureMap, Intrinsics, Pose, TaskEmbedding
+
+    rng = np.random.default_rng(4)
+    comps = np.linalg.qr(rng.normal(size=(16, 4)))[0].T.astype(np.float32)
+    # the task names the first class only; the second (cos 0.58 with the task) is the road
+    vocab = np.stack([comps[0], (comps[0] + 1.4 * comps[1]) / np.hypot(1.0, 1.4)]).astype(np.float32)
+    task = TaskEmbedding(text="find the parking lot", backend="test", embedding=NDArray.of(comps[0]),
+                         negatives=NDArray.of(comps[2:3]), pca_mean=NDArray.of(np.zeros(16, np.float32)),
+                         pca_components=NDArray.of(comps), vocabulary=NDArray.of(vocab))
+    intr = Intrinsics(fx=CAM.fx, fy=CAM.fy, cx=CAM.cx, cy=CAM.cy, width=320, height=240)
+    lot = np.zeros((60, 80, 4), np.float32)
+    lot[..., 0] = 1.0
+    road = np.zeros((60, 80, 4), np.float32)
+    road[..., 0], road[..., 1] = 1.0, 1.0       # cos 0.71 with the task: above 0.6, but nearer "road"
+    done = {}
+    for name, feats in (("lot", lot), ("road", road)):
+        h = Harness(Judge, {"frames": 3, "threshold": 0.6, "mode": "cosine"})
+        h.feed("task", task)
+        for k, x in enumerate([0.0, 0.6, 1.2, 1.8, 1.8, 1.8, 1.8]):
+            depth, t, q = _ground_frame(x)
+            frame = RGBD(rgb=NDArray.of(np.zeros((240, 320, 3), np.uint8)), depth=NDArray.of(depth),
+                         intrinsics=intr, pose=Pose(t=[float(v) for v in t], q=q))
+            fm = FeatureMap(features=NDArray.of(feats.astype(np.float16)), dim=4, full_dim=16)
+            frame.header.stamp = fm.header.stamp = 1000 + k
+            h.feed("rgbd", frame)
+            h.feed("features", fm)
+        verdicts = h.take("verdict")
+        done[name] = [v.done for v in verdicts]
+        if name == "lot":
+            said = next(v for v in verdicts if v.done)
+    assert any(done["lot"]) and not any(done["lot"][:3])       # not before it drove onto what it saw
+    assert "standing on it" in said.description
+    assert not any(done["road"])
