@@ -78,7 +78,7 @@ nodes:
   - id: clusterer
     operator: operators.clusterer.operator:Clusterer
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
-    params: {adjacency_distance: 10.0}
+    params: {adjacency_distance: 10.0, class_cap: 0.76}   # a street read as the parking lot is a road (clusterer/operator.py)
     inputs:
       submap_summary: {source: mapper/submap_summary, queue: {policy: fifo, size: 64}}
       task: {source: encoder/task_embedding, latched: true}

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from operators.common.relevance import TaskSpace, relevance
+from operators.common.relevance import ClassCap, TaskSpace, relevance
 
 
 @dataclass(frozen=True)
@@ -78,9 +78,10 @@ def bin_features(positions: np.ndarray, features: np.ndarray, opacity: np.ndarra
                         agg.astype(np.float32), wsum.astype(np.float32), count.astype(np.int64))
 
 
-def score_grid(grid: GridFeatures, task: TaskSpace, mode: str = "pairwise") -> np.ndarray:
-    """Relevance per cell, rows×cols float32, NaN where no Gaussian fell."""
+def score_grid(grid: GridFeatures, task: TaskSpace, mode: str = "pairwise", cap: ClassCap | None = None) -> np.ndarray:
+    """Relevance per cell, rows×cols float32, NaN where no Gaussian fell; capped by ``cap`` when given."""
     out = np.full(grid.shape[0] * grid.shape[1], np.nan, np.float32)
     if grid.cells.size:
-        out[grid.cells] = relevance(grid.features, task, mode)
+        r = relevance(grid.features, task, mode)
+        out[grid.cells] = cap.apply(r, grid.features) if cap is not None else r
     return out.reshape(grid.shape)

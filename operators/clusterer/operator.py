@@ -16,7 +16,7 @@ from threadpoolctl import threadpool_limits
 
 from atlas_flow.messages import NDArray
 from atlas_flow.operator import Operator
-from operators.common.relevance import MODES, TaskSpace
+from operators.common.relevance import MODES, ClassCap, TaskSpace
 from operators.msgs import LocalMap, LocalRelevance, RegionGraph, SubmapSummary, TaskEmbedding
 
 from . import summaries
@@ -40,6 +40,10 @@ class Clusterer(Operator):
                                          # (cushions 0.82 / couch 0.75 / chair 0.6 / floor 0.2); pairwise
                                          # saturates (couch 0.95 vs cushion 0.97) and lifts floors to 0.66
                                          # for "find a bed" — the planner's thresholds are on this scale
+        class_cap: float | None = None   # with a task vocabulary: a leaf or grid cell nearest a class the task
+                                         # does not name (own relevance below this) scores at most that class's
+                                         # own relevance (common/relevance.py ClassCap); None: off. The outdoor
+                                         # graphs: 0.76, the planner's target tier (a street read as a parking lot)
         publish_features: bool = True    # mean compressed feature per region node
         threads: int = 1                 # BLAS threads of this process (0 = library default);
                                          # more threads on a busy CPU made re-scoring 10x slower
@@ -69,6 +73,7 @@ class Clusterer(Operator):
         self.task_text = ""
         self.task_full: TaskSpace | None = None     # uncompacted, for dimension checks
         self.task_compact: TaskSpace | None = None
+        self.cap: ClassCap | None = None
         self.grid: GridFeatures | None = None
         self.grid_stamp = 0
         self._limits = threadpool_limits(p.threads) if p.threads > 0 else None
@@ -142,7 +147,9 @@ class Clusterer(Operator):
             self.log.error("task %r ignored: %s", msg.text, e)
             return
         self.task_full, self.task_compact, self.task_text = full, compact, msg.text
-        self.forest.set_task(compact, compact=False)
+        cap = self.params.class_cap
+        self.cap = ClassCap.of(full, cap) if cap is not None and full.vocabulary is not None else None
+        self.forest.set_task(compact, compact=False, cap=self.cap)
         self._publish_graph()
         if self.grid is not None:
             self._publish_relevance()
@@ -173,7 +180,7 @@ class Clusterer(Operator):
             self.log.error("local map feature dim %d does not match the task's PCA dim %d",
                            self.grid.features.shape[1], self.task_compact.components.shape[0])
             return
-        score = score_grid(self.grid, self.task_compact, self.params.mode)
+        score = score_grid(self.grid, self.task_compact, self.params.mode, self.cap)
         self.send("local_relevance", LocalRelevance(
             header=self.ctx.header(frame_id="world", stamp=self.grid_stamp),
             origin=list(self.grid.origin), resolution=self.grid.resolution,

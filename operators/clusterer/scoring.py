@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from operators.common.relevance import MODES, TaskSpace, relevance
+from operators.common.relevance import MODES, ClassCap, TaskSpace, relevance
 
 from .tree import Tree
 
@@ -68,6 +68,7 @@ class Forest:
         self._stack: _Stack | None = None
         self._scores: np.ndarray | None = None    # 3×total (score, mean, max)
         self._task: TaskSpace | None = None
+        self._cap: ClassCap | None = None
 
     def __len__(self) -> int:
         return len(self.trees)
@@ -89,11 +90,12 @@ class Forest:
     def task(self) -> TaskSpace | None:
         return self._task
 
-    def set_task(self, task: TaskSpace | None, compact: bool = True) -> None:
-        """Score every tree for ``task`` (None: clear). Only scores change, never the trees."""
+    def set_task(self, task: TaskSpace | None, compact: bool = True, cap: ClassCap | None = None) -> None:
+        """Score every tree for ``task`` (None: clear), leaves capped by ``cap`` when given. Only
+        scores change, never the trees."""
         if task is not None and compact:
             task = compact_task_space(task)
-        self._task = task
+        self._task, self._cap = task, cap
         self._scores = None
         if task is not None:
             self.rescore()
@@ -104,7 +106,7 @@ class Forest:
             return
         if self._stack is None:
             self._stack = _Stack.build(list(self.trees.values()))
-        self._scores = self._stack.score(self._task, self.mode)
+        self._scores = self._stack.score(self._task, self.mode, self._cap)
 
     def scores(self, submap_id: int) -> NodeScores:
         """Scores of one tree's nodes (zeros before any task)."""
@@ -162,11 +164,13 @@ class _Stack:
             steps.append((children, starts, p[starts]))
         return cls(offset, leaf, feature[leaf], count[leaf], count, steps, total)
 
-    def score(self, task: TaskSpace, mode: str) -> np.ndarray:
+    def score(self, task: TaskSpace, mode: str, cap: ClassCap | None = None) -> np.ndarray:
         out = np.zeros((3, self.total), np.float64)
         if self.total == 0:
             return out.astype(np.float32)
         r = relevance(self.leaf_feature, task, mode).astype(np.float64)
+        if cap is not None:
+            r = cap.apply(r, self.leaf_feature)
         r[self.leaf_count == 0] = 0.0
         s, wsum, mx = out[0], out[1], out[2]          # wsum: Σ count·relevance, then the mean
         s[self.leaf] = r

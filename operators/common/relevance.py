@@ -161,12 +161,42 @@ def nearest_class(compressed: np.ndarray, task: TaskSpace) -> np.ndarray:
     return _cosines(z.reshape(-1, z.shape[-1]), task._vocabulary_space).argmax(axis=1).reshape(z.shape[:-1])
 
 
+def class_scores(task: TaskSpace) -> np.ndarray:
+    """Relevance of each vocabulary class to the task: its own embedding, compressed, on the calibrated
+    scale without a backend scale (what the oracle's feature of that class would score)."""
+    if task.vocabulary is None or not len(task.vocabulary):
+        raise ValueError("the task carries no vocabulary")
+    oracle = TaskSpace(task.embedding, task.negatives, task.mean, task.components)
+    return relevance(task.compress(_unit(task.vocabulary)), oracle, mode="calibrated")
+
+
+@dataclass(frozen=True)
+class ClassCap:
+    """A feature nearest a class the task does not name scores at most that class's own relevance:
+    a street beside parked cars that scores 1.0 for "find the parking lot" is nearer "road", and a
+    road is worth what a road is worth to that task.  Built once per task (``of``)."""
+
+    task: TaskSpace                 # the full task (its vocabulary space)
+    caps: np.ndarray                # per class: +inf where the task names it, else its own relevance
+
+    @classmethod
+    def of(cls, task: TaskSpace, threshold: float) -> ClassCap:
+        caps = class_scores(task).astype(np.float64)
+        caps[task_classes(task, threshold)] = np.inf
+        return cls(task, caps)
+
+    def apply(self, rel: np.ndarray, compressed: np.ndarray) -> np.ndarray:
+        """``rel`` (…) of ``compressed`` (…×d), capped."""
+        if not np.size(rel):
+            return rel
+        return np.minimum(rel, self.caps[nearest_class(compressed, self.task)]).astype(np.asarray(rel).dtype)
+
+
 def task_classes(task: TaskSpace, threshold: float) -> np.ndarray:
     """The vocabulary classes the task names: those whose own embedding, compressed, scores at least
     ``threshold`` on the calibrated scale without a backend scale (as the oracle's feature of that class
     would), and always the best one. Indices into ``task.vocabulary``."""
     if task.vocabulary is None or not len(task.vocabulary):
         raise ValueError("the task carries no vocabulary")
-    oracle = TaskSpace(task.embedding, task.negatives, task.mean, task.components)
-    r = relevance(task.compress(_unit(task.vocabulary)), oracle, mode="calibrated")
+    r = class_scores(task)
     return np.union1d(np.nonzero(r >= threshold)[0], [int(np.argmax(r))])

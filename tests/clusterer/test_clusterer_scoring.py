@@ -130,3 +130,24 @@ def test_replace_remove_and_no_task():
         forest.put(build_tree(np.zeros((3, 3)), np.zeros((3, 8)), TreeParams(), submap_id=6))
     with pytest.raises(ValueError, match="mode"):
         Forest("dot")
+
+
+def test_a_class_cap_bounds_every_leaf_and_what_sums_them_up():
+    import dataclasses
+
+    from operators.common.relevance import ClassCap
+
+    pos, feat, _ = scene([2, 3], seed=2)
+    tree = build_tree(pos, feat, TreeParams())
+    forest = Forest("pairwise")
+    forest.put(tree)
+    task = WORLD.task(2)
+    forest.set_task(task)
+    plain = forest.scores(0)
+    rng = np.random.default_rng(3)
+    vocab = rng.normal(size=(5, task.embedding.shape[0])).astype(np.float32)
+    full = dataclasses.replace(task, vocabulary=vocab / np.linalg.norm(vocab, axis=1, keepdims=True))
+    forest.set_task(task, cap=ClassCap(full, np.full(5, 0.05)))     # no class named: each worth 0.05
+    capped = forest.scores(0)
+    assert plain.max_score[0] > 0.05 and capped.max_score[0] <= 0.05 + 1e-6
+    assert np.all(capped.score <= plain.score + 1e-6)
