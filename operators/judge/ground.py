@@ -32,7 +32,9 @@ class GroundConfig:
     max_height_m: float = 0.15    # a point this low (world z) is ground
     footprint_m: float = 0.4      # cells within this of the camera's ground point are "under the robot"
     min_seen: float = 0.5         # ... at least this fraction of them must have been seen
-    min_hot: float = 0.6          # ... and this fraction of those seen hot (each cell: hot in most views)
+    min_hot: float = 0.85         # ... and this fraction of those seen hot (each cell: hot in most views):
+                                  # a street the encoder half took for a parking lot read 67-78 % under
+                                  # the robot on tuning seeds 1 and 2 (outdoor-3), three false "yes"
 
 
 @dataclass
