@@ -36,9 +36,11 @@ class Judge(Operator):
                                             # is further on (gate.py)
         class_check: bool = False           # a hot pixel's nearest vocabulary class must be one the task
                                             # names (judge/gate.py; needs the task's vocabulary)
-        ground_memory: bool = True          # relevance backend: a frame is hot also when the robot stands on
-                                            # ground it saw hot (judge/ground.py: a place such as a
-                                            # parking lot is never in range: the camera sees no ground within 1.2 m)
+        ground_memory: bool = False         # relevance backend: a frame is hot also when the robot stands on
+                                            # ground it saw hot (judge/ground.py: a place such as a parking lot
+                                            # is never in range: the camera sees no ground within 1.2 m). Off:
+                                            # with encoder run 6 it said a false yes on a street in all three
+                                            # outdoor-3 tuning missions (88 % of the cells under the robot hot)
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02
         min_valid_fraction: float = 0.05

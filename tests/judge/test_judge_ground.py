@@ -95,7 +95,7 @@ def test_the_judge_operator_says_yes_on_the_place_and_not_on_ground_nearer_anoth
     road[..., 0], road[..., 1] = 1.0, 1.0       # cos 0.71 with the task: above 0.6, but nearer "road"
     done = {}
     for name, feats in (("lot", lot), ("road", road)):
-        h = Harness(Judge, {"frames": 3, "threshold": 0.6, "mode": "cosine"})
+        h = Harness(Judge, {"frames": 3, "threshold": 0.6, "mode": "cosine", "ground_memory": True})
         h.feed("task", task)
         for k, x in enumerate([0.0, 0.6, 1.2, 1.8, 1.8, 1.8, 1.8]):
             depth, t, q = _ground_frame(x)
