@@ -39,7 +39,7 @@ class Judge(Operator):
         ground_memory: bool = False         # relevance backend: a frame is hot also when the robot stands on
                                             # ground it saw hot (judge/ground.py: a place such as a parking lot
                                             # is never in range: the camera sees no ground within 1.2 m). Off:
-                                            # with encoder run 6 it said a false yes on a street in all three
+                                            # with encoder run 6 it said a false yes on a street in all four
                                             # outdoor-3 tuning missions (88 % of the cells under the robot hot)
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02
