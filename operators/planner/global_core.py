@@ -93,6 +93,9 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     scan_timeout_s: float = 15.0          # give a scan up when the turn stops growing this long
     scan_while_exploring: float | None = 0.3   # scan on the way to a frontier when this fraction of
                                           # directions is unseen (entering a room); None: off
+    scan_every_m: float | None = None     # also scan after this much driving towards frontiers since the last
+                                          # scan: the camera (75° wide) never sees a door beside its path
+                                          # (indoor-1: four of five runs circled the building outside); None: off
     wait_for_task: bool = True            # do not move before the task embedding arrives
     explore: ExplorationConfig = msgspec.field(default_factory=ExplorationConfig)   # frontier scoring
 
@@ -158,6 +161,8 @@ class GlobalPlannerCore:
         self._arrival_pending = False           # ... and the first one after reaching a target
         self._grid_cache: tuple | None = None
         self._next_look = -math.inf               # rate limit of the check for a scan on the way
+        self._driven_since_scan = 0.0             # metres towards frontiers since the last scan
+        self._last_xy: np.ndarray | None = None
         self._last_lr, self._last_task = None, ""
         self.areas: list[list[float]] = []      # [x, y, seconds spent on targets there]
         self._charged_at: float | None = None
@@ -397,6 +402,7 @@ class GlobalPlannerCore:
 
     def _scan_plan(self, now: float, robot: np.ndarray, note: str) -> Plan:
         self.scan_spots.append((float(robot[0]), float(robot[1])))
+        self._driven_since_scan, self._last_xy = 0.0, None
         self.turn = Turn(last=float(robot[2]), started_s=now)
         return Plan("scan", "scan", robot[None, :2].copy(), robot[:2].copy(), 0.0, [], note)
 
@@ -462,6 +468,13 @@ class GlobalPlannerCore:
                 return True
             return False
         cfg = self.cfg
+        if p.kind == "explore" and cfg.scan_every_m is not None:
+            if self._last_xy is not None:
+                self._driven_since_scan += float(np.linalg.norm(robot[:2] - self._last_xy))
+            self._last_xy = robot[:2].copy()
+            if self._driven_since_scan >= cfg.scan_every_m:
+                self.plan = self._scan_plan(now, robot, "scan after driving")
+                return True
         if p.kind == "explore" and cfg.scan_while_exploring is not None and info is not None and \
                 now >= self._next_look:
             # through a door into a room: the sides are unknown — look before choosing where next

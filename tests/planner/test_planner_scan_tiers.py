@@ -312,3 +312,23 @@ def test_an_area_that_holds_the_robot_past_its_budget_is_left():
     for k in range(40):
         core.on_pose(left_at + 30 + k * 0.5, robot)
     assert [round(a[2]) for a in core.areas] == [20]
+
+
+def test_a_scan_after_driving_so_far_towards_frontiers():
+    from operators.planner.global_core import GlobalConfig, GlobalPlannerCore, Plan
+
+    core = GlobalPlannerCore(GlobalConfig(scan_every_m=5.0, scan_while_exploring=None, stuck_timeout_s=1e9,
+                                          collapse_timeout_s=1e9))
+    core.plan = Plan("explore", "explore", np.array([[0.0, 0.0], [30.0, 0.0]]), np.array([30.0, 0.0]))
+    scanned_at = None
+    for k in range(100):
+        x = 0.1 * k
+        if core.on_pose(k * 0.2, np.array([x, 0.0, 0.0])):
+            scanned_at = x
+            break
+    assert scanned_at is not None and 5.0 <= scanned_at <= 5.2
+    assert core.plan.kind == "scan" and core.plan.note == "scan after driving"
+    # off by default
+    off = GlobalPlannerCore(GlobalConfig(scan_while_exploring=None, stuck_timeout_s=1e9, collapse_timeout_s=1e9))
+    off.plan = Plan("explore", "explore", np.array([[0.0, 0.0], [30.0, 0.0]]), np.array([30.0, 0.0]))
+    assert not any(off.on_pose(k * 0.2, np.array([0.1 * k, 0.0, 0.0])) for k in range(100))
