@@ -79,7 +79,10 @@ class Judge(Operator):
                     self.ground.reset()
             self.task, self.task_text = TaskSpace.from_msg(msg), msg.text
             # the class check's classes, once per task (None: no check, or no vocabulary sent)
-            named = task_classes(self.task, self.params.threshold) if self.task.vocabulary is not None else None
+            vocab = self.task.vocabulary
+            wanted = self.params.class_check or self.ground is not None
+            named = task_classes(self.task, self.params.threshold) \
+                if wanted and vocab is not None and len(vocab) else None
             self.named = named if self.params.class_check else None
             self.ground_named = named       # the ground memory always checks the class (judge/ground.py)
         elif name == "rgbd":
