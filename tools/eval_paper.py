@@ -419,8 +419,9 @@ def plot_bars(result: dict, out_dir: Path) -> str:
     ax_r.set_ylim(0, 1.05)
     ax_r.set_title("efficiency SP/PL; successes per method", fontsize=10)
     ax_r.legend(fontsize=7)
+    commits = ", ".join(result.get("commits") or [result.get("commit", "?")])   # resumed runs: every commit
     fig.suptitle(f"eval_paper vs the paper: {result.get('sensing', '?')} sensing, seeds "
-                 f"{','.join(str(s) for s in result.get('seeds', []))}, commit {result.get('commit', '?')} "
+                 f"{','.join(str(s) for s in result.get('seeds', []))}, commit {commits} "
                  f"({result.get('date', '')[:10]})", fontsize=10)
     fig.tight_layout()
     out_dir.mkdir(parents=True, exist_ok=True)
