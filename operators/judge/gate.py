@@ -48,12 +48,18 @@ class GateResult:
         return self.beyond_peak > self.peak + margin
 
 
-def downsample_depth(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Nearest-neighbour resample of a depth image to the feature grid."""
-    h, w = depth.shape
+def sample_pixels(shape: tuple[int, int], image_shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Image rows and columns that the feature grid's cells (``shape``) sample: their centres."""
+    h, w = image_shape
     fh, fw = shape
     rows = (np.arange(fh) * h / fh + h / fh / 2).astype(int).clip(0, h - 1)
     cols = (np.arange(fw) * w / fw + w / fw / 2).astype(int).clip(0, w - 1)
+    return rows, cols
+
+
+def downsample_depth(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Nearest-neighbour resample of a depth image to the feature grid."""
+    rows, cols = sample_pixels(shape, depth.shape[:2])
     return depth[np.ix_(rows, cols)]
 
 
@@ -64,10 +70,7 @@ def ray_factor(shape: tuple[int, int], image_shape: tuple[int, int],
     fx, fy, cx, cy = (float(v) for v in intrinsics)
     if fx <= 0 or fy <= 0:
         raise ValueError(f"focal lengths must be > 0, got fx={fx}, fy={fy}")
-    h, w = image_shape
-    fh, fw = shape
-    rows = (np.arange(fh) * h / fh + h / fh / 2).astype(int).clip(0, h - 1)
-    cols = (np.arange(fw) * w / fw + w / fw / 2).astype(int).clip(0, w - 1)
+    rows, cols = sample_pixels(shape, image_shape)
     x = (cols - cx) / fx
     y = (rows - cy) / fy
     return np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2).astype(np.float32)

@@ -23,7 +23,7 @@ import numpy as np
 
 from operators.common.geometry import quat_to_matrix
 
-from .gate import downsample_depth
+from .gate import downsample_depth, sample_pixels
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,7 @@ class GroundMemory:
         if not ok.any():
             return 0
         fx, fy, cx, cy = (float(v) for v in intrinsics)
-        rows = (np.arange(fh) * h / fh + h / fh / 2).astype(int).clip(0, h - 1)
-        cols = (np.arange(fw) * w / fw + w / fw / 2).astype(int).clip(0, w - 1)
+        rows, cols = sample_pixels((fh, fw), (h, w))
         r, c = np.nonzero(ok)
         z = d[r, c]
         pc = np.stack([(cols[c] - cx) / fx * z, (rows[r] - cy) / fy * z, z], 1)
