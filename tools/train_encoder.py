@@ -54,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--distill", type=float, default=0.5)
     ap.add_argument("--weight-power", type=float, default=0.7, help="class weight = (freq / mean)^-power")
     ap.add_argument("--weight-clip", default="0.2,10", help="lo,hi bounds of the class weights")
+    ap.add_argument("--rare-crops", type=float, default=0.0, metavar="SHARE",
+                    help="share of the crops drawn around a cell of a class chosen uniformly among the vocabulary "
+                         "(operators/encoder/learned/crops.py); 0: all crops uniform")
     ap.add_argument("--no-depth", action="store_true", help="RGB only")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
@@ -149,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     log(f"{len(tg.texts)} training prompts over {len(tg.classes)} classes; {len(data['rgb'])} frames")
     cfg = TrainConfig(steps=a.steps, batch=a.batch, crop=crop, lr=a.lr, temperature=a.temperature,
                       distill=a.distill, seed=a.seed, time_budget_s=a.time_budget,
-                      weight_power=a.weight_power, weight_clip=wclip)
+                      weight_power=a.weight_power, weight_clip=wclip, rare_crops=a.rare_crops)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
@@ -158,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
                 "extra_caches": [Path(p).name for p in a.extra_cache],
                 "worlds": len(seeds), "frames_per_world": a.frames, "poses": a.poses, "frames": int(len(data["rgb"])),
                 "steps": step, "batch": a.batch, "crop": list(crop), "lr": a.lr, "temperature": a.temperature,
-                "distill": a.distill, "weight_power": a.weight_power, "weight_clip": list(wclip), "seed": a.seed, "history": history[-1:] if history else [],
+                "distill": a.distill, "weight_power": a.weight_power, "weight_clip": list(wclip), "rare_crops": a.rare_crops, "seed": a.seed, "history": history[-1:] if history else [],
                 "trained": time.strftime("%Y-%m-%d"), **lineage(step)}
 
     def lineage(step: int) -> dict:

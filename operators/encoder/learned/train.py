@@ -134,6 +134,7 @@ class TrainConfig:
     seed: int = 0
     log_every: int = 50
     time_budget_s: float = 0.0             # > 0: stop when spent; the schedule follows max(step, time) progress
+    rare_crops: float = 0.0                # share of crops around a cell of a uniformly drawn class (crops.py)
 
 
 def _augment(rgb: torch.Tensor, depth: torch.Tensor, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
@@ -155,15 +156,15 @@ def _augment(rgb: torch.Tensor, depth: torch.Tensor, g: torch.Generator) -> tupl
 
 def batches(data: dict[str, np.ndarray], tg: Targets, cfg: TrainConfig, g: torch.Generator, rng: np.random.Generator):
     """Endless (input, labels) batches of random crops, flips and jitter."""
+    from .crops import class_frames, crop_offsets
     from .dataset import STRIDE
     rgb, depth, lab = data["rgb"], data["depth"], data["labels"]
     n, H, W = rgb.shape[:3]
     ch, cw = min(cfg.crop[0], H), min(cfg.crop[1], W)
     lm = torch.from_numpy(tg.label_map)
+    index = class_frames(lab, tg.label_map, len(tg.classes)) if cfg.rare_crops > 0 else None
     while True:
-        idx = rng.integers(0, n, cfg.batch)
-        oy = rng.integers(0, (H - ch) // 16 + 1, cfg.batch) * 16
-        ox = rng.integers(0, (W - cw) // 16 + 1, cfg.batch) * 16
+        idx, oy, ox = crop_offsets(lab, tg.label_map, index, cfg.batch, (H, W), (ch, cw), STRIDE, cfg.rare_crops, rng)
         r = np.stack([rgb[i, y:y + ch, x:x + cw] for i, y, x in zip(idx, oy, ox)])
         d = np.stack([depth[i, y:y + ch, x:x + cw] for i, y, x in zip(idx, oy, ox)])
         s = STRIDE
