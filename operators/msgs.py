@@ -104,6 +104,8 @@ class TaskEmbedding(Message, kw_only=True):
                                   # the sim-labels oracle's; the "calibrated" relevance divides by it
     vocabulary: NDArray | None = None   # V×D float32 unit: the encoder's vocabulary of things (one row per
                                         # class, the mean of its descriptions), for the judge's class check
+    vocabulary_surface: list[bool] = []  # per vocabulary row: a surface (floor, wall, road, ...) rather than
+                                         # a thing; [] unknown (the judge's flatness check then stays off)
 
 
 class FeatureMap(Message, kw_only=True):

@@ -15,7 +15,7 @@ from operators.msgs import TaskEmbedding
 
 from .backends import Backend, Frame, make_backend
 from .pca import SIM_LABELS_PCA, PCABasis
-from .vocabulary import NEGATIVES, SIM_CLASSES, describe
+from .vocabulary import NEGATIVES, SIM_CLASSES, SURFACE_CLASSES, describe
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +103,8 @@ class EncoderCore:
             pca_mean=NDArray.of(self.basis.mean.astype(np.float32)),
             pca_components=NDArray.of(self.basis.components.astype(np.float32)),
             privileged=self.privileged, relevance_scale=t.relevance_scale,
-            vocabulary=NDArray.of(self.vocabulary.astype(np.float32)))
+            vocabulary=NDArray.of(self.vocabulary.astype(np.float32)),
+            vocabulary_surface=[c in SURFACE_CLASSES for c in SIM_CLASSES])
 
     @cached_property
     def vocabulary(self) -> np.ndarray:

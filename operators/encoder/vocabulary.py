@@ -75,6 +75,11 @@ UNKNOWN_NAMES = frozenset({"unknown", "none", "void", "background", "unlabeled",
 # The simulator's classes (operators/sim/classes.py, less "unknown"; a test keeps the two in
 # step). At run time the class list always comes with the frame (RGBD.classes).
 SIM_CLASSES: tuple[str, ...] = tuple(CLASS_DESCRIPTIONS)
+# Surfaces ("stuff"): what is seen as a plane or an expanse rather than a thing with volume. The
+# judge's flatness check (judge/flatness.py) never applies to a task that names one of them.
+SURFACE_CLASSES: frozenset[str] = frozenset({
+    "floor", "wall", "ceiling", "door", "rug", "sky", "road", "pavement", "grass", "parking lot", "river",
+    "pier", "pier entrance", "boardwalk", "building", "entrance", "fence"})
 INDOOR_CLASSES: tuple[str, ...] = SIM_CLASSES[:SIM_CLASSES.index("sky")]
 OUTDOOR_CLASSES: tuple[str, ...] = SIM_CLASSES[SIM_CLASSES.index("sky"):]
 

@@ -52,6 +52,8 @@ class RelevanceJudge:
         desc = (f"the best match at {g.peak_depth:.1f} m (pixel {g.peak_uv[0]},{g.peak_uv[1]}){label} matches "
                 f"{task!r}: {g.hot_fraction:.0%} of the view in range scores above threshold, 98th percentile "
                 f"{g.score:.2f}")
+        if g.flat_fraction > 0:
+            desc += f" ({g.flat_fraction:.0%} of the pixels above it left out: on the plane of the view, flat)"
         if standing is not None:
             desc += (f"; the ground under the robot: {standing.seen:.0%} seen, {standing.hot:.0%} of it "
                      f"a match{' (standing on it)' if on_it else ''}")

@@ -15,6 +15,10 @@ can clear the threshold for a task that names neither — with the learned encod
 wall read as a kitchen counter scored 0.85 for "find a chair" and ended three honest missions with
 a false "yes" within 3 s.
 
+``flat_relief_m`` (> 0, with intrinsics): hot pixels within that distance of the plane that holds
+most of the in-range view are not hot (:mod:`.flatness`: a thing stands out of the surface it is
+on; a wall's texture read as a cushion does not).
+
 ``look_depth`` (> ``max_depth``): the pixels between the two ranges are scored too, and
 ``beyond_peak`` is the best of them. A view whose best match lies beyond the range has not
 reached the target yet: a cushion on a couch scores above the couch, and a judge that takes the
@@ -29,6 +33,8 @@ import numpy as np
 
 from operators.common.relevance import TaskSpace, nearest_class, relevance
 
+from .flatness import on_dominant_plane
+
 
 @dataclass
 class GateResult:
@@ -41,6 +47,8 @@ class GateResult:
     peak: float = float("-inf")         # best relevance in range
     beyond_peak: float = float("-inf")  # best relevance between max_depth and look_depth
     look: np.ndarray | None = None      # H'×W' relevance out to look_depth (in range and beyond), NaN elsewhere
+    flat_fraction: float = 0.0          # of the in-range pixels above threshold, the share left out as lying
+                                        # on the view's dominant plane (flat_relief_m)
 
     def best_is_beyond(self, margin: float) -> bool:
         """True when something out of range matches the task better than anything in range
@@ -76,14 +84,26 @@ def ray_factor(shape: tuple[int, int], image_shape: tuple[int, int],
     return np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2).astype(np.float32)
 
 
+def cell_points(z: np.ndarray, image_shape: tuple[int, int], intrinsics: tuple[float, float, float, float]) -> np.ndarray:
+    """H'×W'×3 camera-frame points of the feature cells from their z depth (H'×W', the image
+    pixels :func:`sample_pixels` picks)."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    rows, cols = sample_pixels(z.shape, image_shape)
+    x = (cols[None, :] - cx) / fx * z
+    y = (rows[:, None] - cy) / fy * z
+    return np.stack([x, y, z], -1)
+
+
 def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold: float,
          max_depth: float = 5.0, mode: str = "pairwise", quantile: float = 0.98,
          intrinsics: tuple[float, float, float, float] | None = None,
-         named_classes: np.ndarray | None = None, look_depth: float = 0.0) -> GateResult:
+         named_classes: np.ndarray | None = None, look_depth: float = 0.0,
+         flat_relief_m: float = 0.0) -> GateResult:
     fh, fw, _ = features.shape
-    d = downsample_depth(np.asarray(depth, np.float32), (fh, fw))
+    z = downsample_depth(np.asarray(depth, np.float32), (fh, fw))
+    d = z
     if intrinsics is not None:
-        d = d * ray_factor((fh, fw), np.asarray(depth).shape[:2], intrinsics)     # ray length
+        d = z * ray_factor((fh, fw), np.asarray(depth).shape[:2], intrinsics)     # ray length
     valid = (d > 0.05) & (d <= max_depth)
     beyond = (d > max_depth) & (d <= look_depth)
     scored = valid | beyond
@@ -93,6 +113,12 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         rel[scored] = relevance(np.asarray(features, np.float32)[scored], task, mode=mode)
         if named_classes is not None and valid.any():
             named[valid] = np.isin(nearest_class(np.asarray(features, np.float32)[valid], task), named_classes)
+    flat = np.zeros((fh, fw), bool)         # hot, but on the view's dominant plane (judge/flatness.py)
+    if flat_relief_m > 0 and intrinsics is not None and valid.any():
+        hot = valid & (np.nan_to_num(rel, nan=-np.inf) > threshold) & named
+        if hot.any():
+            pts = cell_points(z, np.asarray(depth).shape[:2], intrinsics)[valid]
+            flat[valid] = on_dominant_plane(pts, hot[valid], flat_relief_m)
     beyond_peak = float(rel[beyond].max()) if beyond.any() else float("-inf")
     look = rel.copy() if beyond.any() else rel
     rel[beyond] = np.nan                     # the returned map is the range's only
@@ -100,12 +126,13 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
     if n_valid == 0:
         return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel, beyond_peak=beyond_peak, look=look)
     vals = rel[valid]
+    above = (vals > threshold) & named[valid]
     k = int(np.nanargmax(np.where(valid, rel, -np.inf)))
     r, c = divmod(k, fw)
     h, w = depth.shape
     return GateResult(
         score=float(np.quantile(vals, quantile)),
-        hot_fraction=float(((vals > threshold) & named[valid]).mean()),
+        hot_fraction=float((above & ~flat[valid]).mean()),
         valid_fraction=n_valid / valid.size,
         peak_uv=(int((c + 0.5) * w / fw), int((r + 0.5) * h / fh)),
         peak_depth=float(d[r, c]),
@@ -113,4 +140,5 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         peak=float(rel[r, c]),
         beyond_peak=beyond_peak,
         look=look,
+        flat_fraction=float(flat[valid].sum() / max(1, above.sum())),
     )

@@ -41,6 +41,9 @@ class Judge(Operator):
                                             # is never in range: the camera sees no ground within 1.2 m). Off:
                                             # with encoder run 6 it said a false yes on a street in all four
                                             # outdoor-3 tuning missions (88 % of the cells under the robot hot)
+        flat_relief_m: float = 0.03         # hot pixels within this of the view's dominant plane, the rest of
+                                            # which is not hot, do not count (judge/flatness.py: a wall's texture
+                                            # read as a cushion); only for tasks that name no surface; 0: off
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02
         min_valid_fraction: float = 0.05
@@ -69,6 +72,7 @@ class Judge(Operator):
         self.said_yes = False
         self.ground = GroundMemory() if p.ground_memory and p.backend == "relevance" else None
         self.ground_named: np.ndarray | None = None
+        self.flat_relief = 0.0
 
     def on_input(self, name: str, msg) -> None:
         if name == "task":
@@ -80,11 +84,10 @@ class Judge(Operator):
             self.task, self.task_text = TaskSpace.from_msg(msg), msg.text
             # the class check's classes, once per task (None: no check, or no vocabulary sent)
             vocab = self.task.vocabulary
-            wanted = self.params.class_check or self.ground is not None
-            named = task_classes(self.task, self.params.threshold) \
-                if wanted and vocab is not None and len(vocab) else None
+            named = task_classes(self.task, self.params.threshold) if vocab is not None and len(vocab) else None
             self.named = named if self.params.class_check else None
             self.ground_named = named       # the ground memory always checks the class (judge/ground.py)
+            self.flat_relief = _flat_relief(self.params.flat_relief_m, named, msg.vocabulary_surface)
         elif name == "rgbd":
             self.frames[msg.header.stamp] = msg
             while len(self.frames) > 8:
@@ -101,7 +104,7 @@ class Judge(Operator):
         k = frame.intrinsics
         intr = (k.fx, k.fy, k.cx, k.cy) if p.range_gate and k.fx > 0 and k.fy > 0 else None
         g = gate(fm.features.array(), depth, self.task, threshold=p.threshold, max_depth=p.max_depth, mode=p.mode,
-                 intrinsics=intr, named_classes=self.named, look_depth=p.look_depth)
+                 intrinsics=intr, named_classes=self.named, look_depth=p.look_depth, flat_relief_m=self.flat_relief)
         label_name = self._label_at(frame, g.peak_uv)
         if isinstance(self.backend, SimOracleJudge):
             if frame.labels is None:
@@ -140,6 +143,14 @@ class Judge(Operator):
         u, v = uv
         k = int(lab[min(v, lab.shape[0] - 1), min(u, lab.shape[1] - 1)])
         return frame.classes[k] if 0 <= k < len(frame.classes) else None
+
+
+def _flat_relief(relief_m: float, named: np.ndarray | None, surface: list[bool]) -> float:
+    """The gate's flatness relief for a task: ``relief_m`` when the task names only things (its
+    vocabulary says which rows are surfaces), else 0 (off: a rug lies flat on the floor)."""
+    if relief_m <= 0 or named is None or len(surface) == 0 or max(named, default=-1) >= len(surface):
+        return 0.0
+    return 0.0 if any(surface[int(i)] for i in named) else float(relief_m)
 
 
 def _thumbnail(rgb: np.ndarray, width: int) -> np.ndarray:
