@@ -23,6 +23,10 @@ How a frontier is scored.
   (a *frontier submap*: explored space with unexplored space next to it); 0 elsewhere.  The
   caller may pass a second prior (the planner's: the best excess relevance of the local relevance
   grid within ``submap_radius_m``, which exists before any submap is clustered); the larger counts.
+- Openings: with ``door_gain_m2`` > 0, frontier cells within ``door_radius_m`` of a gap a door's
+  width wide in a mapped wall, unknown beside it (:mod:`.doorways`), add that much to ``I(c)``:
+  unknown space behind a wall is worth nothing to the visible gain, and a building would lose
+  to any stretch of open yard.
 - Score ``I(c) * exp(-D(c) / distance_scale_m) * (1 + semantic_weight * S(c))``, times
   ``min(1, D / near_m)``: from a frontier a step away the robot sees little it cannot see from
   where it stands (it has usually just looked around there), and every such step is path length.
@@ -42,8 +46,9 @@ from typing import Callable
 
 import msgspec
 import numpy as np
-from scipy.ndimage import label
+from scipy.ndimage import distance_transform_edt, label
 
+from .doorways import doorway_mask
 from .grid import FREE, OCCUPIED, UNKNOWN, GridInfo, clear_lines, grid_dijkstra, grid_path, hard_mask, shortcut, walkable
 
 _VISIBLE_CANDIDATES = 400
@@ -67,6 +72,8 @@ class ExplorationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True)
     hysteresis: float = 0.3
     relevance_baseline: float = 0.5
     start_clear_m: float = 0.4
+    door_gain_m2: float = 0.0        # extra gain of frontier cells within door_radius_m of an opening in a
+    door_radius_m: float = 1.5       # mapped wall (doorways.py); 0: openings count nothing extra
 
 
 def information_gain(grid: np.ndarray, radius_cells: int, res: float) -> np.ndarray:
@@ -168,7 +175,8 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
             return None
     if cfg.gain not in ("visible", "box"):
         raise ValueError(f"exploration gain must be 'visible' or 'box', got {cfg.gain!r}")
-    gain = information_gain(g, max(1, int(round(cfg.info_radius_m / info.res))), info.res)[rc[:, 0], rc[:, 1]]
+    door = door_bonus(g, info.res, rc, cfg)
+    gain = information_gain(g, max(1, int(round(cfg.info_radius_m / info.res))), info.res)[rc[:, 0], rc[:, 1]] + door
     d = dist[rc[:, 0], rc[:, 1]]
     sem = np.zeros(len(rc))
     if submaps_xy is not None and submap_rel is not None and len(submaps_xy):
@@ -189,7 +197,7 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
         top = np.argsort(-score)[:_VISIBLE_CANDIDATES] if len(score) > _VISIBLE_CANDIDATES else np.arange(len(score))
         vis = np.zeros(len(score))
         vis[top] = visible_gain(info, xy[top], cfg.view_radius_m, cfg.view_rays)
-        gain = vis
+        gain = vis + door
         score = gain * np.exp(-d / cfg.distance_scale_m) * (1.0 + cfg.semantic_weight * sem) * near
     b = int(np.argmax(score))
     if current is not None:
@@ -204,6 +212,19 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     path[0] = np.asarray(robot_xy, np.float64)[:2]
     return FrontierChoice(target=xy[b], cell=target_rc, score=float(score[b]), distance=float(d[b]),
                           gain=float(gain[b]), semantic=float(sem[b]), path=path, candidates=len(rc))
+
+
+def door_bonus(grid: np.ndarray, res: float, rc: np.ndarray, cfg: ExplorationConfig) -> np.ndarray:
+    """``cfg.door_gain_m2`` for the cells ``rc`` (K×2 row, col) within ``door_radius_m`` of an
+    opening in a mapped wall (:func:`doorways.doorway_mask`), else 0."""
+    out = np.zeros(len(rc))
+    if cfg.door_gain_m2 <= 0 or not len(rc):
+        return out
+    doors = doorway_mask(grid, res)
+    if not doors.any():
+        return out
+    dist = distance_transform_edt(~doors) * res
+    return np.where(dist[rc[:, 0], rc[:, 1]] <= cfg.door_radius_m, cfg.door_gain_m2, 0.0)
 
 
 def approach_path(info: GridInfo, robot_xy: np.ndarray, target_xy: np.ndarray, cfg: ExplorationConfig,

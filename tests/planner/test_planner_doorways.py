@@ -1,0 +1,63 @@
+"""Openings in mapped walls, and the frontier gain they add (operators/planner/doorways.py)."""
+import numpy as np
+
+from operators.planner.doorways import doorway_mask
+from operators.planner.exploration import ExplorationConfig, choose_frontier
+from operators.planner.grid import FREE, OCCUPIED, UNKNOWN, GridInfo
+
+RES = 0.25
+
+
+def building_outside(opening: bool = True) -> np.ndarray:
+    """A wall along row 43 (x 2.5-22.5 m) with a 1.5 m opening at x 15-16.5 m; a 3 m strip of
+    free ground south of it (rows 30-42), the yard beyond it and the building behind the wall
+    unknown."""
+    g = np.full((80, 100), UNKNOWN, np.uint8)
+    g[30:43, 10:91] = FREE
+    g[43, 10:91] = OCCUPIED
+    if opening:
+        g[43, 60:66] = UNKNOWN
+    return g
+
+
+def test_an_opening_in_a_wall_is_found_along_rows_and_columns():
+    g = building_outside()
+    m = doorway_mask(g, RES)
+    assert m.any()
+    cols = np.unique(np.argwhere(m)[:, 1])
+    assert cols.min() == 60 and cols.max() == 65
+    assert set(np.unique(np.argwhere(m)[:, 0])) <= {42, 43, 44}
+    # the same wall turned 90°: the opening is found along the columns
+    mt = doorway_mask(g.T.copy(), RES)
+    assert np.array_equal(mt, m.T)
+
+
+def test_no_opening_without_a_gap_or_with_both_sides_known():
+    assert not doorway_mask(building_outside(opening=False), RES).any()
+    g = building_outside()
+    g[43, 60:66] = FREE
+    g[44:60, 10:91] = FREE            # looked through: known space on both sides
+    assert not doorway_mask(g, RES).any()
+
+
+def test_gaps_too_wide_or_between_short_pieces_are_not_doors():
+    g = building_outside(opening=False)
+    g[43, 40:70] = UNKNOWN            # 7.5 m: no door
+    assert not doorway_mask(g, RES).any()
+    g = np.full((80, 100), UNKNOWN, np.uint8)
+    g[30:43, 10:91] = FREE
+    g[43, 56:60] = OCCUPIED           # two 1 m objects 1.5 m apart (e.g. furniture): shorter than a wall
+    g[43, 66:70] = OCCUPIED
+    assert not doorway_mask(g, RES).any()
+
+
+def test_door_gain_draws_the_frontier_choice_to_the_opening():
+    info = GridInfo(building_outside(), np.zeros(2), RES)
+    robot = np.array([13.0, 9.0])     # on the free strip, 2 m from the opening
+    plain = choose_frontier(info, robot, ExplorationConfig())
+    door = choose_frontier(info, robot, ExplorationConfig(door_gain_m2=25.0))
+    assert plain is not None and door is not None
+    at_door = lambda ch: abs(ch.target[1] - 10.6) < 0.5 and 14.5 <= ch.target[0] <= 17.0
+    assert not at_door(plain)         # without it the open yard wins: unknown behind a wall is no gain
+    assert at_door(door), door.target
+    assert door.gain >= 25.0
