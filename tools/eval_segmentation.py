@@ -97,7 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", default="6-10")
     ap.add_argument("--kinds", default="indoor,outdoor")
-    ap.add_argument("--frames", type=int, default=12, help="2D views per world")
+    ap.add_argument("--frames", type=int, default=48,
+                    help="2D views per world (48: with 12, as until session 11, a class with a few hundred "
+                         "pixels in the sample swung the mIoU by several points; run 6 read 0.525 / 0.587 on 12 "
+                         "and 0.587 / 0.658 on 48, the first 12 being the same views)")
     ap.add_argument("--close", type=int, default=0,
                     help="2D close-up views per world besides --frames (0.35-1.3 m from an object or the wall "
                          "ahead: the judge's range), scored apart as *_2dclose")
