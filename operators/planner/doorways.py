@@ -11,7 +11,8 @@ so that looking through it competes with the yard.
 
 The search runs along grid rows and columns only: walls at other angles give no openings
 (a limit of this detector, not of the planner). A gap is a run of non-occupied cells between
-two occupied runs of at least ``wall_m`` each, ``min_gap_m``-``max_gap_m`` long; walls may be a
+two occupied runs, one of them at least ``wall_m`` long (the other may be an open door's leaf or a
+piece of wall seen only in part: session 11's recordings), ``min_gap_m``-``max_gap_m`` long; walls may be a
 cell off the line (the mask is thickened by one cell across it). It counts when some cell
 within ``side_cells`` across it is unknown — a gap with known space on both sides has been
 looked through.
@@ -52,7 +53,8 @@ def _gaps_along_rows(occ: np.ndarray, unknown: np.ndarray, min_gap: int, max_gap
     right = np.clip(gstart + glen, 0, W - 1)
     bounded = (gstart >= 1) & (gstart + glen <= W - 1)
     ok = gap & bounded & (glen >= min_gap) & (glen <= max_gap)
-    ok &= (wlen[rows, left] >= wall) & (wlen[rows, right] >= wall)
+    # a wall on one side at least: the other may be a door leaf or a piece of wall seen in part
+    ok &= np.maximum(wlen[rows, left], wlen[rows, right]) >= wall
     if not ok.any():
         return ok
     near_unknown = unknown.copy()
