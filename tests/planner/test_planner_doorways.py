@@ -61,3 +61,16 @@ def test_door_gain_draws_the_frontier_choice_to_the_opening():
     assert not at_door(plain)         # without it the open yard wins: unknown behind a wall is no gain
     assert at_door(door), door.target
     assert door.gain >= 25.0
+
+
+def test_an_open_door_beside_its_leaf_is_an_opening():
+    """As mapped in session 11 (indoor-1 seed 2): the wall on one side, on the other only the
+    door's leaf swung out (two cells of the wall's line) and a piece of wall seen in part."""
+    g = building_outside(opening=False)
+    g[43, 60:66] = UNKNOWN
+    g[43, 66:68] = OCCUPIED            # the leaf where it crosses the wall's line
+    g[43, 68:91] = UNKNOWN             # the wall beyond it not seen yet
+    g[37:43, 66] = OCCUPIED            # the leaf, swung out towards the robot
+    m = doorway_mask(g, RES)
+    cols = np.unique(np.argwhere(m)[:, 1])
+    assert cols.min() == 60 and cols.max() == 65
