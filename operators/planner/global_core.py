@@ -79,6 +79,10 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # read as a parking lot held outdoor-3 seed 1 for 600 s); 0: no bound
     area_retry_s: float = 300.0
     target_hysteresis: float = 0.2
+    resume_frontier: bool = False         # back to exploring after a relevance target, the frontier it
+                                          # interrupted keeps the explore hysteresis (indoor-1 report seed 6,
+                                          # session 12: a detour to a wall read as cushions turned a robot
+                                          # going east, towards the door, back west round the building)
     target_threshold: float | None = 0.76  # relevance of the thing itself: a tier above associations
                                           # (calibrated: targets' local-grid cells 0.77-0.95); None: off
     target_bonus: float = 1.0             # utility added to a target of that tier
@@ -166,6 +170,7 @@ class GlobalPlannerCore:
         self._last_lr, self._last_task = None, ""
         self.areas: list[list[float]] = []      # [x, y, seconds spent on targets there]
         self._charged_at: float | None = None
+        self._heading: np.ndarray | None = None   # the last frontier target chosen (resume_frontier)
 
     # ------------------------------------------------------------------ candidates
     def _deferred(self) -> list[tuple[float, float, float]]:
@@ -309,7 +314,10 @@ class GlobalPlannerCore:
                                            self.visited_submaps, self._excluded())
             sxy = sc.anchors[:, :2]
             srel = sc.relevance if valid else np.zeros(len(sc.ids))
-        cur = self.plan.target if self.plan is not None and self.plan.kind == "explore" else None
+        if self.plan is not None and self.plan.kind == "explore":
+            cur = self.plan.target
+        else:
+            cur = self._heading if self.cfg.resume_frontier else None
         grid = self._grid(lr, task) if self.cfg.local_prior else None
         prior = grid.prior(self.cfg.explore.relevance_baseline, self.cfg.explore.submap_radius_m) if grid else None
         ch = choose_frontier(info, robot[:2], self.cfg.explore, sxy, srel, self.blacklist + self._deferred(), cur,
@@ -394,6 +402,8 @@ class GlobalPlannerCore:
             self._progress = (float(np.linalg.norm(best.target - robot[:2])), now)
             self._collapsed_since = None
         best.approach = self._approach(best.target, info) if best.kind in ("relevance", "local") else 0.0
+        if best.kind == "explore" and best.note != "look around":
+            self._heading = best.target.copy()
         self.plan = best
         return best
 
@@ -552,6 +562,7 @@ class GlobalPlannerCore:
         if p.kind == "explore":
             # the frontier cells next to it are as hard to get to (a blocked door): skip them all
             self.blacklist.append((x, y, max(self.cfg.explore_reach_m, self.cfg.explore_giveup_radius_m)))
+            self._heading = None
         else:
             # maybe reachable later, once more of the map is known
             self.deferred.append((x, y, self.cfg.visited_radius_m, now + self.cfg.retry_after_s))
@@ -565,7 +576,7 @@ class GlobalPlannerCore:
         if p.kind == "explore":
             # standing on it and it is still a frontier (a sensing gap): do not come back for it
             self.blacklist.append((float(p.target[0]), float(p.target[1]), self.cfg.explore_reach_m))
-            self.plan = None
+            self.plan, self._heading = None, None
             self._arrival_pending = True
             return True
         # the same thing may appear in several submaps and in the local map: remember the place

@@ -332,3 +332,34 @@ def test_a_scan_after_driving_so_far_towards_frontiers():
     off = GlobalPlannerCore(GlobalConfig(scan_while_exploring=None, stuck_timeout_s=1e9, collapse_timeout_s=1e9))
     off.plan = Plan("explore", "explore", np.array([[0.0, 0.0], [30.0, 0.0]]), np.array([30.0, 0.0]))
     assert not any(off.on_pose(k * 0.2, np.array([0.1 * k, 0.0, 0.0])) for k in range(100))
+
+
+def test_after_a_relevance_detour_the_interrupted_frontier_keeps_its_place():
+    from operators.planner.global_core import GlobalConfig, GlobalPlannerCore, Plan
+    from operators.planner.exploration import ExplorationConfig
+
+    # a corridor along x, walls along its sides, unknown beyond both ends (x < 2 m, x > 18 m)
+    res = 0.25
+    g = np.full((16, 80), UNKNOWN, np.uint8)
+    g[4:12, 8:72] = FREE
+    g[3, :], g[12, :] = OCCUPIED, OCCUPIED
+    info = GridInfo(g, np.zeros(2), res)
+
+    def core_for(resume):
+        cfg = GlobalConfig(resume_frontier=resume, scan_at_start=False, scan_on_arrival=False,
+                           local_prior=False, explore=ExplorationConfig(hysteresis=0.3))
+        return GlobalPlannerCore(cfg)
+
+    for resume, side in ((False, "west"), (True, "east")):
+        core = core_for(resume)
+        core.replan(0.0, np.array([10.5, 2.0, 0.0]), None, None, info, "find cushions")
+        assert core.plan.kind == "explore" and core.plan.target[0] > 10.0   # east is nearer first
+        # a detour to something that looked relevant, 1 m west of the middle; it is reached and
+        # the judge says no: back to exploring, the west end now a little nearer than the east
+        robot = np.array([9.6, 2.0, 0.0])
+        core._set_plan(Plan("local", "ok", np.array([[10.5, 2.0], [9.0, 2.0]]), np.array([9.0, 2.0]), 1.0),
+                       robot, 20.0, info)
+        core._reached(25.0, robot)
+        p = core.replan(30.0, robot, None, None, info, "find cushions")
+        assert p.kind == "explore"
+        assert (p.target[0] > 10.0) == (side == "east"), (resume, p.target)
