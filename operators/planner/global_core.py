@@ -79,6 +79,12 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # read as a parking lot held outdoor-3 seed 1 for 600 s); 0: no bound
     area_retry_s: float = 300.0
     target_hysteresis: float = 0.2
+    commit_to_target: bool = True         # a relevance target being approached is kept until reached, given up
+                                          # (stuck, collapse) or its area's budget is spent; another replaces it
+                                          # only a tier above (the thing itself over an association). Utilities
+                                          # of far targets swing 10-90x between replans: with the hysteresis alone
+                                          # the goal flipped every 5 s between two or three (indoor-1 tuning seed
+                                          # 2, report seeds 8 and 10, session 12: the robot went nowhere for minutes)
     resume_frontier: bool = False         # back to exploring after a relevance target, the frontier it
                                           # interrupted keeps the explore hysteresis (indoor-1 report seed 6,
                                           # session 12: a detour to a wall read as cushions turned a robot
@@ -388,11 +394,35 @@ class GlobalPlannerCore:
                 continue
             if best is None or p.utility > best.utility * (1.0 + self._bias(p)) / (1.0 + self._bias(best)):
                 best = p
+        best = self._kept(best, robot, info, lr, task)
         if best is None:
             best = self.explore_plan(graph, robot, info, task, lr)
         if best is None:
             best = _none_plan(robot, "nothing relevant and no reachable frontier")
         return self._set_plan(best, robot, now, info)
+
+    def _kept(self, best: Plan | None, robot: np.ndarray, info: GridInfo | None, lr, task: str) -> Plan | None:
+        """``commit_to_target``: while another candidate is on offer, the target being approached
+        stays (by a way re-planned from here), unless the other is a tier above it.  With no
+        candidate at all the map no longer holds it relevant: ``best`` (None) stands."""
+        cur, cfg = self.plan, self.cfg
+        if not cfg.commit_to_target or best is None or cur is None or cur.status != "ok" or \
+                cur.kind not in ("relevance", "local"):
+            return best
+        if np.linalg.norm(best.target - cur.target) <= cfg.reach_radius_m or (best.tier and not cur.tier):
+            return best
+        if any(math.hypot(cur.target[0] - e[0], cur.target[1] - e[1]) <= e[2] for e in self._excluded()):
+            return best
+        way = None
+        if info is not None:
+            grid = self._grid(lr, task)
+            way = approach_path(info, robot[:2], cur.target, cfg.explore, cfg.reach_radius_m,
+                                self.blacklist + self._deferred(),
+                                passable=grid.passable(self._local_threshold()) if grid is not None else None)
+        path, via = (cur.path, cur.via_frontier) if way is None else way
+        note = cur.note if cur.note.startswith("kept") else f"kept over {best.kind} ({best.note}): {cur.note}"
+        return Plan(cur.kind, "ok", path, cur.target.copy(), cur.utility, cur.vantage, note,
+                    tier=cur.tier, via_frontier=via)
 
     def _set_plan(self, best: Plan, robot: np.ndarray, now: float, info: GridInfo | None) -> Plan:
         # the stuck and collapse clocks run per target, not per kind of plan: the region graph and

@@ -421,11 +421,17 @@ def refine_over_regions(robot_xy: np.ndarray, layers: Sequence[Layer]) -> Refine
 
 def local_goal_on_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: float,
                        visible: Callable[[np.ndarray, np.ndarray], bool] | None = None,
-                       step: float = 0.25) -> np.ndarray:
+                       step: float = 0.25, slack: float = 0.5) -> np.ndarray:
     """The local goal: project the robot on the polyline, walk ``distance`` along it (arc length,
     so the goal is never farther than ``distance`` in a straight line either), or to its end.
     With ``visible(a, b)`` the goal backs off along the path until the robot can see it, so a path
-    that bends round a wall never puts the goal behind the wall."""
+    that bends round a wall never puts the goal behind the wall.
+
+    The projection is on the nearest segment, except when an earlier one is within ``slack``
+    metres of it and more than ``distance`` of path lies between: a path that comes back past the
+    robot later (in at a door to a near target, out again to the next) must not skip its first part
+    — on the nearest segment alone the goal flipped between the room and the way out at every pose
+    (indoor-1 seed 6, session 12: the robot turned in a doorway for 90 s).  A shorter spur is cut."""
     p = np.asarray(path_xy, np.float64)[:, :2]
     r = np.asarray(robot_xy, np.float64)[:2]
     if p.shape[0] == 0:
@@ -437,7 +443,14 @@ def local_goal_on_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: floa
     L2 = np.maximum((ab ** 2).sum(1), 1e-18)
     t = np.clip(((r - a) * ab).sum(1) / L2, 0.0, 1.0)
     proj = a + t[:, None] * ab
-    seg = int(np.argmin(np.linalg.norm(proj - r, axis=1)))
+    off = np.linalg.norm(proj - r, axis=1)
+    seg = int(np.argmin(off))
+    early = int(np.flatnonzero(off <= off[seg] + slack)[0])
+    if early < seg:
+        along = np.concatenate([[0.0], np.cumsum(np.sqrt(L2))])[:-1] + t * np.sqrt(L2)
+        if along[seg] - along[early] > distance:
+            seg = early          # a loop longer than the look-ahead comes back past the robot: in order
+
     pts = np.concatenate([proj[seg][None], p[seg + 1:]])
     # the robot may be off the path: the part from the robot to its projection counts too
     lead = float(np.linalg.norm(pts[0] - r))

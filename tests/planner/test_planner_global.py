@@ -104,6 +104,16 @@ def test_local_goal_is_at_most_the_distance_ahead_along_the_path():
     assert g2[0] >= 2.0
 
 
+def test_local_goal_follows_a_path_that_comes_back_past_the_robot_in_order():
+    # in to a near target (north), then back out past the robot and east to the next one
+    path = np.array([[0, 0], [0, 3], [0.2, 0.1], [5, 0]], float)
+    robot = np.array([0.15, 0.08])          # nearer the way out (0.05 m) than the way in (0.15 m)
+    g = local_goal_on_path(path, robot, 2.0)
+    assert g[0] == pytest.approx(0.0, abs=1e-6) and g[1] > 1.5   # up into the room first, not east
+    # once the robot is well along the way out, the later leg is the one it follows
+    assert local_goal_on_path(path, np.array([2.0, 0.1]), 1.0)[0] > 2.5
+
+
 def _graph(rels_per_submap, anchors):
     regs, subs, nid = [], [], 0
     for sid, (rels, a) in enumerate(zip(rels_per_submap, anchors)):

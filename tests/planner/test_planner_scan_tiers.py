@@ -363,3 +363,27 @@ def test_after_a_relevance_detour_the_interrupted_frontier_keeps_its_place():
         p = core.replan(30.0, robot, None, None, info, "find cushions")
         assert p.kind == "explore"
         assert (p.target[0] > 10.0) == (side == "east"), (resume, p.target)
+
+
+def test_the_target_being_approached_is_kept_unless_a_tier_above_appears():
+    params = {"relevance_threshold": 0.55, "target_threshold": 0.78, "scan_at_start": False}
+
+    def end_after(commit, first, then):
+        h = Harness(GlobalPlanner, dict(params, commit_to_target=commit))
+        h.feed("task", task())
+        h.feed("local_relevance", relevance_grid(first))
+        h.feed("odom", odom(2.0, 5.0))
+        assert abs(h.take("reference_path")[-1].points.array()[-1][0] - 8.0) < 0.3   # the one on offer
+        h.feed("odom", odom(2.5, 5.0), at_ns=1 * NS)
+        h.feed("local_relevance", relevance_grid(then), at_ns=2 * NS)
+        h.feed("tick", Tick(count=1), at_ns=5 * NS)
+        p = h.take("reference_path")[-1]
+        assert p.status == "ok"
+        return p.points.array()[-1][0]
+
+    # a cushion at 8 m is on the way; another, nearer and a little hotter, shows up: no switch
+    both = [((8.0, 5.0), 0.80), ((4.0, 7.0), 0.84)]
+    assert abs(end_after(True, [((8.0, 5.0), 0.80)], both) - 8.0) < 0.3
+    assert abs(end_after(False, [((8.0, 5.0), 0.80)], both) - 4.0) < 0.3       # without: it flips
+    # on the way to an association (a couch), the thing itself replaces it
+    assert abs(end_after(True, [((8.0, 5.0), 0.70)], [((8.0, 5.0), 0.70), ((4.0, 7.0), 0.84)]) - 4.0) < 0.3
