@@ -69,6 +69,12 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     approach_margin_m: float = 0.6        # ... or this close to where the robot can get nearest
     visited_radius_m: float = 1.5
     dwell_s: float = 3.0                  # pause at a reached relevant target (for the judge)
+    face_on_arrival: bool = True          # ... facing it: the dwell starts once the heading is within
+    face_tolerance_rad: float = 0.35      # this of the target's bearing, or after face_timeout_s (the local
+    face_timeout_s: float = 8.0           # planner turns towards a "reached" goal's x, y). Arrivals came in
+                                          # along the path, the thing beside or behind: the judge saw a cushion
+                                          # 1.1-2.1 m away at 80-145° off the heading (indoor-1 tuning seed 1,
+                                          # report seed 10, session 12)
     stuck_timeout_s: float = 20.0         # no progress towards a target this long: give it up
     stuck_progress_m: float = 0.5
     collapse_timeout_s: float = 5.0       # give a target up when the path to it ends at the robot
@@ -163,7 +169,8 @@ class GlobalPlannerCore:
         self._collapsed_since: float | None = None
         self.scans: list[tuple[float, float, float]] = []
         self.plan: Plan | None = None
-        self.dwell_until: float = -math.inf
+        self.dwell_until: float = -math.inf       # inf: reached, still turning to face the target
+        self._face_by = -math.inf
         self._progress = (math.inf, 0.0)        # (best distance to target, time it was reached)
         self.turn: Turn | None = None           # the scan under way
         self.scan_spots: list[tuple[float, float]] = []
@@ -502,6 +509,8 @@ class GlobalPlannerCore:
                 return True
             return False
         if p.status == "reached":
+            if self.dwell_until == math.inf and (self._faces(robot, p.target) or now >= self._face_by):
+                self.dwell_until = now + self.cfg.dwell_s
             if now >= self.dwell_until:
                 self.plan = None
                 self._arrival_pending = True
@@ -615,15 +624,30 @@ class GlobalPlannerCore:
         if not p.tier and self.cfg.target_threshold is not None:
             spot = spot + (float(self.cfg.target_threshold),)
         self.visited_points.append(spot)
-        # relevance targets: stay a moment so the judge can look, then go on
-        self.dwell_until = now + self.cfg.dwell_s
-        self.plan = Plan(p.kind, "reached", robot[None, :2].copy(), robot[:2].copy(), p.utility, [], "reached")
+        # relevance targets: face it and stay a moment so the judge can look, then go on; the
+        # reached plan's target is the thing (the local goal the local planner turns towards)
+        face = self.cfg.face_on_arrival
+        self.plan = Plan(p.kind, "reached", robot[None, :2].copy(), (p.target if face else robot[:2]).copy(),
+                         p.utility, [], "reached")
+        if face and not self._faces(robot, p.target):
+            self.dwell_until, self._face_by = math.inf, now + self.cfg.face_timeout_s
+        else:
+            self.dwell_until = now + self.cfg.dwell_s
         return True                      # publish the 'reached' path now
+
+    def _faces(self, robot: np.ndarray, target: np.ndarray) -> bool:
+        dx, dy = float(target[0] - robot[0]), float(target[1] - robot[1])
+        if math.hypot(dx, dy) < 0.3:
+            return True                  # on top of it: no bearing to speak of
+        off = (math.atan2(dy, dx) - float(robot[2]) + math.pi) % (2 * math.pi) - math.pi
+        return abs(off) <= self.cfg.face_tolerance_rad
 
     def local_goal(self, robot: np.ndarray, info: GridInfo | None = None) -> tuple[np.ndarray, str]:
         p = self.plan
         if p is None:
             return robot[:2].copy(), "none"
-        if p.status in ("reached", "none", "scan"):
+        if p.status == "reached":
+            return p.target.copy(), p.status          # the thing to face (the robot itself: face_on_arrival off)
+        if p.status in ("none", "scan"):
             return robot[:2].copy(), p.status
         return local_goal_on_path(p.path, robot[:2], self.cfg.local_goal_distance, self._edge_ok(info)), p.status

@@ -62,6 +62,8 @@ class LocalPlanner(Operator):
         commit_margin: float = 0.15        # a new plan replaces the current trajectory only when it is
                                            # this much cheaper than what is left of it (0: always)
         turn_in_place_rad: float = 1.2     # a goal this far off the heading: first turn on the spot ...
+        face_tolerance_rad: float = 0.15   # a "reached" goal (the target, x, y) is turned to until this close
+                                           # to straight ahead (the global planner's face_tolerance_rad is wider)
         turn_until_rad: float = 0.6        # ... towards it until it is this close to straight ahead
                                            # (with the goal behind, A* re-planned every second flips
                                            # between turning left and right and the robot stays put)
@@ -243,7 +245,8 @@ class LocalPlanner(Operator):
             self._set(None, "idle", now)
             return
         if g.status == "reached":
-            self._set(None, "reached", now)
+            face = self._face(g)                      # the global planner's dwell waits for this
+            self._set(face, "ok" if face is not None else "reached", now)
             return
         if g.status == "scan":
             self._set(None, "scan", now)             # turning on the spot: nothing to collide with
@@ -288,6 +291,15 @@ class LocalPlanner(Operator):
         left = float(np.sum((p.lam + u[:, 0] ** 2 + u[:, 1] ** 2) * dts))
         return res.cost >= left * (1.0 - p.commit_margin)
 
+    def _face(self, g: LocalGoal) -> PlanResult | None:
+        """At a reached target (its x, y in the goal): a turn on the spot until it is straight
+        ahead, within ``face_tolerance_rad``; None when it is (or the goal is the robot itself)."""
+        x, y, th = self.robot
+        bearing = float(wrap_angle(math.atan2(g.y - y, g.x - x) - th))
+        if math.hypot(g.x - x, g.y - y) <= self.cfg.goal_tolerance or abs(bearing) <= self.params.face_tolerance_rad:
+            return None
+        return self._turn(bearing, abs(bearing), "face the target")
+
     def _turn_towards(self, g: LocalGoal) -> PlanResult | None:
         """A turn on the spot towards a goal that lies behind the robot (committed to one direction
         until the goal is nearly ahead), as a trajectory; None when A* should plan."""
@@ -301,13 +313,18 @@ class LocalPlanner(Operator):
             return None
         if self._turn_dir is None:
             self._turn_dir = 1.0 if bearing >= 0 else -1.0
-        w = self._turn_dir * p.w_max
-        dur = max(0.2, (abs(bearing) - 0.5 * p.turn_until_rad) / p.w_max)
+        return self._turn(self._turn_dir, abs(bearing) - 0.5 * p.turn_until_rad, "turn on the spot")
+
+    def _turn(self, direction: float, angle: float, note: str) -> PlanResult:
+        """A turn on the spot by ``angle`` (rad) at full rate, the sign of ``direction``, as a trajectory."""
+        x, y, th = self.robot
+        w = math.copysign(self.params.w_max, direction)
+        dur = max(0.2, angle / self.params.w_max)
         t = np.append(np.arange(0.0, dur, 0.1), dur)
         states = np.stack([np.full_like(t, x), np.full_like(t, y), wrap_angle(th + w * t)], 1)
         controls = np.zeros((len(t), 2))
         controls[:-1, 1] = w
-        return PlanResult(status="ok", states=states, times=t, controls=controls, note="turn on the spot")
+        return PlanResult(status="ok", states=states, times=t, controls=controls, note=note)
 
     def _set(self, res: PlanResult | None, status: str, now: int) -> None:
         self.status = status

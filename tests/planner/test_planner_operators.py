@@ -83,12 +83,47 @@ def test_local_relevance_is_approached_before_any_submap():
     p = h.take("reference_path")[-1]
     assert p.status == "ok"
     assert np.allclose(p.points.array()[-1][:2], [2.2, 7.2], atol=0.2)
-    # getting there: reached, a dwell for the judge, then nothing left to do
-    h.feed("odom", odom(2.5, 6.6), at_ns=10 * NS)
+    # getting there, facing it: reached, a dwell for the judge, then nothing left to do
+    facing = math.atan2(7.2 - 6.6, 2.2 - 2.5)
+    h.feed("odom", odom(2.5, 6.6, facing), at_ns=10 * NS)
     assert h.take("reference_path")[-1].status == "reached"
-    assert h.take("local_goal")[-1].status == "reached"
-    h.feed("odom", odom(2.5, 6.6), at_ns=20 * NS)
+    g = h.take("local_goal")[-1]
+    assert g.status == "reached" and math.hypot(g.x - 2.2, g.y - 7.2) < 0.3   # the thing, to face
+    h.feed("odom", odom(2.5, 6.6, facing), at_ns=20 * NS)
     assert h.take("reference_path")[-1].status == "none"   # visited; no coverage to explore
+
+
+def test_on_arrival_the_dwell_waits_until_the_robot_faces_the_target():
+    h = Harness(GlobalPlanner, {"dwell_s": 3.0, "face_timeout_s": 8.0})
+    h.feed("task", task("find the sofa"))
+    s = np.full((100, 100), np.nan, np.float32)
+    s[40:60, 40:60] = 0.5
+    s[70:74, 20:24] = 0.92                                  # at about (2.2, 7.2)
+    h.feed("local_relevance", LocalRelevance(origin=[0.0, 0.0], resolution=0.1, score=NDArray.of(s),
+                                             task="find the sofa"))
+    h.feed("odom", odom(5.0, 5.0))
+    h.feed("odom", odom(2.5, 6.6, 0.0), at_ns=10 * NS)     # arrived with the thing 117° to the left
+    assert h.take("reference_path")[-1].status == "reached"
+    h.feed("odom", odom(2.5, 6.6, 0.0), at_ns=15 * NS)
+    assert not h.take("reference_path")                      # still turning: no dwell clock yet
+    h.feed("odom", odom(2.5, 6.6, 1.9), at_ns=16 * NS)     # faces it: the 3 s dwell starts now
+    h.feed("odom", odom(2.5, 6.6, 1.9), at_ns=18 * NS)
+    assert not h.take("reference_path")
+    h.feed("odom", odom(2.5, 6.6, 1.9), at_ns=int(19.5 * NS))
+    assert h.take("reference_path")[-1].status == "none"
+    # a turn that never gets there: the dwell starts after face_timeout_s anyway
+    h2 = Harness(GlobalPlanner, {"dwell_s": 3.0, "face_timeout_s": 8.0})
+    h2.feed("task", task("find the sofa"))
+    h2.feed("local_relevance", LocalRelevance(origin=[0.0, 0.0], resolution=0.1, score=NDArray.of(s),
+                                              task="find the sofa"))
+    h2.feed("odom", odom(5.0, 5.0))
+    h2.feed("odom", odom(2.5, 6.6, 0.0), at_ns=10 * NS)
+    assert h2.take("reference_path")[-1].status == "reached"
+    for t in (14, 18.5, 20, 21.0):
+        h2.feed("odom", odom(2.5, 6.6, 0.0), at_ns=int(t * NS))
+    assert not h2.take("reference_path")                     # 18.5 s: timeout, dwell until 21.5 s
+    h2.feed("odom", odom(2.5, 6.6, 0.0), at_ns=22 * NS)
+    assert h2.take("reference_path")[-1].status == "none"
 
 
 def test_bad_params_are_refused():
@@ -155,9 +190,25 @@ def test_blocked_stops_the_robot_and_reached_too():
         h.feed("odom", odom(float(st[0]), float(st[1]), float(st[2])))
     assert last.status == "blocked"
     assert h.take("cmd_vel")[-1].v == 0.0
-    h.feed("local_goal", LocalGoal(x=2.0, y=0.0, status="reached"))
+    x, y = float(last.states.array()[0][0]), float(last.states.array()[0][1])
+    h.feed("local_goal", LocalGoal(x=x, y=y, status="reached"))        # reached where it stands
     assert h.take("trajectory")[-1].status == "reached"
     assert h.take("cmd_vel")[-1].v == 0.0
+
+
+def test_a_reached_goal_beside_the_robot_is_turned_to_then_the_robot_stands():
+    h = Harness(LocalPlanner, {})
+    h.feed("odom", odom(2.0, 0.0, 0.0))
+    h.feed("local_map", wall_map(floor=False))
+    h.feed("local_goal", LocalGoal(x=2.0, y=1.2, status="reached"))     # the target to the left
+    tr = h.take("trajectory")[-1]
+    cmd = h.take("cmd_vel")[-1]
+    assert tr.status == "ok" and cmd.v == 0.0 and cmd.w > 0.0           # on the spot, to the left
+    assert abs(float(tr.states.array()[-1][2]) - math.pi / 2) < 0.2
+    h.feed("odom", odom(2.0, 0.0, math.pi / 2 - 0.05))
+    h.feed("tick", Tick(count=2), at_ns=h.ctx.time_ns + 2 * NS)
+    assert h.take("trajectory")[-1].status == "reached"
+    assert h.take("cmd_vel")[-1].w == 0.0
 
 
 def test_new_map_that_cuts_the_trajectory_triggers_a_replan():

@@ -346,7 +346,7 @@ def test_after_a_relevance_detour_the_interrupted_frontier_keeps_its_place():
     info = GridInfo(g, np.zeros(2), res)
 
     def core_for(resume):
-        cfg = GlobalConfig(resume_frontier=resume, scan_at_start=False, scan_on_arrival=False,
+        cfg = GlobalConfig(resume_frontier=resume, scan_at_start=False, scan_on_arrival=False, face_on_arrival=False,
                            local_prior=False, explore=ExplorationConfig(hysteresis=0.3))
         return GlobalPlannerCore(cfg)
 
