@@ -12,8 +12,10 @@ Per run directory (as ``tools/eval_paper.py`` and ``atlas-flow mission`` leave t
   ``--near`` metres of a true target (``ok-true``) or not (``ok-false``);
 - ``switches``: how often the relevance target moved by more than 1.2 m from one plan to the next;
 - ``arrivals``: per ``reached`` dwell, the nearest true target's distance and bearing from the
-  robot's heading, and the judge's best score during the dwell with the sim label of its best
-  match (the label is in the judge's description for evaluation only);
+  robot's heading, the judge's best score during the dwell with the sim label of its best match
+  (the label is in the judge's description for evaluation only), and how far the robot stood from
+  the planner's target (both in the estimated frame) — with ``on`` when that target lay within
+  0.5 m of a true one;
 - indoor worlds: ``entered`` — sim s at which the robot first stood in the building's corridor
   (the start is in the grounds; a late entry is a lap round the building) and ``at door`` —
   seconds just outside the exit (3 m), and of those not driving (|v| < 0.05 m/s).
@@ -48,7 +50,9 @@ class Diagnosis:
     sp_pl: float
     time: dict[str, float] = field(default_factory=dict)
     switches: int = 0
-    arrivals: list[tuple[float, float, float, str]] = field(default_factory=list)  # distance, bearing°, judge, label
+    # per arrival: nearest true target's distance and bearing (°), the judge's best and its label, the
+    # planner's target: its distance from the robot and from the nearest true target
+    arrivals: list[tuple[float, float, float, str, float, float]] = field(default_factory=list)
     held: list[tuple[float, float, float, float, float]] = field(default_factory=list)  # t, x, y, seconds, true dist
     entered_s: float | None = None
     door_s: float = 0.0
@@ -73,7 +77,8 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
     poses: list[tuple[float, float, float, float, float]] = []      # t, x, y, theta, v (true)
     arrival: list | None = None
     status = None
-    pose = None
+    pose = est = None
+    target: np.ndarray | None = None          # the last relevance target planned (estimated frame)
     for m in McapReader(run_dir / "mission.mcap").records():
         tp = _topic(m.topic)
         if tp not in TOPICS:
@@ -85,15 +90,21 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
             x = msg.true_x if msg.true_x is not None else msg.x
             y = msg.true_y if msg.true_y is not None else msg.y
             pose = (t, x, y, th, msg.v)
+            est = (msg.x, msg.y)
             poses.append(pose)
         elif tp == "global_planner/reference_path":
             paths.append((t, msg.status, msg.points.array()[-1, :2].astype(float)))
+            if msg.status == "ok":
+                target = paths[-1][2]
         elif tp == "global_planner/local_goal":
             if msg.status == "reached" and status != "reached" and pose is not None:
                 c = _closest_points(shapes, np.array([pose[1:3]]))[0]
                 bearing = math.degrees((math.atan2(c[1] - pose[2], c[0] - pose[1]) - pose[3] + math.pi)
                                        % (2 * math.pi) - math.pi)
-                arrival = [math.hypot(c[0] - pose[1], c[1] - pose[2]), bearing, 0.0, ""]
+                arrival = [math.hypot(c[0] - pose[1], c[1] - pose[2]), bearing, 0.0, "", math.nan, math.nan]
+                if target is not None and est is not None:
+                    arrival[4] = math.hypot(target[0] - est[0], target[1] - est[1])
+                    arrival[5] = float(shapes.distances(target[None]).min()) if len(shapes) else math.inf
                 d.arrivals.append(arrival)               # filled in by the verdicts that follow
             elif msg.status != "reached":
                 arrival = None
@@ -148,14 +159,15 @@ def _door(d: Diagnosis, poses, info: dict) -> None:
 
 def describe(d: Diagnosis, targets: bool = False) -> str:
     tm = " ".join(f"{k} {v:.0f}" for k, v in sorted(d.time.items()))
-    arr = " ".join(f"[{a[0]:.1f} m {a[1]:+.0f}° judge {a[2]:.2f} {a[3]}]" for a in d.arrivals)
+    arr = " ".join(f"[{a[0]:.1f} m {a[1]:+.0f}° judge {a[2]:.2f} {a[3]}; target {a[4]:.1f} m{' on' if a[5] < 0.5 else ''}]"
+                   for a in d.arrivals)
     out = [f"{d.run}: {'found' if d.success else 'FAILED'}, SP/PL {d.sp_pl:.2f}; time (sim s): {tm}; "
            f"target switches {d.switches}"]
     if d.door_s or d.entered_s is not None:
         ent = "never" if d.entered_s is None else f"{d.entered_s:.0f} s"
         out.append(f"  entered the building: {ent}; at the exit door {d.door_s:.0f} s "
                    f"({d.door_still_s:.0f} s not driving)")
-    out.append(f"  arrivals (nearest true target, its bearing, the judge's best): {arr or 'none'}")
+    out.append(f"  arrivals (nearest true target, its bearing, the judge's best; the planner's target): {arr or 'none'}")
     if targets:
         for t, x, y, dt, dist in d.held:
             out.append(f"    {t:6.1f} s  target ({x:.1f}, {y:.1f}) held {dt:.1f} s, {dist:.1f} m from a true target")
@@ -180,6 +192,12 @@ def main(argv: list[str] | None = None) -> int:
     diags = [diagnose(r, a.near) for r in found]
     for dg in diags:
         print(describe(dg, a.targets))
+    on = [x for dg in diags for x in dg.arrivals if x[5] < 0.5]
+    if len(diags) > 1 and on:
+        true_d = np.array([x[0] for x in on])
+        print(f"all runs: {len(on)} arrivals at a target within 0.5 m of a true one; the robot stood "
+              f"{np.median(true_d):.2f} m from the true target (median; {true_d.min():.2f}-{true_d.max():.2f}), "
+              f"{np.mean(true_d <= 1.35):.0%} of them within 1.35 m (the judge's 1.2 m range from a camera 0.15 m ahead)")
     if a.json:
         a.json.write_text(json.dumps([dg.__dict__ for dg in diags], indent=1))
     return 0
