@@ -62,11 +62,11 @@ class LocalPlanner(Operator):
         commit_margin: float = 0.15        # a new plan replaces the current trajectory only when it is
                                            # this much cheaper than what is left of it (0: always)
         turn_in_place_rad: float = 1.2     # a goal this far off the heading: first turn on the spot ...
-        face_tolerance_rad: float = 0.15   # a "reached" goal (the target, x, y) is turned to until this close
-                                           # to straight ahead (the global planner's face_tolerance_rad is wider)
         turn_until_rad: float = 0.6        # ... towards it until it is this close to straight ahead
                                            # (with the goal behind, A* re-planned every second flips
                                            # between turning left and right and the robot stays put)
+        face_tolerance_rad: float = 0.15   # a "reached" goal (the target, x, y) is turned to until this close
+                                           # to straight ahead (the global planner's face_tolerance_rad is wider)
         bump_s: float = 1.5                # driving commanded this long (sim s) with no motion measured:
                                            # an unseen obstacle ahead becomes a virtual one (0: off)
         bump_sigma: float = 0.03           # ... a Gaussian of this sigma at its safe distance ahead
