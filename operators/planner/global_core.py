@@ -32,6 +32,8 @@ import msgspec
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
+from operators.common.geometry import wrap_angle
+
 from .exploration import ExplorationConfig, approach_path, choose_frontier, scan_target
 from .grid import OCCUPIED, GridInfo, clear_lines, path_on_grid, traversable
 from .global_planner import (Layer, build_submap_graph, budgeted_search, local_goal_on_path,
@@ -306,16 +308,22 @@ class GlobalPlannerCore:
         if not np.isfinite(util.flat[k]) or util.flat[k] <= 0:
             return None
         target = np.array([x.flat[k], y.flat[k]])
-        way = None
-        if info is not None:
-            # through known free space when it gets near the target, else by the frontier on the way
-            way = approach_path(info, robot[:2], target, cfg.explore, cfg.reach_radius_m,
-                                self.blacklist + self._deferred(), passable=grid.passable(thr))
+        way = self._way_to(target, robot, info, grid)
         path, via = (np.stack([robot[:2], target]), False) if way is None else way
         rel = float(mean.flat[k])
         return Plan("local", "ok", path, target, float(util.flat[k]), [],
                     f"local relevance {rel:.3f}{' via a frontier' if via else ''}",
                     tier=self._bonus(rel) > 0, via_frontier=via)
+
+    def _way_to(self, target: np.ndarray, robot: np.ndarray, info: GridInfo | None,
+                grid: RelevanceGrid | None) -> tuple[np.ndarray, bool] | None:
+        """``(path, via_frontier)`` to a seen target: through known free space when it gets near
+        it, else by the frontier on the way (the target's own cells are passable); None without one."""
+        if info is None:
+            return None
+        return approach_path(info, robot[:2], target, self.cfg.explore, self.cfg.reach_radius_m,
+                             self.blacklist + self._deferred(),
+                             passable=grid.passable(self._local_threshold()) if grid is not None else None)
 
     def explore_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str, lr=None) -> Plan | None:
         if info is None:
@@ -420,12 +428,7 @@ class GlobalPlannerCore:
             return best
         if any(math.hypot(cur.target[0] - e[0], cur.target[1] - e[1]) <= e[2] for e in self._excluded()):
             return best
-        way = None
-        if info is not None:
-            grid = self._grid(lr, task)
-            way = approach_path(info, robot[:2], cur.target, cfg.explore, cfg.reach_radius_m,
-                                self.blacklist + self._deferred(),
-                                passable=grid.passable(self._local_threshold()) if grid is not None else None)
+        way = self._way_to(cur.target, robot, info, self._grid(lr, task))
         path, via = (cur.path, cur.via_frontier) if way is None else way
         note = cur.note if cur.note.startswith("kept") else f"kept over {best.kind} ({best.note}): {cur.note}"
         return Plan(cur.kind, "ok", path, cur.target.copy(), cur.utility, cur.vantage, note,
@@ -639,8 +642,7 @@ class GlobalPlannerCore:
         dx, dy = float(target[0] - robot[0]), float(target[1] - robot[1])
         if math.hypot(dx, dy) < 0.3:
             return True                  # on top of it: no bearing to speak of
-        off = (math.atan2(dy, dx) - float(robot[2]) + math.pi) % (2 * math.pi) - math.pi
-        return abs(off) <= self.cfg.face_tolerance_rad
+        return abs(float(wrap_angle(math.atan2(dy, dx) - float(robot[2])))) <= self.cfg.face_tolerance_rad
 
     def local_goal(self, robot: np.ndarray, info: GridInfo | None = None) -> tuple[np.ndarray, str]:
         p = self.plan
