@@ -37,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 from atlas_flow.mcapio import McapReader  # noqa: E402
 from atlas_flow.messages import decode, resolve_type  # noqa: E402
+from operators.common.geometry import wrap_angle  # noqa: E402
 from operators.sim.groundtruth import (_closest_points, sim_world_from_log, target_shapes,  # noqa: E402
                                        targets_for, world_for)
 
@@ -99,8 +100,7 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
         elif tp == "global_planner/local_goal":
             if msg.status == "reached" and status != "reached" and pose is not None:
                 c = _closest_points(shapes, np.array([pose[1:3]]))[0]
-                bearing = math.degrees((math.atan2(c[1] - pose[2], c[0] - pose[1]) - pose[3] + math.pi)
-                                       % (2 * math.pi) - math.pi)
+                bearing = math.degrees(float(wrap_angle(math.atan2(c[1] - pose[2], c[0] - pose[1]) - pose[3])))
                 arrival = [math.hypot(c[0] - pose[1], c[1] - pose[2]), bearing, 0.0, "", math.nan, math.nan]
                 if target is not None and est is not None:
                     arrival[4] = math.hypot(target[0] - est[0], target[1] - est[1])
