@@ -68,7 +68,10 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # 1.5 m target region (at 1.0 m the robot never got near a big table)
     explore_reach_m: float = 0.5          # a frontier target is reached this close
     explore_giveup_radius_m: float = 1.5  # frontiers this close to one given up on are skipped too
+    arrive_radius_m: float = 1.2          # a relevance target is reached (the robot stops) this close ...
     approach_margin_m: float = 0.6        # ... or this close to where the robot can get nearest
+    settle_s: float = 0.0                 # ... or after this long within reach_radius_m short of that (the
+                                          # local planner keeps it off the thing); 0: off
     visited_radius_m: float = 1.5
     dwell_s: float = 3.0                  # pause at a reached relevant target (for the judge)
     face_on_arrival: bool = True          # ... facing it: the dwell starts once the heading is within
@@ -169,6 +172,7 @@ class GlobalPlannerCore:
         self.deferred: list[tuple[float, float, float, float]] = []     # (x, y, radius, until)
         self._now = 0.0
         self._collapsed_since: float | None = None
+        self._near_since = math.inf             # when the robot came within reach_radius_m of the target
         self.scans: list[tuple[float, float, float]] = []
         self.plan: Plan | None = None
         self.dwell_until: float = -math.inf       # inf: reached, still turning to face the target
@@ -440,7 +444,7 @@ class GlobalPlannerCore:
         if self.plan is None or _family(self.plan.kind) != _family(best.kind) or \
                 np.linalg.norm(self.plan.target - best.target) > self.cfg.reach_radius_m:
             self._progress = (float(np.linalg.norm(best.target - robot[:2])), now)
-            self._collapsed_since = None
+            self._collapsed_since, self._near_since = None, math.inf
         best.approach = self._approach(best.target, info) if best.kind in ("relevance", "local") else 0.0
         if best.kind == "explore" and best.note != "look around":
             self._heading = best.target.copy()
@@ -542,8 +546,11 @@ class GlobalPlannerCore:
                 else:
                     self.visited_submaps.add(sid)
         d = float(np.linalg.norm(p.target - robot[:2]))
-        reach = cfg.explore_reach_m if p.kind == "explore" else max(cfg.reach_radius_m, p.approach + cfg.approach_margin_m)
-        if d <= reach and (p.kind == "explore" or self._in_view(robot, p, info)):
+        reach = cfg.explore_reach_m if p.kind == "explore" else max(cfg.arrive_radius_m, p.approach + cfg.approach_margin_m)
+        if p.kind != "explore" and d <= cfg.reach_radius_m:
+            self._near_since = min(self._near_since, now)
+        settled = cfg.settle_s > 0 and now - self._near_since >= cfg.settle_s
+        if (d <= reach or settled) and (p.kind == "explore" or self._in_view(robot, p, info)):
             return self._reached(now, robot)
         if p.via_frontier and np.linalg.norm(p.path[-1] - robot[:2]) <= cfg.explore_reach_m:
             # at the frontier on the way to a seen target: blacklist it (it did its job), then
