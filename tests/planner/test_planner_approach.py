@@ -128,3 +128,36 @@ def test_relevance_grid_filters_prior_and_passable():
     assert g["max"].passable(0.62)(np.array([[1.05, 1.05], [2.5, 0.5]])).tolist() == [True, False]
     with pytest.raises(ValueError):
         RelevanceGrid(s, (0.0, 0.0), 0.1, "median")
+
+
+def test_a_target_is_reached_at_the_arrive_radius_or_after_settling_near_it():
+    """The robot stops arrive_radius_m from a relevance target; held further off (inside
+    reach_radius_m) by something the map does not show, it counts as there after settle_s."""
+    g = np.full((40, 40), FREE, np.uint8)          # an open 10 m x 10 m room
+    s = np.full((100, 100), 0.3, np.float32)
+    s[48:52, 58:62] = 0.95                         # the tv at (6, 5)
+    lr = LocalRelevance(origin=[0.0, 0.0], resolution=0.1, score=NDArray.of(s), task="find the tv")
+
+    def planner(**cfg):
+        h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "face_on_arrival": False,
+                                    "arrive_radius_m": 0.8, "approach_margin_m": 0.3, **cfg})
+        h.feed("task", task())
+        h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(g)))
+        h.feed("local_relevance", lr)
+        return h
+
+    def status(h, x, t_s):
+        h.feed("odom", odom(x, 5.0), at_ns=int(t_s * NS))
+        out = h.take("reference_path")
+        return out[-1].status if out else h.op.core.plan.status
+
+    h = planner()
+    assert status(h, 3.0, 0.0) == "ok"
+    assert status(h, 5.0, 1.0) == "ok"             # 1.0 m off: inside reach_radius_m, not yet there
+    assert status(h, 5.0, 15.0) == "ok"            # settle off: it waits for the robot
+    assert status(h, 5.25, 16.0) == "reached"      # 0.75 m off
+    h = planner(settle_s=5.0)
+    assert status(h, 3.0, 0.0) == "ok"
+    assert status(h, 5.0, 1.0) == "ok"
+    assert status(h, 5.0, 4.0) == "ok"             # near for 3 s
+    assert status(h, 5.0, 6.5) == "reached"        # near for 5.5 s
