@@ -58,6 +58,14 @@ class Diagnosis:
     entered_s: float | None = None
     door_s: float = 0.0
     door_still_s: float = 0.0
+    # the judge's "yes": sim s, the plan status then, the label of its best match, the robot's distance
+    # from the nearest true target; None when it never said yes
+    final_yes: tuple[float, str, str, float] | None = None
+
+
+def _closest_points_distance(shapes, xy) -> float:
+    c = _closest_points(shapes, np.array([xy]))[0]
+    return math.hypot(c[0] - xy[0], c[1] - xy[1])
 
 
 def _topic(full: str) -> str:
@@ -109,10 +117,14 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
             elif msg.status != "reached":
                 arrival = None
             status = msg.status
-        elif tp == "judge/verdict" and arrival is not None and msg.score > arrival[2]:
-            arrival[2] = float(msg.score)
-            if "[sim label there: " in msg.description:
-                arrival[3] = msg.description.split("[sim label there: ")[1].split("]")[0]
+        elif tp == "judge/verdict":
+            label = msg.description.split("[sim label there: ")[1].split("]")[0] \
+                if "[sim label there: " in msg.description else ""
+            if arrival is not None and msg.score > arrival[2]:
+                arrival[2], arrival[3] = float(msg.score), label
+            if msg.done and d.final_yes is None and pose is not None:
+                dist = float(_closest_points_distance(shapes, pose[1:3]))
+                d.final_yes = (t - (poses[0][0] if poses else t), status or "", label, dist)
     _plan_time(d, paths, shapes, near_m)
     if kind == "indoor" and "building_m" in world.info:
         _door(d, poses, world.info)
@@ -167,6 +179,10 @@ def describe(d: Diagnosis, targets: bool = False) -> str:
         ent = "never" if d.entered_s is None else f"{d.entered_s:.0f} s"
         out.append(f"  entered the building: {ent}; at the exit door {d.door_s:.0f} s "
                    f"({d.door_still_s:.0f} s not driving)")
+    if d.final_yes is not None:
+        t, st, label, dist = d.final_yes
+        out.append(f"  the judge said yes at {t:.0f} s (plan {st or '-'}), its best match {label or '?'}, "
+                   f"the robot {dist:.2f} m from the nearest true target")
     out.append(f"  arrivals (nearest true target, its bearing, the judge's best; the planner's target): {arr or 'none'}")
     if targets:
         for t, x, y, dt, dist in d.held:

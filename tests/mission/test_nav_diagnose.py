@@ -55,3 +55,10 @@ def test_entering_the_building_and_waiting_at_its_exit(nd):
 def test_a_directory_that_is_no_run_is_skipped_with_exit_2(nd, tmp_path, capsys):
     assert nd.main([str(tmp_path)]) == 2
     assert "not a mission run directory" in capsys.readouterr().err
+
+
+def test_the_judges_yes_is_described_with_where_the_robot_stood(nd):
+    d = nd.Diagnosis("r", False, 0.0, final_yes=(171.0, "ok", "couch", 1.38))
+    text = nd.describe(d)
+    assert "the judge said yes at 171 s (plan ok), its best match couch, the robot 1.38 m" in text
+    assert "judge said yes" not in nd.describe(nd.Diagnosis("r", False, 0.0))
