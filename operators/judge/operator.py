@@ -22,13 +22,14 @@ class Judge(Operator):
         backend: str = "relevance"          # relevance | llava-onevision | sim-oracle
         threshold: float = 0.79             # calibrated relevance above which a pixel is "hot"
         mode: str = "calibrated"            # see operators.common.relevance
-        max_depth: float = 1.2              # the target must be this close to the camera to count:
-                                            # along the pixel's ray (range_gate) — 1.2 m + the camera's
-                                            # 0.15 m ahead of the base centre stays inside the 1.5 m
-                                            # target region of a task (its default radius; scored on
-                                            # 0.1 m cells, shrunk by one) from anywhere in the view,
-                                            # with room for the footprint's cells: at 1.3 m a "yes"
-                                            # came 1.38 m out and scored as a failure
+        max_depth: float = 1.0              # the target must be this close to the camera to count:
+                                            # along the pixel's ray (range_gate). The camera is 0.15 m
+                                            # ahead of the base centre and a task's target region 1.5 m
+                                            # (scored on 0.1 m cells, shrunk by one); at 1.2 m every "yes"
+                                            # of sessions 12-13 came as the thing entered the range,
+                                            # 1.16-1.66 m from it, and those past ~1.3 m (half) scored
+                                            # as failures — the hot pixels are often the chair or couch
+                                            # it lies on; at 1.0 m, 1.04-1.06 m (session 14)
         range_gate: bool = True             # max_depth bounds the ray length, not the z depth
         look_depth: float = 3.0             # relevance backend: the pixels out to here are scored too
                                             # (<= max_depth: none), and a frame whose best match lies

@@ -140,7 +140,7 @@ def test_a_target_is_reached_at_the_arrive_radius_or_after_settling_near_it():
 
     def planner(**cfg):
         h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "face_on_arrival": False,
-                                    "arrive_radius_m": 0.8, "approach_margin_m": 0.3, **cfg})
+                                    **cfg})                # the defaults: arrive 0.8 m, reach 1.2 m, settle 5 s
         h.feed("task", task())
         h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(g)))
         h.feed("local_relevance", lr)
@@ -151,12 +151,12 @@ def test_a_target_is_reached_at_the_arrive_radius_or_after_settling_near_it():
         out = h.take("reference_path")
         return out[-1].status if out else h.op.core.plan.status
 
-    h = planner()
+    h = planner(settle_s=0.0)
     assert status(h, 3.0, 0.0) == "ok"
     assert status(h, 5.0, 1.0) == "ok"             # 1.0 m off: inside reach_radius_m, not yet there
     assert status(h, 5.0, 15.0) == "ok"            # settle off: it waits for the robot
     assert status(h, 5.25, 16.0) == "reached"      # 0.75 m off
-    h = planner(settle_s=5.0)
+    h = planner()
     assert status(h, 3.0, 0.0) == "ok"
     assert status(h, 5.0, 1.0) == "ok"
     assert status(h, 5.0, 4.0) == "ok"             # near for 3 s
