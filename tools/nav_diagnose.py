@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 from atlas_flow.mcapio import McapReader  # noqa: E402
 from atlas_flow.messages import decode, resolve_type  # noqa: E402
 from operators.common.geometry import wrap_angle  # noqa: E402
+from operators.judge.operator import Judge  # noqa: E402
 from operators.sim.groundtruth import (_closest_points, sim_world_from_log, target_shapes,  # noqa: E402
                                        targets_for, world_for)
 
@@ -209,11 +210,13 @@ def main(argv: list[str] | None = None) -> int:
     for dg in diags:
         print(describe(dg, a.targets))
     on = [x for dg in diags for x in dg.arrivals if x[5] < 0.5]
+    judge_m = Judge.Params().max_depth
     if len(diags) > 1 and on:
         true_d = np.array([x[0] for x in on])
         print(f"all runs: {len(on)} arrivals at a target within 0.5 m of a true one; the robot stood "
               f"{np.median(true_d):.2f} m from the true target (median; {true_d.min():.2f}-{true_d.max():.2f}), "
-              f"{np.mean(true_d <= 1.35):.0%} of them within 1.35 m (the judge's 1.2 m range from a camera 0.15 m ahead)")
+              f"{np.mean(true_d <= judge_m + 0.15):.0%} of them within {judge_m + 0.15:.2f} m (the judge's "
+              f"{judge_m:.1f} m range from a camera 0.15 m ahead)")
     if a.json:
         a.json.write_text(json.dumps([dg.__dict__ for dg in diags], indent=1))
     return 0
