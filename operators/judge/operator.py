@@ -27,9 +27,9 @@ class Judge(Operator):
                                             # ahead of the base centre and a task's target region 1.5 m
                                             # (scored on 0.1 m cells, shrunk by one); at 1.2 m every "yes"
                                             # of sessions 12-13 came as the thing entered the range,
-                                            # 1.16-1.66 m from it, and those past ~1.3 m (half) scored
+                                            # 1.16-1.66 m from it, and those past ~1.3 m (8 of 17) scored
                                             # as failures — the hot pixels are often the chair or couch
-                                            # it lies on; at 1.0 m, 1.04-1.06 m (session 14)
+                                            # it lies on; at 1.0 m, 1.02-1.06 m (session 14 tuning)
         range_gate: bool = True             # max_depth bounds the ray length, not the z depth
         look_depth: float = 3.0             # relevance backend: the pixels out to here are scored too
                                             # (<= max_depth: none), and a frame whose best match lies
