@@ -70,8 +70,8 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     explore_giveup_radius_m: float = 1.5  # frontiers this close to one given up on are skipped too
     arrive_radius_m: float = 0.8          # a relevance target is reached (the robot stops) this close ...
     approach_margin_m: float = 0.3        # ... or this close to where the robot can get nearest ...
-    settle_s: float = 5.0                 # ... or after this long within reach_radius_m short of that (the
-                                          # local planner keeps it off the thing); 0: off. Stopping at 1.2 m,
+    settle_s: float = 5.0                 # ... or after this long within settle_slack_m of that (the local
+    settle_slack_m: float = 0.4           # planner keeps it off the thing); 0 s: off. Stopping at 1.2 m,
                                           # the robot stood a median 1.42 m from the cushion it reached, out
                                           # of the judge's range in 73 % of arrivals (sessions 12-13)
     visited_radius_m: float = 1.5
@@ -174,7 +174,7 @@ class GlobalPlannerCore:
         self.deferred: list[tuple[float, float, float, float]] = []     # (x, y, radius, until)
         self._now = 0.0
         self._collapsed_since: float | None = None
-        self._near_since = math.inf             # when the robot came within reach_radius_m of the target
+        self._near_since = math.inf             # when the robot came within settle_slack_m of stopping
         self.scans: list[tuple[float, float, float]] = []
         self.plan: Plan | None = None
         self.dwell_until: float = -math.inf       # inf: reached, still turning to face the target
@@ -549,7 +549,7 @@ class GlobalPlannerCore:
                     self.visited_submaps.add(sid)
         d = float(np.linalg.norm(p.target - robot[:2]))
         reach = cfg.explore_reach_m if p.kind == "explore" else max(cfg.arrive_radius_m, p.approach + cfg.approach_margin_m)
-        if p.kind != "explore" and d <= cfg.reach_radius_m:
+        if p.kind != "explore" and d <= reach + cfg.settle_slack_m:
             self._near_since = min(self._near_since, now)
         settled = cfg.settle_s > 0 and now - self._near_since >= cfg.settle_s
         if (d <= reach or settled) and (p.kind == "explore" or self._in_view(robot, p, info)):

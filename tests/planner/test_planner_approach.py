@@ -131,8 +131,8 @@ def test_relevance_grid_filters_prior_and_passable():
 
 
 def test_a_target_is_reached_at_the_arrive_radius_or_after_settling_near_it():
-    """The robot stops arrive_radius_m from a relevance target; held further off (inside
-    reach_radius_m) by something the map does not show, it counts as there after settle_s."""
+    """The robot stops arrive_radius_m from a relevance target; held further off (within
+    settle_slack_m of that) by something the map does not show, it counts as there after settle_s."""
     g = np.full((40, 40), FREE, np.uint8)          # an open 10 m x 10 m room
     s = np.full((100, 100), 0.3, np.float32)
     s[48:52, 58:62] = 0.95                         # the tv at (6, 5)
@@ -140,7 +140,7 @@ def test_a_target_is_reached_at_the_arrive_radius_or_after_settling_near_it():
 
     def planner(**cfg):
         h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "face_on_arrival": False,
-                                    **cfg})                # the defaults: arrive 0.8 m, reach 1.2 m, settle 5 s
+                                    **cfg})                # the defaults: arrive 0.8 m, settle 5 s within 0.4 m more
         h.feed("task", task())
         h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(g)))
         h.feed("local_relevance", lr)
@@ -153,7 +153,7 @@ def test_a_target_is_reached_at_the_arrive_radius_or_after_settling_near_it():
 
     h = planner(settle_s=0.0)
     assert status(h, 3.0, 0.0) == "ok"
-    assert status(h, 5.0, 1.0) == "ok"             # 1.0 m off: inside reach_radius_m, not yet there
+    assert status(h, 5.0, 1.0) == "ok"             # 1.0 m off: within the slack, not yet there
     assert status(h, 5.0, 15.0) == "ok"            # settle off: it waits for the robot
     assert status(h, 5.25, 16.0) == "reached"      # 0.75 m off
     h = planner()
