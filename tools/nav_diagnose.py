@@ -16,6 +16,8 @@ Per run directory (as ``tools/eval_paper.py`` and ``atlas-flow mission`` leave t
   (the label is in the judge's description for evaluation only), and how far the robot stood from
   the planner's target (both in the estimated frame) — with ``on`` when that target lay within
   0.5 m of a true one;
+- ``the judge said yes``: when, during which plan, the sim label of its best match and how far
+  the robot stood from the nearest true target (the scored distance);
 - indoor worlds: ``entered`` — sim s at which the robot first stood in the building's corridor
   (the start is in the grounds; a late entry is a lap round the building) and ``at door`` —
   seconds just outside the exit (3 m), and of those not driving (|v| < 0.05 m/s).
@@ -124,7 +126,7 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
             if arrival is not None and msg.score > arrival[2]:
                 arrival[2], arrival[3] = float(msg.score), label
             if msg.done and d.final_yes is None and pose is not None:
-                dist = float(_closest_points_distance(shapes, pose[1:3]))
+                dist = _closest_points_distance(shapes, pose[1:3])
                 d.final_yes = (t - (poses[0][0] if poses else t), status or "", label, dist)
     _plan_time(d, paths, shapes, near_m)
     if kind == "indoor" and "building_m" in world.info:
