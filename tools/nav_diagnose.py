@@ -41,6 +41,7 @@ from atlas_flow.mcapio import McapReader  # noqa: E402
 from atlas_flow.messages import decode, resolve_type  # noqa: E402
 from operators.common.geometry import wrap_angle  # noqa: E402
 from operators.judge.operator import Judge  # noqa: E402
+from operators.sim.core import SimConfig  # noqa: E402
 from operators.sim.groundtruth import (_closest_points, sim_world_from_log, target_shapes,  # noqa: E402
                                        targets_for, world_for)
 
@@ -64,11 +65,6 @@ class Diagnosis:
     # the judge's "yes": sim s, the plan status then, the label of its best match, the robot's distance
     # from the nearest true target; None when it never said yes
     final_yes: tuple[float, str, str, float] | None = None
-
-
-def _closest_points_distance(shapes, xy) -> float:
-    c = _closest_points(shapes, np.array([xy]))[0]
-    return math.hypot(c[0] - xy[0], c[1] - xy[1])
 
 
 def _topic(full: str) -> str:
@@ -126,7 +122,7 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
             if arrival is not None and msg.score > arrival[2]:
                 arrival[2], arrival[3] = float(msg.score), label
             if msg.done and d.final_yes is None and pose is not None:
-                dist = _closest_points_distance(shapes, pose[1:3])
+                dist = float(shapes.distances(np.array([pose[1:3]])).min()) if len(shapes) else math.inf
                 d.final_yes = (t - (poses[0][0] if poses else t), status or "", label, dist)
     _plan_time(d, paths, shapes, near_m)
     if kind == "indoor" and "building_m" in world.info:
@@ -212,13 +208,13 @@ def main(argv: list[str] | None = None) -> int:
     for dg in diags:
         print(describe(dg, a.targets))
     on = [x for dg in diags for x in dg.arrivals if x[5] < 0.5]
-    judge_m = Judge.Params().max_depth
+    judge_m, ahead = Judge.Params().max_depth, SimConfig().camera_forward    # the defaults, not a run's --set
     if len(diags) > 1 and on:
         true_d = np.array([x[0] for x in on])
         print(f"all runs: {len(on)} arrivals at a target within 0.5 m of a true one; the robot stood "
               f"{np.median(true_d):.2f} m from the true target (median; {true_d.min():.2f}-{true_d.max():.2f}), "
-              f"{np.mean(true_d <= judge_m + 0.15):.0%} of them within {judge_m + 0.15:.2f} m (the judge's "
-              f"{judge_m:.1f} m range from a camera 0.15 m ahead)")
+              f"{np.mean(true_d <= judge_m + ahead):.0%} of them within {judge_m + ahead:.2f} m (the judge's "
+              f"{judge_m:.1f} m range from a camera {ahead:.2f} m ahead)")
     if a.json:
         a.json.write_text(json.dumps([dg.__dict__ for dg in diags], indent=1))
     return 0
