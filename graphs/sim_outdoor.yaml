@@ -93,6 +93,7 @@ nodes:
       odom: sim/odom
       coverage: mapper/coverage
       local_relevance: clusterer/local_relevance
+      verdict: {source: judge/verdict, queue: {policy: fifo, size: 16}}   # what the judge saw hot beyond its range
       task: {source: encoder/task_embedding, latched: true}
       tick: timer/ms/5000
 

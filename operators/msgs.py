@@ -235,6 +235,10 @@ class Verdict(Message, kw_only=True):
     score: float = 0.0
     backend: str = ""
     evidence: NDArray | None = None   # H×W×3 uint8
+    # where the frame's best match lies when it is hot but beyond the judge's range (world x, y, z
+    # by the frame's odometry pose; None: nothing such): the planner takes the robot closer
+    sighting: list[float] | None = None
+    sighting_score: float = 0.0
 
 
 class MissionSummary(Message, kw_only=True):

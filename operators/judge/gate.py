@@ -23,7 +23,9 @@ on; a wall's texture read as a cushion does not).
 ``beyond_peak`` is the best of them. A view whose best match lies beyond the range has not
 reached the target yet: a cushion on a couch scores above the couch, and a judge that takes the
 couch at 1.2 m for the cushion 1.5 m behind it says "yes" outside the target region (three of
-ten tuning missions in session 9 ended that way).
+ten tuning missions in session 9 ended that way).  With ``intrinsics``, ``beyond_point`` is where
+that best match is (camera frame): the judge tells the planner, which takes the robot closer
+(:mod:`operators.planner.sightings`).
 """
 from __future__ import annotations
 
@@ -49,6 +51,7 @@ class GateResult:
     look: np.ndarray | None = None      # H'×W' relevance out to look_depth (in range and beyond), NaN elsewhere
     flat_fraction: float = 0.0          # of the in-range pixels above threshold, the share left out as lying
                                         # on the view's dominant plane (flat_relief_m)
+    beyond_point: np.ndarray | None = None  # camera-frame xyz of the best cell beyond range (with intrinsics)
 
     def best_is_beyond(self, margin: float) -> bool:
         """True when something out of range matches the task better than anything in range
@@ -119,12 +122,18 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         if hot.any():
             pts = cell_points(z, np.asarray(depth).shape[:2], intrinsics)[valid]
             flat[valid] = on_dominant_plane(pts, hot[valid], flat_relief_m)
-    beyond_peak = float(rel[beyond].max()) if beyond.any() else float("-inf")
+    beyond_peak, beyond_point = float("-inf"), None
+    if beyond.any():
+        kb = int(np.nanargmax(np.where(beyond, rel, -np.inf)))
+        beyond_peak = float(rel.flat[kb])
+        if intrinsics is not None:
+            beyond_point = cell_points(z, np.asarray(depth).shape[:2], intrinsics)[divmod(kb, fw)].astype(np.float64)
     look = rel.copy() if beyond.any() else rel
     rel[beyond] = np.nan                     # the returned map is the range's only
     n_valid = int(valid.sum())
     if n_valid == 0:
-        return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel, beyond_peak=beyond_peak, look=look)
+        return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel, beyond_peak=beyond_peak, look=look,
+                          beyond_point=beyond_point)
     vals = rel[valid]
     above = (vals > threshold) & named[valid]
     k = int(np.nanargmax(np.where(valid, rel, -np.inf)))
@@ -141,4 +150,5 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         beyond_peak=beyond_peak,
         look=look,
         flat_fraction=float(flat[valid].sum() / max(1, above.sum())),
+        beyond_point=beyond_point,
     )

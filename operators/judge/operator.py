@@ -1,5 +1,7 @@
 """The task judge: gates each frame by task relevance, then asks a backend whether the task is
-done. A "yes" verdict ends the current task (the mission node moves on)."""
+done. A "yes" verdict ends the current task (the mission node moves on).  A frame whose best
+match is hot but beyond the range carries where it is (``Verdict.sighting``, world frame by
+the frame's odometry pose): the global planner goes closer to it."""
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -9,6 +11,7 @@ import numpy as np
 
 from atlas_flow.messages import NDArray
 from atlas_flow.operator import Operator
+from operators.common.geometry import quat_to_matrix
 from operators.common.relevance import TaskSpace, nearest_class, task_classes
 from operators.msgs import RGBD, FeatureMap, TaskEmbedding, Verdict
 
@@ -123,8 +126,13 @@ class Judge(Operator):
         if ans.done:
             self.said_yes = True
             self.log.info("task %r: YES — %s", self.task_text, ans.description)
+        seen = None
+        if not ans.done and g.beyond_point is not None and g.beyond_peak > p.threshold and \
+                g.best_is_beyond(p.beyond_margin):
+            seen = (quat_to_matrix(frame.pose.q) @ g.beyond_point + np.asarray(frame.pose.t, np.float64)).tolist()
         self.send("verdict", Verdict(done=ans.done, task=self.task_text, description=ans.description, score=ans.score,
                                      backend=p.backend, evidence=NDArray.of(_thumbnail(rgb, p.evidence_width)) if ans.done else None,
+                                     sighting=seen, sighting_score=g.beyond_peak if seen is not None else 0.0,
                                      header=self.ctx.header(stamp=frame.header.stamp)))
 
     def _ground_hot(self, features: np.ndarray, look: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

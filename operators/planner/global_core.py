@@ -41,6 +41,7 @@ from .global_planner import (Layer, build_submap_graph, budgeted_search, local_g
 from .relevance_grid import RelevanceGrid
 from .scan import Turn, unseen_fraction
 from .scores import NORMALISATIONS, RegionTable
+from .sightings import Sightings
 
 
 class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -120,6 +121,9 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # scan: the camera (75° wide) never sees a door beside its path
                                           # (indoor-1: four of five runs circled the building outside); None: off
     wait_for_task: bool = True            # do not move before the task embedding arrives
+    follow_sightings: bool = True         # go closer to what the judge saw hot beyond its range (planner/sightings.py):
+    sighting_ttl_s: float = 20.0          # seen within this long by this many frames within 0.5 m of each other,
+    sighting_frames: int = 2              # it is a target of the top tier, before the map's relevance targets
     explore: ExplorationConfig = msgspec.field(default_factory=ExplorationConfig)   # frontier scoring
 
     def check(self) -> None:
@@ -141,7 +145,7 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 @dataclass
 class Plan:
-    kind: str                           # relevance | local | explore | none
+    kind: str                           # relevance | local | sighting | explore | scan | none
     status: str                         # ok | explore | reached | none
     path: np.ndarray                    # N×2
     target: np.ndarray                  # xy
@@ -153,8 +157,11 @@ class Plan:
     via_frontier: bool = False          # the path ends at a frontier on the way (target not yet reachable)
 
 
+TARGET_KINDS = ("relevance", "local", "sighting")     # plans that end at something relevant
+
+
 def _family(kind: str) -> str:
-    return "target" if kind in ("relevance", "local") else kind
+    return "target" if kind in TARGET_KINDS else kind
 
 
 def _none_plan(robot: np.ndarray, note: str = "") -> Plan:
@@ -192,6 +199,7 @@ class GlobalPlannerCore:
         self.areas: list[list[float]] = []      # [x, y, seconds spent on targets there]
         self._charged_at: float | None = None
         self._heading: np.ndarray | None = None   # the last frontier target chosen (resume_frontier)
+        self.sightings = Sightings(self.cfg.sighting_ttl_s, self.cfg.sighting_frames)
 
     # ------------------------------------------------------------------ candidates
     def _deferred(self) -> list[tuple[float, float, float]]:
@@ -331,6 +339,24 @@ class GlobalPlannerCore:
                              self.blacklist + self._deferred(),
                              passable=grid.passable(self._local_threshold()) if grid is not None else None)
 
+    def sighting_plan(self, robot: np.ndarray, info: GridInfo | None, lr, task: str) -> Plan | None:
+        """Closer to what the judge saw hot beyond its range (:mod:`.sightings`), or None."""
+        if not self.cfg.follow_sightings:
+            return None
+        s = self.sightings.best(self._now, self._excluded(), (float(robot[0]), float(robot[1])),
+                                self.cfg.distance_scale_m)
+        if s is None:
+            return None
+        target = np.array([s.x, s.y])
+        way = self._way_to(target, robot, info, self._grid(lr, task))
+        path, via = (np.stack([robot[:2], target]), False) if way is None else way
+        util = (s.score - self._local_threshold() + self.cfg.target_bonus) * \
+            math.exp(-float(np.linalg.norm(target - robot[:2])) / self.cfg.distance_scale_m)
+        return Plan("sighting", "ok", path, target, util, [],
+                    f"the judge saw it {s.score:.3f} beyond its range ({s.frames} frames, "
+                    f"{self._now - s.seen_s:.0f} s ago){' via a frontier' if via else ''}",
+                    tier=True, via_frontier=via)
+
     def explore_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str, lr=None) -> Plan | None:
         if info is None:
             return None
@@ -407,14 +433,13 @@ class GlobalPlannerCore:
             if want and not self._scanned_near(robot) and \
                     unseen_fraction(info, robot[:2], cfg.scan_radius_m) >= cfg.scan_min_unseen:
                 return self._set_plan(self._scan_plan(now, robot, f"scan on {why}"), robot, now, info)
-        rel = self.relevance_plan(graph, robot, info, task)
-        loc = self.local_plan(lr, robot, info, task)
-        best = None
-        for p in (rel, loc):
-            if p is None:
-                continue
-            if best is None or p.utility > best.utility * (1.0 + self._bias(p)) / (1.0 + self._bias(best)):
-                best = p
+        best = self.sighting_plan(robot, info, lr, task)     # the judge's own eyes before the map
+        if best is None:
+            for p in (self.relevance_plan(graph, robot, info, task), self.local_plan(lr, robot, info, task)):
+                if p is None:
+                    continue
+                if best is None or p.utility > best.utility * (1.0 + self._bias(p)) / (1.0 + self._bias(best)):
+                    best = p
         best = self._kept(best, robot, info, lr, task)
         if best is None:
             best = self.explore_plan(graph, robot, info, task, lr)
@@ -424,13 +449,15 @@ class GlobalPlannerCore:
 
     def _kept(self, best: Plan | None, robot: np.ndarray, info: GridInfo | None, lr, task: str) -> Plan | None:
         """``commit_to_target``: while another candidate is on offer, the target being approached
-        stays (by a way re-planned from here), unless the other is a tier above it.  With no
+        stays (by a way re-planned from here), unless the other is a tier above it or a sighting
+        (what the judge saw beats what the map holds).  With no
         candidate at all the map no longer holds it relevant: ``best`` (None) stands."""
         cur, cfg = self.plan, self.cfg
         if not cfg.commit_to_target or best is None or cur is None or cur.status != "ok" or \
-                cur.kind not in ("relevance", "local"):
+                cur.kind not in TARGET_KINDS:
             return best
-        if np.linalg.norm(best.target - cur.target) <= cfg.reach_radius_m or (best.tier and not cur.tier):
+        if np.linalg.norm(best.target - cur.target) <= cfg.reach_radius_m or (best.tier and not cur.tier) or \
+                (best.kind == "sighting" and cur.kind != "sighting"):
             return best
         if any(math.hypot(cur.target[0] - e[0], cur.target[1] - e[1]) <= e[2] for e in self._excluded()):
             return best
@@ -447,7 +474,7 @@ class GlobalPlannerCore:
                 np.linalg.norm(self.plan.target - best.target) > self.cfg.reach_radius_m:
             self._progress = (float(np.linalg.norm(best.target - robot[:2])), now)
             self._collapsed_since, self._near_since = None, math.inf
-        best.approach = self._approach(best.target, info) if best.kind in ("relevance", "local") else 0.0
+        best.approach = self._approach(best.target, info) if best.kind in TARGET_KINDS else 0.0
         if best.kind == "explore" and best.note != "look around":
             self._heading = best.target.copy()
         self.plan = best
@@ -477,6 +504,19 @@ class GlobalPlannerCore:
         if p.kind in ("explore", "none"):
             return True
         return loc.tier and np.linalg.norm(loc.target - p.target) > self.cfg.reach_radius_m
+
+    def on_sighting(self, now: float, robot: np.ndarray | None, x: float, y: float, score: float) -> bool:
+        """The judge saw a match beyond its range at (x, y): remember it; True when the plan must
+        be redone now (it counts, and the robot is not scanning, dwelling or on a sighting already)."""
+        self._now = now
+        self.sightings.add(now, x, y, score)
+        p = self.plan
+        if not self.cfg.follow_sightings or robot is None or p is None or now < self.dwell_until:
+            return False
+        if p.kind in ("scan", "sighting") or p.status == "reached":
+            return False
+        return self.sightings.best(now, self._excluded(), (float(robot[0]), float(robot[1])),
+                                   self.cfg.distance_scale_m) is not None
 
     def _approach(self, target: np.ndarray, info: GridInfo | None) -> float:
         """How close the robot can get to a target: distance to the nearest traversable coverage
@@ -592,7 +632,7 @@ class GlobalPlannerCore:
         large thing that looks relevant and never passes the judge."""
         cfg = self.cfg
         last, self._charged_at = self._charged_at, now
-        if cfg.area_budget_s <= 0 or p.kind not in ("relevance", "local") or last is None:
+        if cfg.area_budget_s <= 0 or p.kind not in TARGET_KINDS or last is None:
             return False
         x, y = float(p.target[0]), float(p.target[1])
         near = [a for a in self.areas if math.hypot(a[0] - x, a[1] - y) <= cfg.area_radius_m]

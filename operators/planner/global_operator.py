@@ -12,7 +12,7 @@ import numpy as np
 from atlas_flow.messages import NDArray, Tick
 from atlas_flow.operator import Operator
 from operators.common.geometry import planar_pose
-from operators.msgs import Coverage, LocalGoal, LocalRelevance, Odometry, Path, RegionGraph, TaskEmbedding
+from operators.msgs import Coverage, LocalGoal, LocalRelevance, Odometry, Path, RegionGraph, TaskEmbedding, Verdict
 
 from .global_core import GlobalConfig, GlobalPlannerCore
 from .grid import GridInfo
@@ -41,7 +41,7 @@ class GlobalPlanner(Operator):
         semantic: bool = True
 
     inputs = {"region_graph": RegionGraph, "odom": Odometry, "coverage": Coverage, "tick": Tick,
-              "task": TaskEmbedding, "local_relevance": LocalRelevance}
+              "task": TaskEmbedding, "local_relevance": LocalRelevance, "verdict": Verdict}
     outputs = {"reference_path": Path, "local_goal": LocalGoal}
 
     def setup(self) -> None:
@@ -81,6 +81,12 @@ class GlobalPlanner(Operator):
                 self._replan()
             else:
                 self._send_goal(force=False)
+        elif name == "verdict":
+            # the judge's sighting beyond its range (planner/sightings.py); the baseline sees none
+            if msg.sighting is not None and msg.task == self.task and self.params.semantic and \
+                    self.core.on_sighting(self._now_s(), self.robot, msg.sighting[0], msg.sighting[1],
+                                          msg.sighting_score):
+                self._replan()
         elif name == "tick":
             self._replan()
 

@@ -186,3 +186,40 @@ def test_judge_operator_applies_the_class_check_from_the_tasks_vocabulary():
             h.feed("features", fm)
         done[check] = any(v.done for v in h.take("verdict"))
     assert done == {False: True, True: False}
+
+
+def test_the_judge_tells_where_its_best_match_beyond_the_range_lies():
+    """A couch in range, a cushion 1.5 m off (beyond the 1.2 m range): no yes, and the verdict
+    carries the cushion's world point (the frame's pose: rotated 90° about z, at (1, 2, 0.8))."""
+    ts = _space(np.random.default_rng(2))
+    f = np.zeros((12, 16, 4), np.float32)
+    f[..., 1] = 1.0                                    # background: a negative
+    f[0:6, :, 1] = 0.6
+    f[0:6, :, 0] = 0.8                                 # the couch (top half), partly the target
+    f[8:10, 6:8] = 0
+    f[8:10, 6:8, 0] = 1.0                              # the cushion: feature cells (8..9, 6..7)
+    depth = np.full((48, 64), 1.0, np.float32)
+    depth[24:] = 1.5
+    h = Harness(Judge, {"frames": 1, "threshold": 0.5, "mode": "pairwise", "max_depth": 1.2, "look_depth": 3.0,
+                        "flat_relief_m": 0.0})
+    h.feed("task", TaskEmbedding(text="find cushions", embedding=NDArray.of(ts.embedding),
+                                 negatives=NDArray.of(ts.negatives), pca_mean=NDArray.of(ts.mean),
+                                 pca_components=NDArray.of(ts.components)))
+    s = float(np.sin(np.pi / 4))
+    pose = Pose(t=[1.0, 2.0, 0.8], q=[0.0, 0.0, s, s])
+    intr = Intrinsics(fx=100, fy=100, cx=32, cy=24, width=64, height=48)
+
+    def verdict(d, stamp):
+        frame = RGBD(rgb=NDArray.of(np.zeros((48, 64, 3), np.uint8)), depth=NDArray.of(d), intrinsics=intr, pose=pose)
+        fm = FeatureMap(features=NDArray.of(f.astype(np.float16)), dim=4, full_dim=16)
+        frame.header.stamp = fm.header.stamp = stamp
+        h.feed("rgbd", frame)
+        h.feed("features", fm)
+        return h.take("verdict")[-1]
+
+    v = verdict(depth, 1)
+    assert not v.done and v.sighting is not None and v.sighting_score > 0.5
+    # the box's first cell samples image pixel (26, 34): camera (-0.09, 0.15, 1.5) -> world
+    assert np.allclose(v.sighting, [1.0 - 0.15, 2.0 - 0.09, 0.8 + 1.5], atol=1e-3)
+    near = verdict(np.full((48, 64), 1.0, np.float32), 2)   # all of it in range: a yes, nothing further on
+    assert near.done and near.sighting is None
