@@ -213,6 +213,8 @@ class Path(Message, kw_only=True):
     task: str = ""
     status: str = "ok"            # ok | explore | reached | none
     utility: float = 0.0
+    kind: str = ""                # the global planner's plan kind (relevance | local | sighting | explore | scan | none)
+    note: str = ""                # ... and why it chose it, for the reader of a recording
 
 
 class LocalGoal(Message, kw_only=True):

@@ -18,6 +18,10 @@ Per run directory (as ``tools/eval_paper.py`` and ``atlas-flow mission`` leave t
   0.5 m of a true one;
 - ``the judge said yes``: when, during which plan, the sim label of its best match and how far
   the robot stood from the nearest true target (the scored distance);
+- ``sightings``: frames whose verdict carried a match hot beyond the judge's range, how many of them
+  lay within 0.5 m of a true target, and the places the planner went closer to (plan kind
+  ``sighting``) with their distance from a true target (estimated points shifted by the odometry's
+  error at the time);
 - indoor worlds: ``entered`` — sim s at which the robot first stood in the building's corridor
   (the start is in the grounds; a late entry is a lap round the building) and ``at door`` —
   seconds just outside the exit (3 m), and of those not driving (|v| < 0.05 m/s).
@@ -65,6 +69,9 @@ class Diagnosis:
     # the judge's "yes": sim s, the plan status then, the label of its best match, the robot's distance
     # from the nearest true target; None when it never said yes
     final_yes: tuple[float, str, str, float] | None = None
+    sightings: int = 0                        # verdicts with a match hot beyond the judge's range
+    sightings_on: int = 0                     # ... of them within 0.5 m of a true target
+    sighted: list[tuple[float, float]] = field(default_factory=list)   # sighting targets: sim s, true distance
 
 
 def _topic(full: str) -> str:
@@ -87,6 +94,7 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
     status = None
     pose = est = None
     target: np.ndarray | None = None          # the last relevance target planned (estimated frame)
+    sighted_xy = np.zeros(2)                  # the last sighting target (true frame)
     for m in McapReader(run_dir / "mission.mcap").records():
         tp = _topic(m.topic)
         if tp not in TOPICS:
@@ -104,6 +112,11 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
             paths.append((t, msg.status, msg.points.array()[-1, :2].astype(float)))
             if msg.status == "ok":
                 target = paths[-1][2]
+            if msg.kind == "sighting" and msg.status == "ok" and est is not None and pose is not None:
+                xy = paths[-1][2] + np.array([pose[1] - est[0], pose[2] - est[1]])
+                if not d.sighted or np.linalg.norm(xy - sighted_xy) > 1.2:
+                    d.sighted.append((t - (poses[0][0] if poses else t), _dist(shapes, xy)))
+                sighted_xy = xy
         elif tp == "global_planner/local_goal":
             if msg.status == "reached" and status != "reached" and pose is not None:
                 c = _closest_points(shapes, np.array([pose[1:3]]))[0]
@@ -111,7 +124,7 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
                 arrival = [math.hypot(c[0] - pose[1], c[1] - pose[2]), bearing, 0.0, "", math.nan, math.nan]
                 if target is not None and est is not None:
                     arrival[4] = math.hypot(target[0] - est[0], target[1] - est[1])
-                    arrival[5] = float(shapes.distances(target[None]).min()) if len(shapes) else math.inf
+                    arrival[5] = _dist(shapes, target)
                 d.arrivals.append(arrival)               # filled in by the verdicts that follow
             elif msg.status != "reached":
                 arrival = None
@@ -121,14 +134,22 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
                 if "[sim label there: " in msg.description else ""
             if arrival is not None and msg.score > arrival[2]:
                 arrival[2], arrival[3] = float(msg.score), label
+            if msg.sighting is not None and est is not None and pose is not None:
+                d.sightings += 1
+                d.sightings_on += _dist(shapes, np.array(msg.sighting[:2]) + [pose[1] - est[0], pose[2] - est[1]]) <= 0.5
             if msg.done and d.final_yes is None and pose is not None:
-                dist = float(shapes.distances(np.array([pose[1:3]])).min()) if len(shapes) else math.inf
+                dist = _dist(shapes, pose[1:3])
                 d.final_yes = (t - (poses[0][0] if poses else t), status or "", label, dist)
     _plan_time(d, paths, shapes, near_m)
     if kind == "indoor" and "building_m" in world.info:
         _door(d, poses, world.info)
     d.arrivals = [tuple(a) for a in d.arrivals]
     return d
+
+
+def _dist(shapes, xy) -> float:
+    """Distance from a point to the nearest true target (inf: the task names none in this world)."""
+    return float(shapes.distances(np.asarray(xy, float)[None]).min()) if len(shapes) else math.inf
 
 
 def _plan_time(d: Diagnosis, paths, shapes, near_m: float) -> None:
@@ -146,7 +167,7 @@ def _plan_time(d: Diagnosis, paths, shapes, near_m: float) -> None:
     for t, st, xy, dt in segs:
         key = st
         if st == "ok":
-            dist = float(shapes.distances(xy[None]).min()) if len(shapes) else math.inf
+            dist = _dist(shapes, xy)
             key = "ok-true" if dist <= near_m else "ok-false"
             if dt > 3.0:
                 d.held.append((t - t0, float(xy[0]), float(xy[1]), dt, dist))
@@ -182,6 +203,10 @@ def describe(d: Diagnosis, targets: bool = False) -> str:
         t, st, label, dist = d.final_yes
         out.append(f"  the judge said yes at {t:.0f} s (plan {st or '-'}), its best match {label or '?'}, "
                    f"the robot {dist:.2f} m from the nearest true target")
+    if d.sightings:
+        went = " ".join(f"[{t:.0f} s, {dist:.1f} m]" for t, dist in d.sighted) or "none"
+        out.append(f"  sightings beyond the judge's range: {d.sightings} frames, {d.sightings_on} within 0.5 m of a "
+                   f"true target; went closer (sim s, distance from a true target): {went}")
     out.append(f"  arrivals (nearest true target, its bearing, the judge's best; the planner's target): {arr or 'none'}")
     if targets:
         for t, x, y, dt, dist in d.held:

@@ -101,7 +101,8 @@ class GlobalPlanner(Operator):
         pts = np.zeros((len(plan.path), 3), np.float32)
         pts[:, :2] = plan.path
         self.send("reference_path", Path(header=self.ctx.header("world"), points=NDArray.of(pts),
-                                         task=self.task, status=plan.status, utility=float(plan.utility)))
+                                         task=self.task, status=plan.status, utility=float(plan.utility),
+                                         kind=plan.kind, note=plan.note))
         self.log.debug("plan %s (%s) in %.1f ms: %s", plan.kind, plan.status,
                        1e3 * (time.perf_counter() - t0), plan.note)
         self._send_goal(force=True)

@@ -62,3 +62,11 @@ def test_the_judges_yes_is_described_with_where_the_robot_stood(nd):
     text = nd.describe(d)
     assert "the judge said yes at 171 s (plan ok), its best match couch, the robot 1.38 m" in text
     assert "judge said yes" not in nd.describe(nd.Diagnosis("r", False, 0.0))
+
+
+def test_the_sightings_beyond_the_judges_range_are_described(nd):
+    d = nd.Diagnosis("r", False, 0.0, sightings=5, sightings_on=3, sighted=[(12.0, 0.4), (80.0, 3.2)])
+    text = nd.describe(d)
+    assert "5 frames, 3 within 0.5 m of a true target" in text and "[12 s, 0.4 m] [80 s, 3.2 m]" in text
+    assert "sightings" not in nd.describe(nd.Diagnosis("r", False, 0.0))
+    assert nd._dist(_Shapes(), (10.0, 2.0)) == 2.0
