@@ -30,6 +30,12 @@ How a frontier is scored.
 - Score ``I(c) * exp(-D(c) / distance_scale_m) * (1 + semantic_weight * S(c))``, times
   ``min(1, D / near_m)``: from a frontier a step away the robot sees little it cannot see from
   where it stands (it has usually just looked around there), and every such step is path length.
+- Going back: given the way exploration has been heading (the caller's ``heading``, a unit
+  vector), a frontier at angle θ from it also counts ``exp(-back_cost · max(0, -cos θ))``: ahead
+  and to the sides 1, straight back ``exp(-back_cost)``.  Turning back leaves the frontier ahead
+  to be fetched later, a second trip: on indoor-1 the robot set off east round the building
+  towards its only door, then took a frontier 10 m behind it and drove the whole lap (tuning
+  seeds 1 and 2, session 15).
 The best cell wins, unless the current target still scores within ``hysteresis`` of it (no
 dithering between two similar frontiers); cells nearer than the caller's ``min_distance`` are
 skipped.  With no reachable frontier, :func:`scan_target` gives a point to look around from.
@@ -74,6 +80,8 @@ class ExplorationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True)
     start_clear_m: float = 0.4
     door_gain_m2: float = 0.0        # extra gain of frontier cells within door_radius_m of an opening in a
     door_radius_m: float = 1.5       # mapped wall (doorways.py); 0: openings count nothing extra
+    back_cost: float = 1.5           # a frontier straight back the way exploration came counts exp(-back_cost)
+    back_window_m: float = 3.0       # ... that way: over the last this many metres driven towards frontiers
 
 
 def information_gain(grid: np.ndarray, radius_cells: int, res: float) -> np.ndarray:
@@ -145,11 +153,13 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
                     submaps_xy: np.ndarray | None = None, submap_rel: np.ndarray | None = None,
                     exclude: list[tuple[float, float, float]] | None = None,
                     current: np.ndarray | None = None, min_distance: float = 0.0,
-                    prior: Callable[[np.ndarray], np.ndarray] | None = None) -> FrontierChoice | None:
+                    prior: Callable[[np.ndarray], np.ndarray] | None = None,
+                    heading: np.ndarray | None = None) -> FrontierChoice | None:
     """Best frontier to explore (see the module docstring); None when no frontier is reachable.
     Frontiers nearer than ``min_distance`` (path length) are skipped: standing on one, the robot
     would 'reach' it without moving or looking.  ``prior(xy)`` (K×2 -> K in [0, 1]) is a second
-    semantic prior, e.g. from the local relevance grid; the larger of the two counts."""
+    semantic prior, e.g. from the local relevance grid; the larger of the two counts.
+    ``heading`` (a unit 2-vector, or None): the way exploration has been going (going back costs)."""
     g = np.asarray(info.grid)
     if g.ndim != 2 or g.size == 0:
         raise ValueError(f"coverage grid must be a non-empty 2-D array, got shape {g.shape}")
@@ -191,6 +201,7 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     if prior is not None:
         sem = np.maximum(sem, np.clip(np.nan_to_num(np.asarray(prior(xy), np.float64)), 0.0, 1.0))
     near = np.clip(d / cfg.near_m, 0.0, 1.0) if cfg.near_m > 0 else 1.0
+    near = near * back_factor(xy, robot_xy, heading, cfg.back_cost)
     score = gain * np.exp(-d / cfg.distance_scale_m) * (1.0 + cfg.semantic_weight * sem) * near
     if cfg.gain == "visible":
         # the box gain bounds the visible one from above (nearly): ray-cast the best few hundred only
@@ -212,6 +223,17 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     path[0] = np.asarray(robot_xy, np.float64)[:2]
     return FrontierChoice(target=xy[b], cell=target_rc, score=float(score[b]), distance=float(d[b]),
                           gain=float(gain[b]), semantic=float(sem[b]), path=path, candidates=len(rc))
+
+
+def back_factor(xy: np.ndarray, robot_xy: np.ndarray, heading: np.ndarray | None, back_cost: float) -> np.ndarray:
+    """``exp(-back_cost · max(0, -cos θ))`` per point (K×2), θ its bearing from the robot off
+    ``heading``; ones without a heading."""
+    if heading is None or back_cost <= 0:
+        return np.ones(len(xy))
+    rel = np.asarray(xy, np.float64)[:, :2] - np.asarray(robot_xy, np.float64)[None, :2]
+    n = np.linalg.norm(rel, axis=1)
+    cos = (rel @ np.asarray(heading, np.float64)[:2]) / np.maximum(n, 1e-9)
+    return np.exp(-back_cost * np.clip(-cos, 0.0, 1.0))
 
 
 def door_bonus(grid: np.ndarray, res: float, rc: np.ndarray, cfg: ExplorationConfig) -> np.ndarray:
