@@ -52,6 +52,7 @@ class GateResult:
     flat_fraction: float = 0.0          # of the in-range pixels above threshold, the share left out as lying
                                         # on the view's dominant plane (flat_relief_m)
     beyond_point: np.ndarray | None = None  # camera-frame xyz of the best cell beyond range (with intrinsics)
+    beyond_rc: tuple[int, int] | None = None  # ... and its (row, column) in the feature grid
 
     def best_is_beyond(self, margin: float) -> bool:
         """True when something out of range matches the task better than anything in range
@@ -122,18 +123,18 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         if hot.any():
             pts = cell_points(z, np.asarray(depth).shape[:2], intrinsics)[valid]
             flat[valid] = on_dominant_plane(pts, hot[valid], flat_relief_m)
-    beyond_peak, beyond_point = float("-inf"), None
+    beyond_peak, beyond_point, beyond_rc = float("-inf"), None, None
     if beyond.any():
         kb = int(np.nanargmax(np.where(beyond, rel, -np.inf)))
-        beyond_peak = float(rel.flat[kb])
+        beyond_peak, beyond_rc = float(rel.flat[kb]), divmod(kb, fw)
         if intrinsics is not None:
-            beyond_point = cell_points(z, np.asarray(depth).shape[:2], intrinsics)[divmod(kb, fw)].astype(np.float64)
+            beyond_point = cell_points(z, np.asarray(depth).shape[:2], intrinsics)[beyond_rc].astype(np.float64)
     look = rel.copy() if beyond.any() else rel
     rel[beyond] = np.nan                     # the returned map is the range's only
     n_valid = int(valid.sum())
     if n_valid == 0:
         return GateResult(0.0, 0.0, 0.0, (0, 0), 0.0, rel, beyond_peak=beyond_peak, look=look,
-                          beyond_point=beyond_point)
+                          beyond_point=beyond_point, beyond_rc=beyond_rc)
     vals = rel[valid]
     above = (vals > threshold) & named[valid]
     k = int(np.nanargmax(np.where(valid, rel, -np.inf)))
@@ -151,4 +152,5 @@ def gate(features: np.ndarray, depth: np.ndarray, task: TaskSpace, *, threshold:
         look=look,
         flat_fraction=float(flat[valid].sum() / max(1, above.sum())),
         beyond_point=beyond_point,
+        beyond_rc=beyond_rc,
     )

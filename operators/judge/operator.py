@@ -75,7 +75,7 @@ class Judge(Operator):
         self.named = None
         self.said_yes = False
         self.ground = GroundMemory() if p.ground_memory and p.backend == "relevance" else None
-        self.ground_named: np.ndarray | None = None
+        self.named_classes: np.ndarray | None = None
         self.flat_relief = 0.0
 
     def on_input(self, name: str, msg) -> None:
@@ -90,7 +90,7 @@ class Judge(Operator):
             vocab = self.task.vocabulary
             named = task_classes(self.task, self.params.threshold) if vocab is not None and len(vocab) else None
             self.named = named if self.params.class_check else None
-            self.ground_named = named       # the ground memory always checks the class (judge/ground.py)
+            self.named_classes = named       # the ground memory and the sightings always check the class
             self.flat_relief = _flat_relief(self.params.flat_relief_m, named, msg.vocabulary_surface)
         elif name == "rgbd":
             self.frames[msg.header.stamp] = msg
@@ -118,7 +118,7 @@ class Judge(Operator):
             return  # the gate keeps the VLM for frames that look relevant
         else:
             standing = None
-            if self.ground is not None and self.ground_named is not None and g.look is not None and k.fx > 0:
+            if self.ground is not None and self.named_classes is not None and g.look is not None and k.fx > 0:
                 self.ground.add(*self._ground_hot(fm.features.array(), g.look), depth, (k.fx, k.fy, k.cx, k.cy),
                                 frame.pose.t, frame.pose.q)
                 standing = self.ground.under(frame.pose.t[:2])
@@ -128,19 +128,28 @@ class Judge(Operator):
             self.log.info("task %r: YES — %s", self.task_text, ans.description)
         seen = None
         if not ans.done and g.beyond_point is not None and g.beyond_peak > p.threshold and \
-                g.best_is_beyond(p.beyond_margin):
+                g.best_is_beyond(p.beyond_margin) and self._named_at(fm.features.array(), g.beyond_rc):
             seen = (quat_to_matrix(frame.pose.q) @ g.beyond_point + np.asarray(frame.pose.t, np.float64)).tolist()
         self.send("verdict", Verdict(done=ans.done, task=self.task_text, description=ans.description, score=ans.score,
                                      backend=p.backend, evidence=NDArray.of(_thumbnail(rgb, p.evidence_width)) if ans.done else None,
                                      sighting=seen, sighting_score=g.beyond_peak if seen is not None else 0.0,
                                      header=self.ctx.header(stamp=frame.header.stamp)))
 
+    def _named_at(self, features: np.ndarray, rc: tuple[int, int] | None) -> bool:
+        """A sighting's class check: the feature cell's nearest vocabulary class is one the task
+        names (True without a vocabulary).  Session 15's first sightings without it: 3 of 92 frames
+        within 0.5 m of a cushion, the rest walls and benches in the yard (indoor-1 tuning seeds 1, 2)."""
+        if self.named_classes is None or rc is None:
+            return True
+        cell = np.asarray(features[rc[0], rc[1]], np.float32)[None]
+        return bool(np.isin(nearest_class(cell, self.task), self.named_classes)[0])
+
     def _ground_hot(self, features: np.ndarray, look: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Scored and hot pixels for the ground memory: above the threshold and nearest a named class."""
         scored = np.isfinite(look)
         hot = scored & (np.nan_to_num(look, nan=-np.inf) > self.params.threshold)
         if hot.any():
-            hot[hot] = np.isin(nearest_class(np.asarray(features, np.float32)[hot], self.task), self.ground_named)
+            hot[hot] = np.isin(nearest_class(np.asarray(features, np.float32)[hot], self.task), self.named_classes)
         return scored, hot
 
     @staticmethod

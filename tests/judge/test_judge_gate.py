@@ -223,3 +223,13 @@ def test_the_judge_tells_where_its_best_match_beyond_the_range_lies():
     assert np.allclose(v.sighting, [1.0 - 0.15, 2.0 - 0.09, 0.8 + 1.5], atol=1e-3)
     near = verdict(np.full((48, 64), 1.0, np.float32), 2)   # all of it in range: a yes, nothing further on
     assert near.done and near.sighting is None
+
+    def task(vocabulary):
+        h.feed("task", TaskEmbedding(text=f"find cushions {len(vocabulary)}", embedding=NDArray.of(ts.embedding),
+                                     negatives=NDArray.of(ts.negatives), pca_mean=NDArray.of(ts.mean),
+                                     pca_components=NDArray.of(ts.components), vocabulary=NDArray.of(vocabulary)))
+
+    task(np.stack([ts.embedding, ts.negatives[0]]))          # the cell's nearest class is the one the task names
+    assert verdict(depth, 3).sighting is not None
+    h.op.named_classes = np.array([1])                         # ... were it another (a wall read as the thing): none
+    assert verdict(depth, 4).sighting is None
