@@ -10,9 +10,9 @@ record:
   path: runs/{run}/mission.mcap
   profile: full      # full: what `atlas-flow replay --replace sim --deterministic` needs; light: decisions only
   topics: [sim/*, external/*, "*/_trace", "*/_stats", encoder/task_embedding, mission/*, judge/verdict, global_planner/*,
-           local_planner/trajectory, local_planner/cmd_vel, driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
+           local_planner/trajectory, local_planner/cmd_vel, driver/cmd_vel, mapper/map_stats, mapper/coverage, clusterer/region_graph]
   light: ["*/_stats", sim/odom, sim/collisions, mission/*, judge/verdict, global_planner/*, local_planner/trajectory,
-          driver/cmd_vel, mapper/map_stats, clusterer/region_graph]
+          driver/cmd_vel, mapper/map_stats, mapper/coverage, clusterer/region_graph]
 
 nodes:
   - id: mission

@@ -63,6 +63,7 @@ class Diagnosis:
     # planner's target: its distance from the robot and from the nearest true target
     arrivals: list[tuple[float, float, float, str, float, float]] = field(default_factory=list)
     held: list[tuple[float, float, float, float, float]] = field(default_factory=list)  # t, x, y, seconds, true dist
+    indoor: bool = False                      # a world with a building (entered_s, door_s apply)
     entered_s: float | None = None
     door_s: float = 0.0
     door_still_s: float = 0.0
@@ -142,6 +143,7 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
                 d.final_yes = (t - (poses[0][0] if poses else t), status or "", label, dist)
     _plan_time(d, paths, shapes, near_m)
     if kind == "indoor" and "building_m" in world.info:
+        d.indoor = True
         _door(d, poses, world.info)
     d.arrivals = [tuple(a) for a in d.arrivals]
     return d
@@ -195,7 +197,7 @@ def describe(d: Diagnosis, targets: bool = False) -> str:
                    for a in d.arrivals)
     out = [f"{d.run}: {'found' if d.success else 'FAILED'}, SP/PL {d.sp_pl:.2f}; time (sim s): {tm}; "
            f"target switches {d.switches}"]
-    if d.door_s or d.entered_s is not None:
+    if d.indoor or d.door_s or d.entered_s is not None:
         ent = "never" if d.entered_s is None else f"{d.entered_s:.0f} s"
         out.append(f"  entered the building: {ent}; at the exit door {d.door_s:.0f} s "
                    f"({d.door_still_s:.0f} s not driving)")
