@@ -20,6 +20,7 @@ looked through.
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import label
 
 from .grid import OCCUPIED, UNKNOWN
 
@@ -64,14 +65,42 @@ def _gaps_along_rows(occ: np.ndarray, unknown: np.ndarray, min_gap: int, max_gap
     return ok & near_unknown
 
 
-def doorway_mask(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m: float = 2.2,
-                 wall_m: float = 1.5, side_m: float = 0.75) -> np.ndarray:
-    """H×W bool: the cells of openings in mapped walls (module docstring); ``grid`` holds the
-    coverage codes (unknown / free / occupied)."""
+def _masks(grid: np.ndarray, res: float, min_gap_m: float, max_gap_m: float, wall_m: float,
+           side_m: float) -> tuple[np.ndarray, np.ndarray, int]:
     g = np.asarray(grid)
     occ, unk = g == OCCUPIED, g == UNKNOWN
     lo, hi = max(1, int(round(min_gap_m / res))), max(1, int(round(max_gap_m / res)))
     wall, side = max(1, int(round(wall_m / res))), max(1, int(round(side_m / res)))
     rows = _gaps_along_rows(occ, unk, lo, hi, wall, side)
     cols = _gaps_along_rows(occ.T, unk.T, lo, hi, wall, side).T
+    return rows, cols, side
+
+
+def doorway_mask(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m: float = 2.2,
+                 wall_m: float = 1.5, side_m: float = 0.75) -> np.ndarray:
+    """H×W bool: the cells of openings in mapped walls (module docstring); ``grid`` holds the
+    coverage codes (unknown / free / occupied)."""
+    rows, cols, _ = _masks(grid, res, min_gap_m, max_gap_m, wall_m, side_m)
     return rows | cols
+
+
+def openings(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m: float = 2.2,
+             wall_m: float = 1.5, side_m: float = 0.75) -> list[tuple[float, float, float, float]]:
+    """Each opening of :func:`doorway_mask` as ``(row, col, d_row, d_col)`` in cells: its centre
+    and the unit normal of its wall pointing to the side with more unknown cells (the way in)."""
+    g = np.asarray(grid)
+    unk = g == UNKNOWN
+    rows, cols, side = _masks(g, res, min_gap_m, max_gap_m, wall_m, side_m)
+    out = []
+    for mask, axis in ((rows, 0), (cols, 1)):
+        lab, n = label(mask)
+        for k in range(1, n + 1):
+            rc = np.argwhere(lab == k)
+            r, c = rc.mean(0)
+            lo, hi = rc[:, axis].min(), rc[:, axis].max()
+            span = slice(rc[:, 1 - axis].min(), rc[:, 1 - axis].max() + 1)
+            before = unk[max(0, lo - side):lo, span] if axis == 0 else unk[span, max(0, lo - side):lo]
+            after = unk[hi + 1:hi + 1 + side, span] if axis == 0 else unk[span, hi + 1:hi + 1 + side]
+            sign = 1.0 if after.sum() >= before.sum() else -1.0
+            out.append((float(r), float(c), sign if axis == 0 else 0.0, sign if axis == 1 else 0.0))
+    return out

@@ -30,6 +30,12 @@ How a frontier is scored.
 - Score ``I(c) * exp(-D(c) / distance_scale_m) * (1 + semantic_weight * S(c))``, times
   ``min(1, D / near_m)``: from a frontier a step away the robot sees little it cannot see from
   where it stands (it has usually just looked around there), and every such step is path length.
+- Remembered openings (``door_memory_m`` > 0): an opening stops being one once the robot has
+  looked through it (known space on both sides), and the frontier inside — a corridor's, 2 m
+  wide — then loses to the open yard.  The caller keeps the openings found
+  (``FrontierChoice.openings``, each with the normal of its wall towards where the unknown was)
+  and passes those the robot has not been through yet (``doors``): frontier cells within
+  ``door_memory_m`` of one, on its inner side, keep ``door_gain_m2``.
 - Going back: given the way exploration has been heading (the caller's ``heading``, a unit
   vector), a frontier at angle θ from it also counts ``exp(-back_cost · max(0, -cos θ))``: ahead
   and to the sides 1, straight back ``exp(-back_cost)``.  Turning back leaves the frontier ahead
@@ -47,14 +53,14 @@ has reached, or failed to approach for a while, are blacklisted by the caller (`
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import msgspec
 import numpy as np
 from scipy.ndimage import distance_transform_edt, label
 
-from .doorways import doorway_mask
+from .doorways import doorway_mask, openings
 from .grid import FREE, OCCUPIED, UNKNOWN, GridInfo, clear_lines, grid_dijkstra, grid_path, hard_mask, shortcut, walkable
 
 _VISIBLE_CANDIDATES = 400
@@ -80,6 +86,8 @@ class ExplorationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True)
     start_clear_m: float = 0.4
     door_gain_m2: float = 0.0        # extra gain of frontier cells within door_radius_m of an opening in a
     door_radius_m: float = 1.5       # mapped wall (doorways.py); 0: openings count nothing extra
+    door_memory_m: float = 0.0       # an opening once found keeps door_gain_m2 for frontier cells this close to it
+                                     # on its inner side until the robot has been through it (0: off)
     back_cost: float = 1.5           # a frontier straight back the way exploration came counts exp(-back_cost)
     back_window_m: float = 3.0       # ... that way: over the last this many metres driven towards frontiers
 
@@ -147,6 +155,7 @@ class FrontierChoice:
     semantic: float
     path: np.ndarray                # world xy waypoints from the robot to the target
     candidates: int
+    openings: list[tuple[float, float, float, float]] = field(default_factory=list)  # (x, y, nx, ny), door_memory_m
 
 
 def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig,
@@ -154,12 +163,14 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
                     exclude: list[tuple[float, float, float]] | None = None,
                     current: np.ndarray | None = None, min_distance: float = 0.0,
                     prior: Callable[[np.ndarray], np.ndarray] | None = None,
-                    heading: np.ndarray | None = None) -> FrontierChoice | None:
+                    heading: np.ndarray | None = None,
+                    doors: list[tuple[float, float, float, float]] | None = None) -> FrontierChoice | None:
     """Best frontier to explore (see the module docstring); None when no frontier is reachable.
     Frontiers nearer than ``min_distance`` (path length) are skipped: standing on one, the robot
     would 'reach' it without moving or looking.  ``prior(xy)`` (K×2 -> K in [0, 1]) is a second
     semantic prior, e.g. from the local relevance grid; the larger of the two counts.
-    ``heading`` (a unit 2-vector, or None): the way exploration has been going (going back costs)."""
+    ``heading`` (a unit 2-vector, or None): the way exploration has been going (going back costs).
+    ``doors``: remembered openings (x, y, nx, ny) not yet gone through (``door_memory_m``)."""
     g = np.asarray(info.grid)
     if g.ndim != 2 or g.size == 0:
         raise ValueError(f"coverage grid must be a non-empty 2-D array, got shape {g.shape}")
@@ -186,6 +197,8 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     if cfg.gain not in ("visible", "box"):
         raise ValueError(f"exploration gain must be 'visible' or 'box', got {cfg.gain!r}")
     door = door_bonus(g, info.res, rc, cfg)
+    if cfg.door_memory_m > 0 and doors:
+        door = np.maximum(door, remembered_door_bonus(xy, doors, cfg))
     gain = information_gain(g, max(1, int(round(cfg.info_radius_m / info.res))), info.res)[rc[:, 0], rc[:, 1]] + door
     d = dist[rc[:, 0], rc[:, 1]]
     sem = np.zeros(len(rc))
@@ -221,8 +234,14 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     cells = shortcut(grid_path(pred, g.shape, target_rc), hard_mask(info, hard))
     path = info.center(cells)
     path[0] = np.asarray(robot_xy, np.float64)[:2]
+    found = []
+    if cfg.door_memory_m > 0 and cfg.door_gain_m2 > 0:
+        for r, c, dr, dc in openings(g, info.res):
+            x, y = info.center(np.array([[r, c]]))[0]
+            found.append((float(x), float(y), dc, dr))
     return FrontierChoice(target=xy[b], cell=target_rc, score=float(score[b]), distance=float(d[b]),
-                          gain=float(gain[b]), semantic=float(sem[b]), path=path, candidates=len(rc))
+                          gain=float(gain[b]), semantic=float(sem[b]), path=path, candidates=len(rc),
+                          openings=found)
 
 
 def back_factor(xy: np.ndarray, robot_xy: np.ndarray, heading: np.ndarray | None, back_cost: float) -> np.ndarray:
@@ -234,6 +253,18 @@ def back_factor(xy: np.ndarray, robot_xy: np.ndarray, heading: np.ndarray | None
     n = np.linalg.norm(rel, axis=1)
     cos = (rel @ np.asarray(heading, np.float64)[:2]) / np.maximum(n, 1e-9)
     return np.exp(-back_cost * np.clip(-cos, 0.0, 1.0))
+
+
+def remembered_door_bonus(xy: np.ndarray, doors: list[tuple[float, float, float, float]],
+                          cfg: ExplorationConfig) -> np.ndarray:
+    """``door_gain_m2`` for the points (K×2) within ``door_memory_m`` of a remembered opening on its
+    inner side (the normal's), else 0."""
+    out = np.zeros(len(xy))
+    for x, y, nx, ny in doors:
+        rel = np.asarray(xy, np.float64) - (x, y)
+        inside = (rel @ np.array([nx, ny]) > 0) & (np.hypot(rel[:, 0], rel[:, 1]) <= cfg.door_memory_m)
+        out[inside] = cfg.door_gain_m2
+    return out
 
 
 def door_bonus(grid: np.ndarray, res: float, rc: np.ndarray, cfg: ExplorationConfig) -> np.ndarray:

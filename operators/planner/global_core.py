@@ -200,6 +200,7 @@ class GlobalPlannerCore:
         self._charged_at: float | None = None
         self._heading: np.ndarray | None = None   # the last frontier target chosen (resume_frontier)
         self._trail: list[np.ndarray] = []        # where the robot drove towards frontiers (explore.back_window_m)
+        self.doors: list[tuple[float, float, float, float]] = []   # openings found, not yet gone through
         self.sightings = Sightings(self.cfg.sighting_ttl_s, self.cfg.sighting_frames)
 
     # ------------------------------------------------------------------ candidates
@@ -376,13 +377,17 @@ class GlobalPlannerCore:
         prior = grid.prior(self.cfg.explore.relevance_baseline, self.cfg.explore.submap_radius_m) if grid else None
         way = self._exploring_towards()
         ch = choose_frontier(info, robot[:2], self.cfg.explore, sxy, srel, self.blacklist + self._deferred(), cur,
-                             min_distance=self.cfg.explore_reach_m + 0.25, prior=prior, heading=way)
+                             min_distance=self.cfg.explore_reach_m + 0.25, prior=prior, heading=way,
+                             doors=self.doors)
         if ch is None and self.cfg.explore.inflate_m > 0:
             # the 0.25 m coverage cells inflated by a cell can close a door the robot came in by:
             # try without inflating (the local planner still keeps the robot clear of everything)
             ch = choose_frontier(info, robot[:2], msgspec.structs.replace(self.cfg.explore, inflate_m=0.0), sxy, srel,
                                  self.blacklist + self._deferred(), cur,
-                                 min_distance=self.cfg.explore_reach_m + 0.25, prior=prior, heading=way)
+                                 min_distance=self.cfg.explore_reach_m + 0.25, prior=prior, heading=way,
+                                 doors=self.doors)
+        if ch is not None:
+            self._remember_doors(ch.openings)
         if ch is None:
             # nothing reachable to explore: look around once from here before giving up
             if self.plan is not None and self.plan.note == "look around" and self.plan.status == "explore":
@@ -398,6 +403,13 @@ class GlobalPlannerCore:
             return Plan("explore", "explore", np.stack([robot[:2], t]), t, 0.0, [], "look around")
         return Plan("explore", "explore", ch.path, ch.target, ch.score, [],
                     f"frontier gain {ch.gain:.1f} m² at {ch.distance:.1f} m, semantic {ch.semantic:.2f}")
+
+    def _remember_doors(self, found: list[tuple[float, float, float, float]]) -> None:
+        """``explore.door_memory_m``: keep each opening found once (one within 1.5 m of another is
+        the same), the way in as first seen."""
+        for d in found:
+            if not any(math.hypot(d[0] - e[0], d[1] - e[1]) <= 1.5 for e in self.doors):
+                self.doors.append(d)
 
     def _exploring_towards(self) -> np.ndarray | None:
         """Unit vector of the way exploration has been driving (over ``explore.back_window_m``),
@@ -567,6 +579,8 @@ class GlobalPlannerCore:
     def on_pose(self, now: float, robot: np.ndarray, info: GridInfo | None = None) -> bool:
         """Book-keeping as the robot moves; True when the plan must be redone now."""
         self._now = now
+        if self.doors:                    # through it (or standing in it): no longer a way in to look for
+            self.doors = [e for e in self.doors if math.hypot(robot[0] - e[0], robot[1] - e[1]) > 0.75]
         p = self.plan
         if p is None or p.kind == "none":
             self._charged_at = None

@@ -74,3 +74,34 @@ def test_an_open_door_beside_its_leaf_is_an_opening():
     m = doorway_mask(g, RES)
     cols = np.unique(np.argwhere(m)[:, 1])
     assert cols.min() == 60 and cols.max() == 65
+
+
+def test_an_opening_looked_through_keeps_its_gain_when_remembered():
+    """Seen from outside the opening gets door_gain_m2; looked through (a corridor known 1.5 m in),
+    it no longer is one and the yard wins, unless it is remembered (door_memory_m) until the robot
+    has been through it."""
+    from operators.planner.doorways import openings
+    from operators.planner.global_core import GlobalConfig, GlobalPlannerCore
+
+    g = building_outside()
+    (r, c, dr, dc), = openings(g, RES)
+    assert (round(r), dr, dc) == (43, 1.0, 0.0) and 60 <= c <= 65      # the way in: north (+y)
+    seen = g.copy()
+    seen[43:50, 60:66] = FREE                                          # looked through: 1.5 m of corridor
+    seen[43:50, 59] = OCCUPIED
+    seen[43:50, 66] = OCCUPIED
+    info, robot = GridInfo(seen, np.zeros(2), RES), np.array([13.0, 9.0])
+    cfg = ExplorationConfig(door_gain_m2=25.0, back_cost=0.0)
+    assert not doorway_mask(seen, RES).any()
+    inside = lambda ch: ch.target[1] > 11.0
+    assert not inside(choose_frontier(info, robot, cfg))
+    door = (15.0 + 0.75, 43 * RES + RES / 2, 0.0, 1.0)
+    remembering = ExplorationConfig(door_gain_m2=25.0, back_cost=0.0, door_memory_m=6.0)
+    assert inside(choose_frontier(info, robot, remembering, doors=[door]))
+    assert not inside(choose_frontier(info, robot, remembering, doors=[]))
+    # the planner keeps what it found and forgets it once through
+    core = GlobalPlannerCore(GlobalConfig(scan_at_start=False, explore=remembering))
+    core.explore_plan(None, np.array([13.0, 9.0, 0.0]), GridInfo(g, np.zeros(2), RES), "t")
+    assert len(core.doors) == 1 and core.doors[0][3] == 1.0
+    core.on_pose(1.0, np.array([core.doors[0][0], core.doors[0][1] + 0.2, 1.57]))
+    assert core.doors == []
