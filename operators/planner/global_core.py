@@ -35,6 +35,7 @@ from scipy.sparse.csgraph import dijkstra
 from operators.common.geometry import wrap_angle
 
 from .exploration import ExplorationConfig, approach_path, choose_frontier, scan_target
+from .explore_memory import Doors, Trail
 from .grid import OCCUPIED, GridInfo, clear_lines, path_on_grid, traversable
 from .global_planner import (Layer, build_submap_graph, budgeted_search, local_goal_on_path,
                              refine_over_regions)
@@ -199,8 +200,8 @@ class GlobalPlannerCore:
         self.areas: list[list[float]] = []      # [x, y, seconds spent on targets there]
         self._charged_at: float | None = None
         self._heading: np.ndarray | None = None   # the last frontier target chosen (resume_frontier)
-        self._trail: list[np.ndarray] = []        # where the robot drove towards frontiers (explore.back_window_m)
-        self.doors: list[tuple[float, float, float, float]] = []   # openings found, not yet gone through
+        self.trail = Trail(self.cfg.explore.back_window_m)   # the way exploration has been heading
+        self.doors = Doors()                      # openings found, not yet gone through (explore.door_memory_m)
         self.sightings = Sightings(self.cfg.sighting_ttl_s, self.cfg.sighting_frames)
 
     # ------------------------------------------------------------------ candidates
@@ -375,19 +376,18 @@ class GlobalPlannerCore:
             cur = self._heading if self.cfg.resume_frontier else None
         grid = self._grid(lr, task) if self.cfg.local_prior else None
         prior = grid.prior(self.cfg.explore.relevance_baseline, self.cfg.explore.submap_radius_m) if grid else None
-        way = self._exploring_towards()
+        way, doors = self.trail.way(), self.doors.open
         ch = choose_frontier(info, robot[:2], self.cfg.explore, sxy, srel, self.blacklist + self._deferred(), cur,
-                             min_distance=self.cfg.explore_reach_m + 0.25, prior=prior, heading=way,
-                             doors=self.doors)
+                             min_distance=self.cfg.explore_reach_m + 0.25, prior=prior, heading=way, doors=doors)
         if ch is None and self.cfg.explore.inflate_m > 0:
             # the 0.25 m coverage cells inflated by a cell can close a door the robot came in by:
             # try without inflating (the local planner still keeps the robot clear of everything)
             ch = choose_frontier(info, robot[:2], msgspec.structs.replace(self.cfg.explore, inflate_m=0.0), sxy, srel,
                                  self.blacklist + self._deferred(), cur,
                                  min_distance=self.cfg.explore_reach_m + 0.25, prior=prior, heading=way,
-                                 doors=self.doors)
+                                 doors=doors)
         if ch is not None:
-            self._remember_doors(ch.openings)
+            self.doors.remember(ch.openings)
         if ch is None:
             # nothing reachable to explore: look around once from here before giving up
             if self.plan is not None and self.plan.note == "look around" and self.plan.status == "explore":
@@ -403,37 +403,6 @@ class GlobalPlannerCore:
             return Plan("explore", "explore", np.stack([robot[:2], t]), t, 0.0, [], "look around")
         return Plan("explore", "explore", ch.path, ch.target, ch.score, [],
                     f"frontier gain {ch.gain:.1f} m² at {ch.distance:.1f} m, semantic {ch.semantic:.2f}")
-
-    def _remember_doors(self, found: list[tuple[float, float, float, float]]) -> None:
-        """``explore.door_memory_m``: keep each opening found once (one within 1.5 m of another is
-        the same), the way in as first seen."""
-        for d in found:
-            if not any(math.hypot(d[0] - e[0], d[1] - e[1]) <= 1.5 for e in self.doors):
-                self.doors.append(d)
-
-    def _exploring_towards(self) -> np.ndarray | None:
-        """Unit vector of the way exploration has been driving (over ``explore.back_window_m``),
-        or None before it has driven that far; detours to relevance targets do not count."""
-        if len(self._trail) < 2:
-            return None
-        v = self._trail[-1] - self._trail[0]
-        n = float(np.linalg.norm(v))
-        return v / n if n >= 0.5 * self.cfg.explore.back_window_m else None
-
-    def _record_trail(self, robot: np.ndarray) -> None:
-        """On a pose while exploring: the trail keeps points 0.25 m apart over the last back_window_m.
-        Back from a detour (a relevance target, the way exploration did not choose) the trail moves
-        with the robot: it keeps the way exploration was going."""
-        xy = robot[:2].astype(np.float64)
-        if self._trail and np.linalg.norm(xy - self._trail[-1]) < 0.25:
-            return
-        if self._trail and np.linalg.norm(xy - self._trail[-1]) > 1.0:
-            shift = xy - self._trail[-1]
-            self._trail = [q + shift for q in self._trail]
-            return
-        self._trail.append(xy.copy())
-        while len(self._trail) > 2 and np.linalg.norm(self._trail[-1] - self._trail[1]) >= self.cfg.explore.back_window_m:
-            self._trail.pop(0)
 
     def _densify(self, pts: np.ndarray, info: GridInfo | None, max_fix: int = 3) -> np.ndarray:
         """Replace segments that cross occupied coverage cells by a path round them."""
@@ -579,8 +548,7 @@ class GlobalPlannerCore:
     def on_pose(self, now: float, robot: np.ndarray, info: GridInfo | None = None) -> bool:
         """Book-keeping as the robot moves; True when the plan must be redone now."""
         self._now = now
-        if self.doors:                    # through it (or standing in it): no longer a way in to look for
-            self.doors = [e for e in self.doors if math.hypot(robot[0] - e[0], robot[1] - e[1]) > 0.75]
+        self.doors.robot_at(robot)
         p = self.plan
         if p is None or p.kind == "none":
             self._charged_at = None
@@ -607,7 +575,7 @@ class GlobalPlannerCore:
             return False
         cfg = self.cfg
         if p.kind == "explore":
-            self._record_trail(robot)
+            self.trail.record(robot)
         if p.kind == "explore" and cfg.scan_every_m is not None:
             if self._last_xy is not None:
                 self._driven_since_scan += float(np.linalg.norm(robot[:2] - self._last_xy))

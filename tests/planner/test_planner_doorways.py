@@ -102,6 +102,6 @@ def test_an_opening_looked_through_keeps_its_gain_when_remembered():
     # the planner keeps what it found and forgets it once through
     core = GlobalPlannerCore(GlobalConfig(scan_at_start=False, explore=remembering))
     core.explore_plan(None, np.array([13.0, 9.0, 0.0]), GridInfo(g, np.zeros(2), RES), "t")
-    assert len(core.doors) == 1 and core.doors[0][3] == 1.0
-    core.on_pose(1.0, np.array([core.doors[0][0], core.doors[0][1] + 0.2, 1.57]))
-    assert core.doors == []
+    assert len(core.doors.open) == 1 and core.doors.open[0][3] == 1.0
+    core.on_pose(1.0, np.array([core.doors.open[0][0], core.doors.open[0][1] + 0.2, 1.57]))
+    assert core.doors.open == []

@@ -30,11 +30,11 @@ def test_a_frontier_back_the_way_exploration_came_loses_to_one_ahead():
 def test_the_way_exploration_heads_is_kept_across_a_detour():
     core = GlobalPlannerCore(GlobalConfig(scan_at_start=False))
     core.plan = Plan("explore", "explore", np.zeros((1, 2)), np.array([30.0, 3.0]))
-    assert core._exploring_towards() is None
+    assert core.trail.way() is None
     for k, x in enumerate(np.arange(5.0, 9.01, 0.05)):  # 4 m east while exploring
         core.on_pose(k * 0.1, np.array([x, 3.0, 0.0]))
-    way = core._exploring_towards()
+    way = core.trail.way()
     assert way is not None and np.allclose(way, [1.0, 0.0], atol=1e-6)
     core.plan = Plan("explore", "explore", np.zeros((1, 2)), np.array([30.0, 3.0]))
     core.on_pose(100.0, np.array([5.0, 4.0, 0.0]))    # back from a relevance target 4 m west
-    assert np.allclose(core._exploring_towards(), [1.0, 0.0], atol=1e-6)
+    assert np.allclose(core.trail.way(), [1.0, 0.0], atol=1e-6)
