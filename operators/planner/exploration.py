@@ -88,8 +88,10 @@ class ExplorationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True)
     door_radius_m: float = 1.5       # mapped wall (doorways.py); 0: openings count nothing extra
     door_memory_m: float = 0.0       # an opening once found keeps door_gain_m2 for frontier cells this close to it
                                      # on its inner side until the robot has been through it (0: off)
-    back_cost: float = 1.5           # a frontier straight back the way exploration came counts exp(-back_cost)
-    back_window_m: float = 3.0       # ... that way: over the last this many metres driven towards frontiers
+    back_cost: float = 0.0           # a frontier straight back the way exploration came counts exp(-back_cost)
+    back_window_m: float = 3.0       # ... that way: over the last this many metres driven towards frontiers;
+                                     # 0: off (1.5 on indoor-1 tuning seeds, session 15: 2 / 5, SP/PL 0.12 against
+                                     # 2 / 5, 0.20 without; it also keeps the robot from a door it has just passed)
 
 
 def information_gain(grid: np.ndarray, radius_cells: int, res: float) -> np.ndarray:

@@ -16,7 +16,7 @@ def _yard():
 
 def test_a_frontier_back_the_way_exploration_came_loses_to_one_ahead():
     info, robot = _yard(), np.array([9.0, 3.0])     # 1 m west of the middle: west is nearer
-    cfg = ExplorationConfig()
+    cfg = ExplorationConfig(back_cost=1.5)
     assert choose_frontier(info, robot, cfg).target[0] < 10.0
     east = choose_frontier(info, robot, cfg, heading=np.array([1.0, 0.0]))
     assert east.target[0] > 10.0                    # heading east: it keeps going east
