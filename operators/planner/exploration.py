@@ -36,7 +36,7 @@ How a frontier is scored.
   (``FrontierChoice.openings``, each with the normal of its wall towards where the unknown was)
   and passes those the robot has not been through yet (``doors``): frontier cells within
   ``door_memory_m`` of one, on its inner side, keep ``door_gain_m2``.
-- Going back: given the way exploration has been heading (the caller's ``heading``, a unit
+- Going back (``back_cost`` > 0; off by default): given the way exploration has been heading (the caller's ``heading``, a unit
   vector), a frontier at angle θ from it also counts ``exp(-back_cost · max(0, -cos θ))``: ahead
   and to the sides 1, straight back ``exp(-back_cost)``.  Turning back leaves the frontier ahead
   to be fetched later, a second trip: on indoor-1 the robot set off east round the building
