@@ -83,7 +83,7 @@ class GlobalPlanner(Operator):
                 self._send_goal(force=False)
         elif name == "verdict":
             # the judge's sighting beyond its range (planner/sightings.py); the baseline sees none
-            if msg.sighting is not None and msg.task == self.task and self.params.semantic and \
+            if msg.sighting is not None and len(msg.sighting) >= 2 and msg.task == self.task and self.params.semantic and \
                     self.core.on_sighting(self._now_s(), self.robot, msg.sighting[0], msg.sighting[1],
                                           msg.sighting_score):
                 self._replan()

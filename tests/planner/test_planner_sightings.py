@@ -69,6 +69,7 @@ def test_the_planner_goes_to_what_the_judge_saw_before_the_map_and_only_once():
 def test_sightings_of_another_task_or_for_the_baseline_are_ignored():
     h = _planner()
     h.feed("odom", odom(2.0, 5.0), at_ns=0)
+    h.feed("verdict", Verdict(task=TASK, sighting=[3.6], sighting_score=0.9), at_ns=int(0.5 * NS))   # no point: dropped
     for t in (1.0, 1.2):
         h.feed("verdict", Verdict(task="find plants", sighting=[3.6, 6.6, 0.5], sighting_score=0.9), at_ns=int(t * NS))
     assert h.op.core.plan.kind == "local"
