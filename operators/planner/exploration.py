@@ -36,8 +36,9 @@ How a frontier is scored.
   (``FrontierChoice.openings``, each with the normal of its wall towards where the unknown was)
   and passes those the robot has not been through yet (``doors``): frontier cells within
   ``door_memory_m`` of one, on its inner side, keep ``door_gain_m2``.
-- Going back (``back_cost`` > 0; off by default): given the way exploration has been heading (the caller's ``heading``, a unit
-  vector), a frontier at angle θ from it also counts ``exp(-back_cost · max(0, -cos θ))``: ahead
+- Going back (``back_cost`` > 0; off by default): given the way exploration has been heading
+  (the caller's ``heading``, a unit vector), a frontier at angle θ from it also counts
+  ``exp(-back_cost · max(0, -cos θ))``: ahead
   and to the sides 1, straight back ``exp(-back_cost)``.  Turning back leaves the frontier ahead
   to be fetched later, a second trip: on indoor-1 the robot set off east round the building
   towards its only door, then took a frontier 10 m behind it and drove the whole lap (tuning
@@ -88,10 +89,10 @@ class ExplorationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True)
     door_radius_m: float = 1.5       # mapped wall (doorways.py); 0: openings count nothing extra
     door_memory_m: float = 0.0       # an opening once found keeps door_gain_m2 for frontier cells this close to it
                                      # on its inner side until the robot has been through it (0: off)
-    back_cost: float = 0.0           # a frontier straight back the way exploration came counts exp(-back_cost)
-    back_window_m: float = 3.0       # ... that way: over the last this many metres driven towards frontiers;
-                                     # 0: off (1.5 on indoor-1 tuning seeds, session 15: 2 / 5, SP/PL 0.12 against
-                                     # 2 / 5, 0.20 without; it also keeps the robot from a door it has just passed)
+    back_cost: float = 0.0           # a frontier straight back the way exploration came counts exp(-back_cost); 0: off
+                                     # (1.5 on indoor-1 tuning seeds, session 15: 2 / 5, SP/PL 0.12 against 2 / 5, 0.20
+                                     # without; it also kept the robot from a door it had just driven past)
+    back_window_m: float = 3.0       # ... that way: over the last this many metres driven towards frontiers
 
 
 def information_gain(grid: np.ndarray, radius_cells: int, res: float) -> np.ndarray:
