@@ -122,9 +122,11 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # scan: the camera (75° wide) never sees a door beside its path
                                           # (indoor-1: four of five runs circled the building outside); None: off
     wait_for_task: bool = True            # do not move before the task embedding arrives
-    follow_sightings: bool = True         # go closer to what the judge saw hot beyond its range (planner/sightings.py):
+    follow_sightings: bool = False        # go closer to what the judge saw hot beyond its range (planner/sightings.py):
     sighting_ttl_s: float = 20.0          # seen within this long by this many frames within 0.5 m of each other,
-    sighting_frames: int = 2              # it is a target of the top tier, before the map's relevance targets
+    sighting_frames: int = 2              # it is a target of the top tier, before the map's relevance targets.
+                                          # Off: on indoor-1 tuning seeds (session 15) 2 / 5, SP/PL 0.20 against
+                                          # 3 / 5, 0.30 without, the default mission 3 / 6 against 2 / 3
     explore: ExplorationConfig = msgspec.field(default_factory=ExplorationConfig)   # frontier scoring
 
     def check(self) -> None:

@@ -30,7 +30,8 @@ def test_a_sighting_counts_once_frames_agree_and_is_forgotten_after_its_ttl():
 
 
 def _planner(**cfg):
-    h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "face_on_arrival": False, **cfg})
+    h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "face_on_arrival": False,
+                                "follow_sightings": True, **cfg})
     h.feed("task", task(TASK))
     g = np.full((40, 40), FREE, np.uint8)                       # an open 10 m x 10 m room
     h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(g)))
