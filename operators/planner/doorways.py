@@ -65,8 +65,9 @@ def _gaps_along_rows(occ: np.ndarray, unknown: np.ndarray, min_gap: int, max_gap
     return ok & near_unknown
 
 
-def _masks(grid: np.ndarray, res: float, min_gap_m: float, max_gap_m: float, wall_m: float,
-           side_m: float) -> tuple[np.ndarray, np.ndarray, int]:
+def doorway_masks(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m: float = 2.2,
+                  wall_m: float = 1.5, side_m: float = 0.75) -> tuple[np.ndarray, np.ndarray, int]:
+    """The opening cells of walls along the rows and along the columns, and the side band in cells."""
     g = np.asarray(grid)
     occ, unk = g == OCCUPIED, g == UNKNOWN
     lo, hi = max(1, int(round(min_gap_m / res))), max(1, int(round(max_gap_m / res)))
@@ -80,17 +81,18 @@ def doorway_mask(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m
                  wall_m: float = 1.5, side_m: float = 0.75) -> np.ndarray:
     """H×W bool: the cells of openings in mapped walls (module docstring); ``grid`` holds the
     coverage codes (unknown / free / occupied)."""
-    rows, cols, _ = _masks(grid, res, min_gap_m, max_gap_m, wall_m, side_m)
+    rows, cols, _ = doorway_masks(grid, res, min_gap_m, max_gap_m, wall_m, side_m)
     return rows | cols
 
 
-def openings(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m: float = 2.2,
-             wall_m: float = 1.5, side_m: float = 0.75) -> list[tuple[float, float, float, float]]:
+def openings(grid: np.ndarray, res: float,
+             masks: tuple[np.ndarray, np.ndarray, int] | None = None) -> list[tuple[float, float, float, float]]:
     """Each opening of :func:`doorway_mask` as ``(row, col, d_row, d_col)`` in cells: its centre
-    and the unit normal of its wall pointing to the side with more unknown cells (the way in)."""
+    and the unit normal of its wall pointing to the side with more unknown cells (the way in).
+    ``masks``: :func:`doorway_masks` of the grid when the caller has them already."""
     g = np.asarray(grid)
     unk = g == UNKNOWN
-    rows, cols, side = _masks(g, res, min_gap_m, max_gap_m, wall_m, side_m)
+    rows, cols, side = masks if masks is not None else doorway_masks(g, res)
     out = []
     for mask, axis in ((rows, 0), (cols, 1)):
         lab, n = label(mask)

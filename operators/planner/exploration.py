@@ -61,7 +61,7 @@ import msgspec
 import numpy as np
 from scipy.ndimage import distance_transform_edt, label
 
-from .doorways import doorway_mask, openings
+from .doorways import doorway_masks, openings
 from .grid import FREE, OCCUPIED, UNKNOWN, GridInfo, clear_lines, grid_dijkstra, grid_path, hard_mask, shortcut, walkable
 
 _VISIBLE_CANDIDATES = 400
@@ -199,7 +199,8 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
             return None
     if cfg.gain not in ("visible", "box"):
         raise ValueError(f"exploration gain must be 'visible' or 'box', got {cfg.gain!r}")
-    door = door_bonus(g, info.res, rc, cfg)
+    masks = doorway_masks(g, info.res) if cfg.door_gain_m2 > 0 else None
+    door = door_bonus(None if masks is None else masks[0] | masks[1], info.res, rc, cfg)
     if cfg.door_memory_m > 0 and doors:
         door = np.maximum(door, remembered_door_bonus(xy, doors, cfg))
     gain = information_gain(g, max(1, int(round(cfg.info_radius_m / info.res))), info.res)[rc[:, 0], rc[:, 1]] + door
@@ -239,7 +240,7 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     path[0] = np.asarray(robot_xy, np.float64)[:2]
     found = []
     if cfg.door_memory_m > 0 and cfg.door_gain_m2 > 0:
-        for r, c, dr, dc in openings(g, info.res):
+        for r, c, dr, dc in openings(g, info.res, masks):
             x, y = info.center(np.array([[r, c]]))[0]
             found.append((float(x), float(y), dc, dr))
     return FrontierChoice(target=xy[b], cell=target_rc, score=float(score[b]), distance=float(d[b]),
@@ -270,14 +271,11 @@ def remembered_door_bonus(xy: np.ndarray, doors: list[tuple[float, float, float,
     return out
 
 
-def door_bonus(grid: np.ndarray, res: float, rc: np.ndarray, cfg: ExplorationConfig) -> np.ndarray:
+def door_bonus(doors: np.ndarray | None, res: float, rc: np.ndarray, cfg: ExplorationConfig) -> np.ndarray:
     """``cfg.door_gain_m2`` for the cells ``rc`` (K×2 row, col) within ``door_radius_m`` of an
-    opening in a mapped wall (:func:`doorways.doorway_mask`), else 0."""
+    opening in a mapped wall (``doors``: :func:`doorways.doorway_mask` of the grid), else 0."""
     out = np.zeros(len(rc))
-    if cfg.door_gain_m2 <= 0 or not len(rc):
-        return out
-    doors = doorway_mask(grid, res)
-    if not doors.any():
+    if cfg.door_gain_m2 <= 0 or not len(rc) or doors is None or not doors.any():
         return out
     dist = distance_transform_edt(~doors) * res
     return np.where(dist[rc[:, 0], rc[:, 1]] <= cfg.door_radius_m, cfg.door_gain_m2, 0.0)

@@ -576,7 +576,7 @@ class GlobalPlannerCore:
                 return True
             return False
         cfg = self.cfg
-        if p.kind == "explore":
+        if p.kind == "explore" and cfg.explore.back_cost > 0:
             self.trail.record(robot)
         if p.kind == "explore" and cfg.scan_every_m is not None:
             if self._last_xy is not None:

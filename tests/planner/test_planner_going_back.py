@@ -28,7 +28,7 @@ def test_a_frontier_back_the_way_exploration_came_loses_to_one_ahead():
 
 
 def test_the_way_exploration_heads_is_kept_across_a_detour():
-    core = GlobalPlannerCore(GlobalConfig(scan_at_start=False))
+    core = GlobalPlannerCore(GlobalConfig(scan_at_start=False, explore=ExplorationConfig(back_cost=1.5)))
     core.plan = Plan("explore", "explore", np.zeros((1, 2)), np.array([30.0, 3.0]))
     assert core.trail.way() is None
     for k, x in enumerate(np.arange(5.0, 9.01, 0.05)):  # 4 m east while exploring
