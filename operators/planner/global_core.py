@@ -37,7 +37,7 @@ from operators.common.geometry import wrap_angle
 from .exploration import ExplorationConfig, approach_path, choose_frontier, scan_target
 from .explore_memory import Doors, Trail
 from .grid import OCCUPIED, GridInfo, clear_lines, path_on_grid, traversable
-from .global_planner import (Layer, build_submap_graph, budgeted_search, local_goal_on_path,
+from .global_planner import (Layer, build_submap_graph, budgeted_search, follow_path,
                              refine_over_regions)
 from .relevance_grid import RelevanceGrid
 from .scan import Turn, unseen_fraction
@@ -179,6 +179,7 @@ class GlobalPlannerCore:
     def reset_task(self) -> None:
         self.visited_regions: set[int] = set()
         self.visited_submaps: set[int] = set()
+        self._along: tuple[np.ndarray, float] | None = None     # (the plan's path, how far along it)
         self.visited_points: list[tuple[float, float, float]] = []
         self.blacklist: list[tuple[float, float, float]] = []
         self.deferred: list[tuple[float, float, float, float]] = []     # (x, y, radius, until)
@@ -713,4 +714,7 @@ class GlobalPlannerCore:
             return p.target.copy(), p.status          # the thing to face (the robot itself: face_on_arrival off)
         if p.status in ("none", "scan"):
             return robot[:2].copy(), p.status
-        return local_goal_on_path(p.path, robot[:2], self.cfg.local_goal_distance, self._edge_ok(info)), p.status
+        since = self._along[1] if self._along is not None and self._along[0] is p.path else 0.0
+        goal, along = follow_path(p.path, robot[:2], self.cfg.local_goal_distance, self._edge_ok(info), since=since)
+        self._along = (p.path, max(since, along))      # progress on this path: never back along it
+        return goal, p.status

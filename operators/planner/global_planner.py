@@ -421,35 +421,58 @@ def refine_over_regions(robot_xy: np.ndarray, layers: Sequence[Layer]) -> Refine
 
 def local_goal_on_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: float,
                        visible: Callable[[np.ndarray, np.ndarray], bool] | None = None,
-                       step: float = 0.25, slack: float = 0.5) -> np.ndarray:
-    """The local goal: project the robot on the polyline, walk ``distance`` along it (arc length,
-    so the goal is never farther than ``distance`` in a straight line either), or to its end.
-    With ``visible(a, b)`` the goal backs off along the path until the robot can see it, so a path
-    that bends round a wall never puts the goal behind the wall.
+                       step: float = 0.25, slack: float = 0.5, fold: float = 0.5, spur: float = 1.0) -> np.ndarray:
+    """The local goal on ``path_xy`` for a robot at ``robot_xy``: ``follow_path`` without memory."""
+    return follow_path(path_xy, robot_xy, distance, visible, step, slack, fold, spur)[0]
 
-    The projection is on the nearest segment, except when an earlier one is within ``slack``
-    metres of it and more than ``distance`` of path lies between: a path that comes back past the
-    robot later (in at a door to a near target, out again to the next) must not skip its first part
-    — on the nearest segment alone the goal flipped between the room and the way out at every pose
-    (indoor-1 seed 6, session 12: the robot turned in a doorway for 90 s).  A shorter spur is cut."""
+
+def follow_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: float,
+                visible: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+                step: float = 0.25, slack: float = 0.5, fold: float = 0.5, spur: float = 1.0,
+                since: float = 0.0) -> tuple[np.ndarray, float]:
+    """The local goal and how far along the path the robot is: project the robot on the polyline,
+    walk ``distance`` along it (arc length, so the goal is never farther than ``distance`` in a
+    straight line either), or to its end.  With ``visible(a, b)`` the goal backs off along the path
+    until the robot can see it, so a path that bends round a wall never puts the goal behind the wall.
+
+    The projection is on the nearest segment that ends beyond ``since`` (the progress returned by
+    the previous call on the same path: the robot never goes back along it), except when an earlier
+    one is within ``slack`` metres of it and more than ``2 * spur`` metres of path lie between: a
+    path that comes back past the robot later (in at a door to a near target, out again to the
+    next) is followed in order — on the nearest segment alone the goal flipped between the room and
+    the way out at every pose (indoor-1 seed 6, session 12: the robot turned in a doorway for 90 s).
+    A shorter spur (the first submap's anchor just behind the robot) is cut.
+
+    Nor does the goal go past a fold: where the path, walked from the robot, has gone ``spur``
+    metres or more from it and then comes back towards it by more than ``fold`` metres (a tour that
+    visits a place and turns back), the goal stops at the farthest point before it.  Walking on by arc length put the goal on the way back, beside the
+    robot, and the first stop was never visited (the default mission, session 16: 5 m of look-ahead
+    past a stop 2 m away sent the robot east, away from the cushion, and it shuttled for 20 s)."""
     p = np.asarray(path_xy, np.float64)[:, :2]
     r = np.asarray(robot_xy, np.float64)[:2]
     if p.shape[0] == 0:
-        return r.copy()
+        return r.copy(), 0.0
     if p.shape[0] == 1:
         p = np.concatenate([r[None], p])
     a, b = p[:-1], p[1:]
     ab = b - a
     L2 = np.maximum((ab ** 2).sum(1), 1e-18)
+    start = np.concatenate([[0.0], np.cumsum(np.sqrt(L2))])[:-1]
     t = np.clip(((r - a) * ab).sum(1) / L2, 0.0, 1.0)
+    ahead = start + np.sqrt(L2) >= since - 1e-9
+    if not ahead.any():
+        ahead[-1] = True
+    first = int(np.argmax(ahead))
+    t[first] = max(t[first], min(1.0, (since - start[first]) / np.sqrt(L2[first])))
     proj = a + t[:, None] * ab
-    off = np.linalg.norm(proj - r, axis=1)
+    off = np.where(ahead, np.linalg.norm(proj - r, axis=1), np.inf)
     seg = int(np.argmin(off))
     early = int(np.flatnonzero(off <= off[seg] + slack)[0])
     if early < seg:
-        along = np.concatenate([[0.0], np.cumsum(np.sqrt(L2))])[:-1] + t * np.sqrt(L2)
-        if along[seg] - along[early] > distance:
-            seg = early          # a loop longer than the look-ahead comes back past the robot: in order
+        gap = (start[seg] + t[seg] * np.sqrt(L2[seg])) - (start[early] + t[early] * np.sqrt(L2[early]))
+        if gap > 2.0 * spur:
+            seg = early          # a loop comes back past the robot: in order
+    along = float(start[seg] + t[seg] * np.sqrt(L2[seg]))
 
     pts = np.concatenate([proj[seg][None], p[seg + 1:]])
     # the robot may be off the path: the part from the robot to its projection counts too
@@ -464,12 +487,29 @@ def local_goal_on_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: floa
         f = 0.0 if seglen[k] <= 0 else (s_ - cum[k]) / seglen[k]
         return pts[k] + min(max(f, 0.0), 1.0) * (pts[k + 1] - pts[k])
 
-    s_goal = min(distance, total)
+    s_goal = _before_the_fold(at, r, min(distance, total), fold, spur)
     g = at(s_goal)
     if visible is None:
-        return g
+        return g, along
     s_ = s_goal
     while s_ > min(lead, s_goal) + 1e-9 and not visible(r, g):
         s_ = max(min(lead, s_goal), s_ - step)
         g = at(s_)
-    return g
+    return g, along
+
+
+def _before_the_fold(at: Callable[[float], np.ndarray], robot: np.ndarray, s_end: float, fold: float,
+                     spur: float, step: float = 0.1) -> float:
+    """Arc length of the farthest point (straight line from ``robot``) before the path, once at
+    least ``spur`` metres away, first comes back towards the robot by more than ``fold`` metres;
+    ``s_end`` when it never does."""
+    if fold <= 0 or s_end <= 0:
+        return s_end
+    s = np.append(np.arange(0.0, s_end, step), s_end)
+    d = np.array([float(np.linalg.norm(at(float(v)) - robot)) for v in s])
+    peak = np.maximum.accumulate(d)
+    back = np.flatnonzero((d < peak - fold) & (peak >= spur))
+    if back.size == 0:
+        return s_end
+    k = int(back[0])
+    return float(s[int(np.argmax(d[:k]))])

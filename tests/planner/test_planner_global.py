@@ -11,7 +11,7 @@ from operators.msgs import RegionGraph, RegionNode, SubmapNode
 from operators.planner.exploration import ExplorationConfig, choose_frontier
 from operators.planner.grid import GridInfo
 from operators.planner.global_planner import (Layer, budgeted_search, build_submap_graph, exhaustive_search,
-                                              exhaustive_walks, local_goal_on_path, refine_over_regions,
+                                              exhaustive_walks, follow_path, local_goal_on_path, refine_over_regions,
                                               walk_utility)
 from operators.planner.scores import RegionTable, leaf_counts
 
@@ -112,6 +112,26 @@ def test_local_goal_follows_a_path_that_comes_back_past_the_robot_in_order():
     assert g[0] == pytest.approx(0.0, abs=1e-6) and g[1] > 1.5   # up into the room first, not east
     # once the robot is well along the way out, the later leg is the one it follows
     assert local_goal_on_path(path, np.array([2.0, 0.1]), 1.0)[0] > 2.5
+
+
+def test_local_goal_stops_where_a_tour_turns_back_and_never_goes_back_along_it():
+    # the default mission's tour (session 16): a stop 2 m west, then east past the robot, then west
+    # again; 5 m of arc length put the goal on the way back beside the robot and the stop was skipped
+    path = np.array([[2.7, 13.3], [1.1, 14.4], [0.9, 14.3], [2.9, 13.4], [5.9, 13.6], [6.4, 12.6],
+                     [5.4, 13.4], [0.6, 12.6], [0.6, 13.3]])
+    for robot in ([2.66, 13.32], [2.8, 13.34], [3.28, 13.25]):
+        g = local_goal_on_path(path, np.array(robot), 5.0)
+        assert g[0] < 1.2 and g[1] > 14.0, (robot, g)         # the stop first
+    # at the stop, on the way back out: the goal runs ahead again (no fold ahead of it)
+    assert local_goal_on_path(path, np.array([1.0, 14.3]), 5.0)[0] > 4.0
+    # a spur shorter than 1 m (the first anchor just behind the robot) is cut, not visited
+    spur = np.array([[1.5, 1.5], [1.0, 1.2], [3.0, 1.4], [9.0, 1.4]])
+    assert local_goal_on_path(spur, np.array([1.5, 1.5]), 3.0)[0] > 3.0
+    # with the progress kept, a robot back beside the start of the tour follows the way out
+    g, along = follow_path(path, np.array([1.0, 14.3]), 5.0)
+    assert along > 1.5
+    g2, along2 = follow_path(path, np.array([2.7, 13.35]), 5.0, since=along)
+    assert g2[0] > 4.0 and along2 >= along
 
 
 def _graph(rels_per_submap, anchors):
