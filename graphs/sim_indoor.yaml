@@ -79,7 +79,7 @@ nodes:
     operator: operators.planner.global_operator:GlobalPlanner
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params:
-      explore: {door_gain_m2: 25.0}   # openings in mapped walls (planner/doorways.py): the way into a building
+      explore: {door_gain_m2: 25.0, door_memory_m: 6.0}   # openings in mapped walls, and passages looked through (planner/doorways.py): the way into a building
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}
       odom: sim/odom

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import label
 
-from .grid import OCCUPIED, UNKNOWN
+from .grid import FREE, OCCUPIED, UNKNOWN
 
 
 def _runs_along_rows(line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -39,9 +39,9 @@ def _runs_along_rows(line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return length, start
 
 
-def _gaps_along_rows(occ: np.ndarray, unknown: np.ndarray, min_gap: int, max_gap: int, wall: int,
-                     side: int) -> np.ndarray:
-    """Gap cells of walls that run along the rows (see the module docstring)."""
+def _wall_gaps_along_rows(occ: np.ndarray, min_gap: int, max_gap: int, wall: int, both: int = 1) -> np.ndarray:
+    """Gap cells of walls that run along the rows, whatever lies beside them (module docstring);
+    the shorter of the two occupied runs at least ``both`` cells long."""
     H, W = occ.shape
     thick = occ.copy()
     thick[1:] |= occ[:-1]
@@ -55,14 +55,35 @@ def _gaps_along_rows(occ: np.ndarray, unknown: np.ndarray, min_gap: int, max_gap
     bounded = (gstart >= 1) & (gstart + glen <= W - 1)
     ok = gap & bounded & (glen >= min_gap) & (glen <= max_gap)
     # a wall on one side at least: the other may be a door leaf or a piece of wall seen in part
-    ok &= np.maximum(wlen[rows, left], wlen[rows, right]) >= wall
-    if not ok.any():
-        return ok
-    near_unknown = unknown.copy()
+    wl, wr = wlen[rows, left], wlen[rows, right]
+    return ok & (np.maximum(wl, wr) >= wall) & (np.minimum(wl, wr) >= both)
+
+
+def _beside(mask: np.ndarray, side: int, above: bool = True, below: bool = True) -> np.ndarray:
+    """Cells with a ``mask`` cell within ``side`` rows above (higher row index) and/or below."""
+    out = np.zeros_like(mask)
     for d in range(1, side + 1):
-        near_unknown[d:] |= unknown[:-d]
-        near_unknown[:-d] |= unknown[d:]
-    return ok & near_unknown
+        if below:
+            out[d:] |= mask[:-d]
+        if above:
+            out[:-d] |= mask[d:]
+    return out
+
+
+def _gaps_along_rows(occ: np.ndarray, unknown: np.ndarray, min_gap: int, max_gap: int, wall: int,
+                     side: int) -> np.ndarray:
+    """Openings along the rows: wall gaps with unknown space beside them."""
+    ok = _wall_gaps_along_rows(occ, min_gap, max_gap, wall)
+    return ok & _beside(unknown, side) if ok.any() else ok
+
+
+def _looked_through_along_rows(occ: np.ndarray, free: np.ndarray, min_gap: int, max_gap: int, wall: int,
+                               side: int) -> np.ndarray:
+    """Passages along the rows: wall gaps seen free, with free space on both sides, walls on both
+    ends (where two walls meet, a ragged corner leaves free cells between one wall and the other's
+    end)."""
+    ok = _wall_gaps_along_rows(occ, min_gap, max_gap, wall, both=min_gap) & free
+    return ok & _beside(free, side, below=False) & _beside(free, side, above=False) if ok.any() else ok
 
 
 def doorway_masks(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m: float = 2.2,
@@ -104,5 +125,36 @@ def openings(grid: np.ndarray, res: float,
             before = unk[max(0, lo - side):lo, span] if axis == 0 else unk[span, max(0, lo - side):lo]
             after = unk[hi + 1:hi + 1 + side, span] if axis == 0 else unk[span, hi + 1:hi + 1 + side]
             sign = 1.0 if after.sum() >= before.sum() else -1.0
+            out.append((float(r), float(c), sign if axis == 0 else 0.0, sign if axis == 1 else 0.0))
+    return out
+
+
+def passages(grid: np.ndarray, res: float, robot_rc: tuple[float, float], min_gap_m: float = 0.75,
+             max_gap_m: float = 2.2, wall_m: float = 1.5, side_m: float = 0.75) -> list[tuple[float, float, float, float]]:
+    """Gaps a door's width wide in mapped walls that the camera has looked through (the gap's cells
+    seen free and free space on both sides), as ``(row, col, d_row, d_col)``: the centre and the
+    unit normal pointing away from ``robot_rc`` (row, col), the side the robot has not been on.
+
+    Why: an opening stops being one (:func:`doorway_mask`) once both its sides are known, and a
+    robot that has looked through the building's only door from the yard then weighed the corridor
+    beyond it (a 2 m strip walled on both sides, little unknown in view) against the open yard, whose
+    frontiers a tree's shadow on the outside wall or a fence seen in part made openings too, and drove
+    on round the building (indoor-1, session 15: six of fifteen failures stood within 3 m of the door).
+    Occlusions and walls seen in part leave unknown gaps, never free ones: a free gap is a way through."""
+    g = np.asarray(grid)
+    occ, free = g == OCCUPIED, g == FREE
+    lo, hi = max(1, int(round(min_gap_m / res))), max(1, int(round(max_gap_m / res)))
+    wall, side = max(1, int(round(wall_m / res))), max(1, int(round(side_m / res)))
+    rows = _looked_through_along_rows(occ, free, lo, hi, wall, side)
+    cols = _looked_through_along_rows(occ.T, free.T, lo, hi, wall, side).T
+    out = []
+    for mask, axis in ((rows, 0), (cols, 1)):
+        lab, n = label(mask)
+        for k in range(1, n + 1):
+            rc = np.argwhere(lab == k)
+            if rc[:, 1 - axis].max() - rc[:, 1 - axis].min() + 1 < lo:
+                continue                 # a free cell or two in a wall seen in part: not a way through
+            r, c = rc.mean(0)
+            sign = 1.0 if (robot_rc[axis] < (r, c)[axis]) else -1.0
             out.append((float(r), float(c), sign if axis == 0 else 0.0, sign if axis == 1 else 0.0))
     return out

@@ -30,12 +30,14 @@ How a frontier is scored.
 - Score ``I(c) * exp(-D(c) / distance_scale_m) * (1 + semantic_weight * S(c))``, times
   ``min(1, D / near_m)``: from a frontier a step away the robot sees little it cannot see from
   where it stands (it has usually just looked around there), and every such step is path length.
-- Remembered openings (``door_memory_m`` > 0): an opening stops being one once the robot has
+- Remembered passages (``door_memory_m`` > 0): an opening stops being one once the robot has
   looked through it (known space on both sides), and the frontier inside — a corridor's, 2 m
-  wide — then loses to the open yard.  The caller keeps the openings found
-  (``FrontierChoice.openings``, each with the normal of its wall towards where the unknown was)
-  and passes those the robot has not been through yet (``doors``): frontier cells within
-  ``door_memory_m`` of one, on its inner side, keep ``door_gain_m2``.
+  wide — then loses to the open yard.  The caller keeps the passages found
+  (``FrontierChoice.openings``: gaps looked through, :func:`.doorways.passages`, each with the
+  normal of its wall pointing away from the robot) and passes those the robot has not been
+  through yet (``doors``): frontier cells within ``door_memory_m`` of one, on its far side, get
+  ``passage_gain_m2``.  Only gaps seen free count: a tree's shadow on a wall or a fence seen in part
+  leaves an unknown gap, which is an opening while it lasts but never a remembered passage.
 - Going back (``back_cost`` > 0; off by default): given the way exploration has been heading
   (the caller's ``heading``, a unit vector), a frontier at angle θ from it also counts
   ``exp(-back_cost · max(0, -cos θ))``: ahead
@@ -61,7 +63,7 @@ import msgspec
 import numpy as np
 from scipy.ndimage import distance_transform_edt, label
 
-from .doorways import doorway_masks, openings
+from .doorways import doorway_masks, passages
 from .grid import FREE, OCCUPIED, UNKNOWN, GridInfo, clear_lines, grid_dijkstra, grid_path, hard_mask, shortcut, walkable
 
 _VISIBLE_CANDIDATES = 400
@@ -87,8 +89,10 @@ class ExplorationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True)
     start_clear_m: float = 0.4
     door_gain_m2: float = 0.0        # extra gain of frontier cells within door_radius_m of an opening in a
     door_radius_m: float = 1.5       # mapped wall (doorways.py); 0: openings count nothing extra
-    door_memory_m: float = 0.0       # an opening once found keeps door_gain_m2 for frontier cells this close to it
-                                     # on its inner side until the robot has been through it (0: off)
+    door_memory_m: float = 0.0       # a passage once looked through (doorways.passages) gives passage_gain_m2 to frontier
+                                     # cells this close to it on its far side until the robot has been through it (0: off)
+    passage_gain_m2: float = 50.0    # ... more than an opening's door_gain_m2: it is seen to lead somewhere, an unknown
+                                     # gap may be a shadow on a wall or a fence seen in part
     back_cost: float = 0.0           # a frontier straight back the way exploration came counts exp(-back_cost); 0: off
                                      # (1.5 on indoor-1 tuning seeds, session 15: 2 / 5, SP/PL 0.12 against 2 / 5, 0.20
                                      # without; it also kept the robot from a door it had just driven past)
@@ -158,7 +162,7 @@ class FrontierChoice:
     semantic: float
     path: np.ndarray                # world xy waypoints from the robot to the target
     candidates: int
-    openings: list[tuple[float, float, float, float]] = field(default_factory=list)  # (x, y, nx, ny), door_memory_m
+    openings: list[tuple[float, float, float, float]] = field(default_factory=list)  # passages (x, y, nx, ny), door_memory_m
 
 
 def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig,
@@ -173,7 +177,7 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     would 'reach' it without moving or looking.  ``prior(xy)`` (K×2 -> K in [0, 1]) is a second
     semantic prior, e.g. from the local relevance grid; the larger of the two counts.
     ``heading`` (a unit 2-vector, or None): the way exploration has been going (going back costs).
-    ``doors``: remembered openings (x, y, nx, ny) not yet gone through (``door_memory_m``)."""
+    ``doors``: remembered passages (x, y, nx, ny) not yet gone through (``door_memory_m``)."""
     g = np.asarray(info.grid)
     if g.ndim != 2 or g.size == 0:
         raise ValueError(f"coverage grid must be a non-empty 2-D array, got shape {g.shape}")
@@ -239,8 +243,8 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
     path = info.center(cells)
     path[0] = np.asarray(robot_xy, np.float64)[:2]
     found = []
-    if cfg.door_memory_m > 0 and cfg.door_gain_m2 > 0:
-        for r, c, dr, dc in openings(g, info.res, masks):
+    if cfg.door_memory_m > 0 and cfg.passage_gain_m2 > 0:
+        for r, c, dr, dc in passages(g, info.res, start):
             x, y = info.center(np.array([[r, c]]))[0]
             found.append((float(x), float(y), dc, dr))
     return FrontierChoice(target=xy[b], cell=target_rc, score=float(score[b]), distance=float(d[b]),
@@ -261,13 +265,13 @@ def back_factor(xy: np.ndarray, robot_xy: np.ndarray, heading: np.ndarray | None
 
 def remembered_door_bonus(xy: np.ndarray, doors: list[tuple[float, float, float, float]],
                           cfg: ExplorationConfig) -> np.ndarray:
-    """``door_gain_m2`` for the points (K×2) within ``door_memory_m`` of a remembered opening on its
-    inner side (the normal's), else 0."""
+    """``passage_gain_m2`` for the points (K×2) within ``door_memory_m`` of a remembered passage on
+    its far side (the normal's), else 0."""
     out = np.zeros(len(xy))
     for x, y, nx, ny in doors:
         rel = np.asarray(xy, np.float64) - (x, y)
         inside = (rel @ np.array([nx, ny]) > 0) & (np.hypot(rel[:, 0], rel[:, 1]) <= cfg.door_memory_m)
-        out[inside] = cfg.door_gain_m2
+        out[inside] = cfg.passage_gain_m2
     return out
 
 

@@ -78,9 +78,9 @@ def test_an_open_door_beside_its_leaf_is_an_opening():
 
 def test_an_opening_looked_through_keeps_its_gain_when_remembered():
     """Seen from outside the opening gets door_gain_m2; looked through (a corridor known 1.5 m in),
-    it no longer is one and the yard wins, unless it is remembered (door_memory_m) until the robot
-    has been through it."""
-    from operators.planner.doorways import openings
+    it no longer is one and the yard wins, unless it is remembered as a passage (door_memory_m)
+    until the robot has been through it."""
+    from operators.planner.doorways import openings, passages
     from operators.planner.global_core import GlobalConfig, GlobalPlannerCore
 
     g = building_outside()
@@ -93,6 +93,10 @@ def test_an_opening_looked_through_keeps_its_gain_when_remembered():
     info, robot = GridInfo(seen, np.zeros(2), RES), np.array([13.0, 9.0])
     cfg = ExplorationConfig(door_gain_m2=25.0, back_cost=0.0)
     assert not doorway_mask(seen, RES).any()
+    (pr, pc, pdr, pdc), = passages(seen, RES, (36, 52))                 # looked through from the yard (row 36)
+    assert (round(pr), pdr, pdc) == (43, 1.0, 0.0) and 60 <= pc <= 65   # the far side: north
+    assert passages(seen, RES, (55, 62))[0][2] == -1.0                  # from inside, the far side is the yard
+    assert passages(g, RES, (36, 52)) == []                             # an unknown gap: not looked through
     inside = lambda ch: ch.target[1] > 11.0
     assert not inside(choose_frontier(info, robot, cfg))
     door = (15.0 + 0.75, 43 * RES + RES / 2, 0.0, 1.0)
@@ -100,8 +104,14 @@ def test_an_opening_looked_through_keeps_its_gain_when_remembered():
     assert inside(choose_frontier(info, robot, remembering, doors=[door]))
     assert not inside(choose_frontier(info, robot, remembering, doors=[]))
     # the planner keeps what it found and forgets it once through
+    # (only a gap looked through is a passage: an unknown one may be a tree's shadow on the wall)
     core = GlobalPlannerCore(GlobalConfig(scan_at_start=False, explore=remembering))
     core.explore_plan(None, np.array([13.0, 9.0, 0.0]), GridInfo(g, np.zeros(2), RES), "t")
+    assert core.doors.open == []
+    core.explore_plan(None, np.array([13.0, 9.0, 0.0]), info, "t")
     assert len(core.doors.open) == 1 and core.doors.open[0][3] == 1.0
     core.on_pose(1.0, np.array([core.doors.open[0][0], core.doors.open[0][1] + 0.2, 1.57]))
+    assert core.doors.open == []
+    # seen again from inside, the door it came in by is not a way in to the yard
+    core.explore_plan(None, np.array([15.75, 12.0, -1.57]), info, "t")
     assert core.doors.open == []
