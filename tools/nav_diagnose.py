@@ -72,6 +72,7 @@ class Diagnosis:
     final_yes: tuple[float, str, str, float] | None = None
     sightings: int = 0                        # verdicts with a match hot beyond the judge's range
     sightings_on: int = 0                     # ... of them within 0.5 m of a true target
+    first_on: float | None = None             # ... the first such, sim s
     sighted: list[tuple[float, float]] = field(default_factory=list)   # sighting targets: sim s, true distance
 
 
@@ -137,7 +138,10 @@ def diagnose(run_dir: Path, near_m: float = 1.5) -> Diagnosis:
                 arrival[2], arrival[3] = float(msg.score), label
             if msg.sighting is not None and est is not None and pose is not None:
                 d.sightings += 1
-                d.sightings_on += _dist(shapes, np.array(msg.sighting[:2]) + [pose[1] - est[0], pose[2] - est[1]]) <= 0.5
+                on = _dist(shapes, np.array(msg.sighting[:2]) + [pose[1] - est[0], pose[2] - est[1]]) <= 0.5
+                d.sightings_on += on
+                if on and d.first_on is None:
+                    d.first_on = t - (poses[0][0] if poses else t)
             if msg.done and d.final_yes is None and pose is not None:
                 dist = _dist(shapes, pose[1:3])
                 d.final_yes = (t - (poses[0][0] if poses else t), status or "", label, dist)
@@ -207,8 +211,9 @@ def describe(d: Diagnosis, targets: bool = False) -> str:
                    f"the robot {dist:.2f} m from the nearest true target")
     if d.sightings:
         went = " ".join(f"[{t:.0f} s, {dist:.1f} m]" for t, dist in d.sighted) or "none"
+        first = "" if d.first_on is None else f" (the first at {d.first_on:.0f} s)"
         out.append(f"  sightings beyond the judge's range: {d.sightings} frames, {d.sightings_on} within 0.5 m of a "
-                   f"true target; went closer (sim s, distance from a true target): {went}")
+                   f"true target{first}; went closer (sim s, distance from a true target): {went}")
     out.append(f"  arrivals (nearest true target, its bearing, the judge's best; the planner's target): {arr or 'none'}")
     if targets:
         for t, x, y, dt, dist in d.held:

@@ -125,6 +125,9 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     follow_sightings: bool = False        # go closer to what the judge saw hot beyond its range (planner/sightings.py):
     sighting_ttl_s: float = 20.0          # seen within this long by this many frames within 0.5 m of each other,
     sighting_frames: int = 2              # it is a target of the top tier, before the map's relevance targets.
+    sighting_min_score: float = 0.9       # ... counting only frames whose match scores this much: on indoor-1 tuning
+                                          # seeds (session 16) 65 % of the sighting frames within 0.5 m of a cushion
+                                          # scored >= 0.9, 5 % of the others (a bench, the door leaf)
                                           # Off: on indoor-1 tuning seeds (session 15) 2 / 5, SP/PL 0.20 against
                                           # 3 / 5, 0.30 without, the default mission 3 / 6 against 2 / 3
     explore: ExplorationConfig = msgspec.field(default_factory=ExplorationConfig)   # frontier scoring
@@ -519,6 +522,8 @@ class GlobalPlannerCore:
         """The judge saw a match beyond its range at (x, y): remember it; True when the plan must
         be redone now (it counts, and the robot is not scanning, dwelling or on a sighting already)."""
         self._now = now
+        if score < self.cfg.sighting_min_score:
+            return False
         self.sightings.add(now, x, y, score)
         p = self.plan
         if not self.cfg.follow_sightings or robot is None or p is None or now < self.dwell_until:

@@ -31,7 +31,7 @@ def test_a_sighting_counts_once_frames_agree_and_is_forgotten_after_its_ttl():
 
 def _planner(**cfg):
     h = Harness(GlobalPlanner, {"scan_at_start": False, "scan_on_arrival": False, "face_on_arrival": False,
-                                "follow_sightings": True, **cfg})
+                                "follow_sightings": True, "sighting_min_score": 0.0, **cfg})
     h.feed("task", task(TASK))
     g = np.full((40, 40), FREE, np.uint8)                       # an open 10 m x 10 m room
     h.feed("coverage", Coverage(origin=[0.0, 0.0], resolution=0.25, grid=NDArray.of(g)))
@@ -86,3 +86,14 @@ def test_sightings_of_another_task_or_for_the_baseline_are_ignored():
     _seen(off, 3.6, 6.6, 1.2)
     off.feed("tick", Tick(), at_ns=int(2 * NS))
     assert off.op.core.plan.kind == "local"
+
+
+def test_sightings_scoring_under_the_minimum_are_not_followed():
+    h = _planner(sighting_min_score=0.9)
+    h.feed("odom", odom(2.0, 5.0), at_ns=0)
+    for t in (1.0, 1.2, 1.4):
+        _seen(h, 3.6, 6.6, t, score=0.87)                       # hot for the judge, not for the planner
+    assert h.op.core.plan.kind == "local"
+    _seen(h, 3.6, 6.6, 1.6, score=0.93)
+    _seen(h, 3.7, 6.5, 1.8, score=0.91)
+    assert h.op.core.plan.kind == "sighting"
