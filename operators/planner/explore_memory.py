@@ -49,21 +49,27 @@ class Trail:
 class Doors:
     SAME_M = 1.5          # a passage this close to a remembered one is that one
     THROUGH_M = 0.75      # the robot this close to a passage's centre has been through it
+    STEP_M = 0.25         # where the robot has been, a point this often
 
     def __init__(self) -> None:
         self.open: list[tuple[float, float, float, float]] = []    # (x, y, nx, ny): centre, the way in
-        self.through: list[tuple[float, float]] = []               # gone through: never remembered again
+        self._been: list[tuple[float, float]] = []                 # where the robot has been
 
     def remember(self, found: list[tuple[float, float, float, float]]) -> None:
-        # once through a door, the robot sees it from the other side: that is the way it came, not a
-        # new way in (it would draw the robot straight back out of a building it had just entered)
+        # a passage the robot has been through (before it was ever found, too: a door driven through
+        # at a glance) is the way it came, not a new way in — seen from inside it would draw the
+        # robot straight back out of the building it had just entered
+        been = np.asarray(self._been, np.float64).reshape(-1, 2)
         for d in found:
-            if not any(math.hypot(d[0] - e[0], d[1] - e[1]) <= self.SAME_M for e in [*self.open, *self.through]):
-                self.open.append(d)
+            if any(math.hypot(d[0] - e[0], d[1] - e[1]) <= self.SAME_M for e in self.open):
+                continue
+            if len(been) and float(np.min(np.hypot(been[:, 0] - d[0], been[:, 1] - d[1]))) <= self.THROUGH_M:
+                continue
+            self.open.append(d)
 
     def robot_at(self, xy: np.ndarray) -> None:
-        for e in self.open:
-            if math.hypot(xy[0] - e[0], xy[1] - e[1]) <= self.THROUGH_M:
-                self.through.append((e[0], e[1]))
+        x, y = float(xy[0]), float(xy[1])
+        if not self._been or math.hypot(x - self._been[-1][0], y - self._been[-1][1]) >= self.STEP_M:
+            self._been.append((x, y))
         if self.open:
-            self.open = [e for e in self.open if math.hypot(xy[0] - e[0], xy[1] - e[1]) > self.THROUGH_M]
+            self.open = [e for e in self.open if math.hypot(x - e[0], y - e[1]) > self.THROUGH_M]

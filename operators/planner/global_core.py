@@ -90,8 +90,11 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     retry_after_s: float = 60.0           # ... and retry it after this long
     area_radius_m: float = 8.0            # relevance targets this close to where a search began are one area;
     area_budget_s: float = 120.0          # one area holds the robot at most this long (targets, dwells) without
-                                          # a "yes", then it and its frontiers are left for area_retry_s (a road
-                                          # read as a parking lot held outdoor-3 seed 1 for 600 s); 0: no bound
+                                          # a "yes", then its relevance targets are left for area_retry_s (a road
+                                          # read as a parking lot held outdoor-3 seed 1 for 600 s); 0: no bound.
+                                          # Its frontiers stay: deferring them too left the building's corridor
+                                          # behind a room of chairs and drove the robot out to the yard (indoor-1
+                                          # tuning seed 1, session 16)
     area_retry_s: float = 300.0
     target_hysteresis: float = 0.2
     commit_to_target: bool = True         # a relevance target being approached is kept until reached, given up
@@ -185,7 +188,8 @@ class GlobalPlannerCore:
         self._along: tuple[np.ndarray, float] | None = None     # (the plan's path, how far along it)
         self.visited_points: list[tuple[float, float, float]] = []
         self.blacklist: list[tuple[float, float, float]] = []
-        self.deferred: list[tuple[float, float, float, float]] = []     # (x, y, radius, until)
+        self.deferred: list[tuple[float, float, float, float]] = []     # (x, y, radius, until): targets and frontiers
+        self.left_areas: list[tuple[float, float, float, float]] = []   # (x, y, radius, until): targets only
         self._now = 0.0
         self._collapsed_since: float | None = None
         self._near_since = math.inf             # when the robot came within settle_slack_m of stopping
@@ -214,10 +218,14 @@ class GlobalPlannerCore:
     def _deferred(self) -> list[tuple[float, float, float]]:
         return [(x, y, r) for x, y, r, until in self.deferred if until > self._now]
 
+    def _left_areas(self) -> list[tuple[float, float, float]]:
+        return [(x, y, r) for x, y, r, until in self.left_areas if until > self._now]
+
     def _excluded(self) -> list[tuple]:
-        """Places not to target now: looked at, given up, or deferred for a while.  A place visited
-        for an association carries the target threshold: a target there still counts."""
-        return self.visited_points + self.blacklist + self._deferred()
+        """Places not to target now: looked at, given up, deferred for a while, or in an area left
+        over its budget.  A place visited for an association carries the target threshold: a target
+        there still counts."""
+        return self.visited_points + self.blacklist + self._deferred() + self._left_areas()
 
     def _bonus(self, rel: float) -> float:
         t = self.cfg.target_threshold
@@ -646,8 +654,8 @@ class GlobalPlannerCore:
 
     def _charge_area(self, now: float, p: Plan) -> bool:
         """Time on a relevance target (and its dwell) is charged to its area; an area over budget is
-        left (it and its frontiers deferred) and True says re-plan.  Bounds the hovering over a
-        large thing that looks relevant and never passes the judge."""
+        left (its relevance targets deferred, not its frontiers) and True says re-plan.  Bounds the
+        hovering over a large thing that looks relevant and never passes the judge."""
         cfg = self.cfg
         last, self._charged_at = self._charged_at, now
         if cfg.area_budget_s <= 0 or p.kind not in TARGET_KINDS or last is None:
@@ -662,7 +670,7 @@ class GlobalPlannerCore:
         if area[2] <= cfg.area_budget_s:
             return False
         self.areas.remove(area)
-        self.deferred.append((area[0], area[1], cfg.area_radius_m, now + cfg.area_retry_s))
+        self.left_areas.append((area[0], area[1], cfg.area_radius_m, now + cfg.area_retry_s))
         self.plan, self.dwell_until, self._charged_at = None, -math.inf, None
         return True
 

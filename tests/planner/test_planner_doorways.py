@@ -115,3 +115,9 @@ def test_an_opening_looked_through_keeps_its_gain_when_remembered():
     # seen again from inside, the door it came in by is not a way in to the yard
     core.explore_plan(None, np.array([15.75, 12.0, -1.57]), info, "t")
     assert core.doors.open == []
+    # ... nor one it drove through before it ever found it
+    fresh = GlobalPlannerCore(GlobalConfig(scan_at_start=False, explore=remembering))
+    for k, y in enumerate((9.0, 10.0, 10.9, 11.5, 12.0)):
+        fresh.on_pose(float(k), np.array([15.75, y, 1.57]))
+    fresh.explore_plan(None, np.array([15.75, 12.0, -1.57]), info, "t")
+    assert fresh.doors.open == []

@@ -302,8 +302,9 @@ def test_an_area_that_holds_the_robot_past_its_budget_is_left():
             break
     assert left_at is not None and 30.0 <= left_at <= 31.0
     assert core.plan is None and core.areas == []
-    x, y, r = core._deferred()[-1]
+    x, y, r = core._left_areas()[-1]
     assert (x, y, r) == (20.0, 0.0, 8.0)
+    assert (x, y, r) in core._excluded() and (x, y, r) not in core._deferred()   # its frontiers stay
     # elsewhere is a new area with its own budget; time on frontiers is not charged
     aim(40.0, 0.0)
     assert not any(core.on_pose(left_at + 1 + k * 0.5, robot) for k in range(40))
