@@ -79,9 +79,11 @@ def _gaps_along_rows(occ: np.ndarray, unknown: np.ndarray, min_gap: int, max_gap
 
 def _looked_through_along_rows(occ: np.ndarray, free: np.ndarray, min_gap: int, max_gap: int, wall: int,
                                side: int) -> np.ndarray:
-    """Passages along the rows: wall gaps seen free, with free space on both sides, walls on both
+    """Passages along the rows: wall gaps seen free, with free space on both sides, a wall on both
     ends (where two walls meet, a ragged corner leaves free cells between one wall and the other's
-    end)."""
+    end).  Limits: a bush in the yard with its shadow once made one (indoor-1 tuning seed 3,
+    session 16), and with a wall of 1.5 m required on both ends the building's exit was found in
+    none of three runs before the robot went through."""
     ok = _wall_gaps_along_rows(occ, min_gap, max_gap, wall, both=min_gap) & free
     return ok & _beside(free, side, below=False) & _beside(free, side, above=False) if ok.any() else ok
 
