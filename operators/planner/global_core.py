@@ -125,14 +125,15 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # scan: the camera (75° wide) never sees a door beside its path
                                           # (indoor-1: four of five runs circled the building outside); None: off
     wait_for_task: bool = True            # do not move before the task embedding arrives
-    follow_sightings: bool = False        # go closer to what the judge saw hot beyond its range (planner/sightings.py):
+    follow_sightings: bool = True         # go closer to what the judge saw hot beyond its range (planner/sightings.py):
     sighting_ttl_s: float = 20.0          # seen within this long by this many frames within 0.5 m of each other,
     sighting_frames: int = 2              # it is a target of the top tier, before the map's relevance targets.
     sighting_min_score: float = 0.9       # ... counting only frames whose match scores this much: on indoor-1 tuning
                                           # seeds (session 16) 65 % of the sighting frames within 0.5 m of a cushion
                                           # scored >= 0.9, 5 % of the others (a bench, the door leaf)
-                                          # Off: on indoor-1 tuning seeds (session 15) 2 / 5, SP/PL 0.20 against
-                                          # 3 / 5, 0.30 without, the default mission 3 / 6 against 2 / 3
+                                          # With it (session 16, indoor-1 tuning seeds): SP/PL 0.64-0.74 on the
+                                          # runs that got in early, against 0.22-0.47 without (session 15, no
+                                          # minimum score: 2 / 5, 0.20)
     explore: ExplorationConfig = msgspec.field(default_factory=ExplorationConfig)   # frontier scoring
 
     def check(self) -> None:
