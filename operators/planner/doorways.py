@@ -92,12 +92,18 @@ def doorway_masks(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_
                   wall_m: float = 1.5, side_m: float = 0.75) -> tuple[np.ndarray, np.ndarray, int]:
     """The opening cells of walls along the rows and along the columns, and the side band in cells."""
     g = np.asarray(grid)
-    occ, unk = g == OCCUPIED, g == UNKNOWN
-    lo, hi = max(1, int(round(min_gap_m / res))), max(1, int(round(max_gap_m / res)))
-    wall, side = max(1, int(round(wall_m / res))), max(1, int(round(side_m / res)))
-    rows = _gaps_along_rows(occ, unk, lo, hi, wall, side)
-    cols = _gaps_along_rows(occ.T, unk.T, lo, hi, wall, side).T
-    return rows, cols, side
+    cells = _in_cells(res, min_gap_m, max_gap_m, wall_m, side_m)
+    rows, cols = _along_both(_gaps_along_rows, g == OCCUPIED, g == UNKNOWN, cells)
+    return rows, cols, cells[3]
+
+
+def _in_cells(res: float, *metres: float) -> tuple[int, ...]:
+    return tuple(max(1, int(round(m / res))) for m in metres)
+
+
+def _along_both(find, occ: np.ndarray, other: np.ndarray, cells: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """``find`` along the rows, and along the columns (on the transposed grids)."""
+    return find(occ, other, *cells), find(occ.T, other.T, *cells).T
 
 
 def doorway_mask(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m: float = 2.2,
@@ -144,11 +150,9 @@ def passages(grid: np.ndarray, res: float, robot_rc: tuple[float, float], min_ga
     on round the building (indoor-1, session 15: six of fifteen failures stood within 3 m of the door).
     Occlusions and walls seen in part leave unknown gaps, never free ones: a free gap is a way through."""
     g = np.asarray(grid)
-    occ, free = g == OCCUPIED, g == FREE
-    lo, hi = max(1, int(round(min_gap_m / res))), max(1, int(round(max_gap_m / res)))
-    wall, side = max(1, int(round(wall_m / res))), max(1, int(round(side_m / res)))
-    rows = _looked_through_along_rows(occ, free, lo, hi, wall, side)
-    cols = _looked_through_along_rows(occ.T, free.T, lo, hi, wall, side).T
+    cells = _in_cells(res, min_gap_m, max_gap_m, wall_m, side_m)
+    rows, cols = _along_both(_looked_through_along_rows, g == OCCUPIED, g == FREE, cells)
+    lo = cells[0]
     out = []
     for mask, axis in ((rows, 0), (cols, 1)):
         lab, n = label(mask)
