@@ -132,8 +132,8 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # seeds (session 16) 65 % of the sighting frames within 0.5 m of a cushion
                                           # scored >= 0.9, 5 % of the others (a bench, the door leaf)
                                           # With it (session 16, indoor-1 tuning seeds): SP/PL 0.64-0.74 on the
-                                          # runs that got in early, against 0.22-0.47 without (session 15, no
-                                          # minimum score: 2 / 5, 0.20)
+                                          # runs that got in early, 0.22-0.47 without in the same session; session
+                                          # 15's version (no minimum score): 2 / 5, 0.20 against 3 / 5, 0.30 off
     explore: ExplorationConfig = msgspec.field(default_factory=ExplorationConfig)   # frontier scoring
 
     def check(self) -> None:
