@@ -88,15 +88,6 @@ def _looked_through_along_rows(occ: np.ndarray, free: np.ndarray, min_gap: int, 
     return ok & _beside(free, side, below=False) & _beside(free, side, above=False) if ok.any() else ok
 
 
-def doorway_masks(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m: float = 2.2,
-                  wall_m: float = 1.5, side_m: float = 0.75) -> tuple[np.ndarray, np.ndarray, int]:
-    """The opening cells of walls along the rows and along the columns, and the side band in cells."""
-    g = np.asarray(grid)
-    cells = _in_cells(res, min_gap_m, max_gap_m, wall_m, side_m)
-    rows, cols = _along_both(_gaps_along_rows, g == OCCUPIED, g == UNKNOWN, cells)
-    return rows, cols, cells[3]
-
-
 def _in_cells(res: float, *metres: float) -> tuple[int, ...]:
     return tuple(max(1, int(round(m / res))) for m in metres)
 
@@ -110,31 +101,10 @@ def doorway_mask(grid: np.ndarray, res: float, min_gap_m: float = 0.6, max_gap_m
                  wall_m: float = 1.5, side_m: float = 0.75) -> np.ndarray:
     """H×W bool: the cells of openings in mapped walls (module docstring); ``grid`` holds the
     coverage codes (unknown / free / occupied)."""
-    rows, cols, _ = doorway_masks(grid, res, min_gap_m, max_gap_m, wall_m, side_m)
-    return rows | cols
-
-
-def openings(grid: np.ndarray, res: float,
-             masks: tuple[np.ndarray, np.ndarray, int] | None = None) -> list[tuple[float, float, float, float]]:
-    """Each opening of :func:`doorway_mask` as ``(row, col, d_row, d_col)`` in cells: its centre
-    and the unit normal of its wall pointing to the side with more unknown cells (the way in).
-    ``masks``: :func:`doorway_masks` of the grid when the caller has them already."""
     g = np.asarray(grid)
-    unk = g == UNKNOWN
-    rows, cols, side = masks if masks is not None else doorway_masks(g, res)
-    out = []
-    for mask, axis in ((rows, 0), (cols, 1)):
-        lab, n = label(mask)
-        for k in range(1, n + 1):
-            rc = np.argwhere(lab == k)
-            r, c = rc.mean(0)
-            lo, hi = rc[:, axis].min(), rc[:, axis].max()
-            span = slice(rc[:, 1 - axis].min(), rc[:, 1 - axis].max() + 1)
-            before = unk[max(0, lo - side):lo, span] if axis == 0 else unk[span, max(0, lo - side):lo]
-            after = unk[hi + 1:hi + 1 + side, span] if axis == 0 else unk[span, hi + 1:hi + 1 + side]
-            sign = 1.0 if after.sum() >= before.sum() else -1.0
-            out.append((float(r), float(c), sign if axis == 0 else 0.0, sign if axis == 1 else 0.0))
-    return out
+    rows, cols = _along_both(_gaps_along_rows, g == OCCUPIED, g == UNKNOWN,
+                             _in_cells(res, min_gap_m, max_gap_m, wall_m, side_m))
+    return rows | cols
 
 
 def passages(grid: np.ndarray, res: float, robot_rc: tuple[float, float], min_gap_m: float = 0.75,

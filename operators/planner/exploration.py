@@ -33,7 +33,7 @@ How a frontier is scored.
 - Remembered passages (``door_memory_m`` > 0): an opening stops being one once the robot has
   looked through it (known space on both sides), and the frontier inside — a corridor's, 2 m
   wide — then loses to the open yard.  The caller keeps the passages found
-  (``FrontierChoice.openings``: gaps looked through, :func:`.doorways.passages`, each with the
+  (``FrontierChoice.passages``: gaps looked through, :func:`.doorways.passages`, each with the
   normal of its wall pointing away from the robot) and passes those the robot has not been
   through yet (``doors``): frontier cells within ``door_memory_m`` of one, on its far side, get
   ``passage_gain_m2``.  Only gaps seen free count: a tree's shadow on a wall or a fence seen in part
@@ -63,7 +63,7 @@ import msgspec
 import numpy as np
 from scipy.ndimage import distance_transform_edt, label
 
-from .doorways import doorway_masks, passages
+from .doorways import doorway_mask, passages
 from .grid import FREE, OCCUPIED, UNKNOWN, GridInfo, clear_lines, grid_dijkstra, grid_path, hard_mask, shortcut, walkable
 
 _VISIBLE_CANDIDATES = 400
@@ -162,7 +162,7 @@ class FrontierChoice:
     semantic: float
     path: np.ndarray                # world xy waypoints from the robot to the target
     candidates: int
-    openings: list[tuple[float, float, float, float]] = field(default_factory=list)  # passages (x, y, nx, ny), door_memory_m
+    passages: list[tuple[float, float, float, float]] = field(default_factory=list)  # (x, y, nx, ny), door_memory_m
 
 
 def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig,
@@ -203,8 +203,7 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
             return None
     if cfg.gain not in ("visible", "box"):
         raise ValueError(f"exploration gain must be 'visible' or 'box', got {cfg.gain!r}")
-    masks = doorway_masks(g, info.res) if cfg.door_gain_m2 > 0 else None
-    door = door_bonus(None if masks is None else masks[0] | masks[1], info.res, rc, cfg)
+    door = door_bonus(doorway_mask(g, info.res) if cfg.door_gain_m2 > 0 else None, info.res, rc, cfg)
     if cfg.door_memory_m > 0 and doors:
         door = np.maximum(door, remembered_door_bonus(xy, doors, cfg))
     gain = information_gain(g, max(1, int(round(cfg.info_radius_m / info.res))), info.res)[rc[:, 0], rc[:, 1]] + door
@@ -249,7 +248,7 @@ def choose_frontier(info: GridInfo, robot_xy: np.ndarray, cfg: ExplorationConfig
             found.append((float(x), float(y), dc, dr))
     return FrontierChoice(target=xy[b], cell=target_rc, score=float(score[b]), distance=float(d[b]),
                           gain=float(gain[b]), semantic=float(sem[b]), path=path, candidates=len(rc),
-                          openings=found)
+                          passages=found)
 
 
 def back_factor(xy: np.ndarray, robot_xy: np.ndarray, heading: np.ndarray | None, back_cost: float) -> np.ndarray:

@@ -212,7 +212,7 @@ class GlobalPlannerCore:
         self._charged_at: float | None = None
         self._heading: np.ndarray | None = None   # the last frontier target chosen (resume_frontier)
         self.trail = Trail(self.cfg.explore.back_window_m)   # the way exploration has been heading
-        self.doors = Doors()                      # openings found, not yet gone through (explore.door_memory_m)
+        self.doors = Doors()                      # passages looked through, not yet gone through (explore.door_memory_m)
         self.sightings = Sightings(self.cfg.sighting_ttl_s, self.cfg.sighting_frames)
 
     # ------------------------------------------------------------------ candidates
@@ -402,7 +402,7 @@ class GlobalPlannerCore:
                                  min_distance=self.cfg.explore_reach_m + 0.25, prior=prior, heading=way,
                                  doors=doors)
         if ch is not None:
-            self.doors.remember(ch.openings)
+            self.doors.remember(ch.passages)
         if ch is None:
             # nothing reachable to explore: look around once from here before giving up
             if self.plan is not None and self.plan.note == "look around" and self.plan.status == "explore":

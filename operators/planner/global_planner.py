@@ -487,7 +487,7 @@ def follow_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: float,
         f = 0.0 if seglen[k] <= 0 else (s_ - cum[k]) / seglen[k]
         return pts[k] + min(max(f, 0.0), 1.0) * (pts[k + 1] - pts[k])
 
-    s_goal = _before_the_fold(at, r, min(distance, total), fold, spur)
+    s_goal = _before_the_fold(pts, cum, r, min(distance, total), fold, spur)
     g = at(s_goal)
     if visible is None:
         return g, along
@@ -498,15 +498,15 @@ def follow_path(path_xy: np.ndarray, robot_xy: np.ndarray, distance: float,
     return g, along
 
 
-def _before_the_fold(at: Callable[[float], np.ndarray], robot: np.ndarray, s_end: float, fold: float,
+def _before_the_fold(pts: np.ndarray, cum: np.ndarray, robot: np.ndarray, s_end: float, fold: float,
                      spur: float, step: float = 0.1) -> float:
-    """Arc length of the farthest point (straight line from ``robot``) before the path, once at
-    least ``spur`` metres away, first comes back towards the robot by more than ``fold`` metres;
-    ``s_end`` when it never does."""
+    """Arc length (along the polyline ``pts`` with cumulative lengths ``cum``) of the farthest point
+    (straight line from ``robot``) before the path, once at least ``spur`` metres away, first comes
+    back towards the robot by more than ``fold`` metres; ``s_end`` when it never does."""
     if fold <= 0 or s_end <= 0:
         return s_end
     s = np.append(np.arange(0.0, s_end, step), s_end)
-    d = np.array([float(np.linalg.norm(at(float(v)) - robot)) for v in s])
+    d = np.hypot(np.interp(s, cum, pts[:, 0]) - robot[0], np.interp(s, cum, pts[:, 1]) - robot[1])
     peak = np.maximum.accumulate(d)
     back = np.flatnonzero((d < peak - fold) & (peak >= spur))
     if back.size == 0:

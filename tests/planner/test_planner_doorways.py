@@ -80,12 +80,11 @@ def test_an_opening_looked_through_keeps_its_gain_when_remembered():
     """Seen from outside the opening gets door_gain_m2; looked through (a corridor known 1.5 m in),
     it no longer is one and the yard wins, unless it is remembered as a passage (door_memory_m)
     until the robot has been through it."""
-    from operators.planner.doorways import openings, passages
+    from operators.planner.doorways import passages
     from operators.planner.global_core import GlobalConfig, GlobalPlannerCore
 
     g = building_outside()
-    (r, c, dr, dc), = openings(g, RES)
-    assert (round(r), dr, dc) == (43, 1.0, 0.0) and 60 <= c <= 65      # the way in: north (+y)
+    assert doorway_mask(g, RES).any()                                  # seen from outside: an opening
     seen = g.copy()
     seen[43:50, 60:66] = FREE                                          # looked through: 1.5 m of corridor
     seen[43:50, 59] = OCCUPIED
