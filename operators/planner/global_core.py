@@ -26,7 +26,7 @@ Two more behaviours make the path short (SP/PL counts translation only):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import msgspec
 import numpy as np
@@ -134,6 +134,12 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # With it (session 16, indoor-1 tuning seeds): SP/PL 0.64-0.74 on the
                                           # runs that got in early, 0.22-0.47 without in the same session; session
                                           # 15's version (no minimum score): 2 / 5, 0.20 against 3 / 5, 0.30 off
+    best_first: bool = False              # a map loaded from disk (mapper.load_map): the submap holding the map's most
+    best_margin: float = 0.05             # relevant place (within best_margin of it, at the target tier) is the
+                                          # target, however far, the others only places passed on the way (the
+                                          # paper's Outdoor1: "the submap with the highest utility is identified").
+                                          # Off, the distance decay sent the robot to a 0.81 "entrance" 33 m from
+                                          # the start instead of the pier's 1.04 at 170 m (outdoor-1 tuning seed 1)
     explore: ExplorationConfig = msgspec.field(default_factory=ExplorationConfig)   # frontier scoring
 
     def check(self) -> None:
@@ -192,6 +198,7 @@ class GlobalPlannerCore:
         self.deferred: list[tuple[float, float, float, float]] = []     # (x, y, radius, until): targets and frontiers
         self.left_areas: list[tuple[float, float, float, float]] = []   # (x, y, radius, until): targets only
         self._now = 0.0
+        self._floor: float | None = None        # best_first: the relevance a candidate needs (replan sets it)
         self._collapsed_since: float | None = None
         self._near_since = math.inf             # when the robot came within settle_slack_m of stopping
         self.scans: list[tuple[float, float, float]] = []
@@ -254,14 +261,35 @@ class GlobalPlannerCore:
 
         return ok
 
+    def _scores(self, graph, task: str):
+        cfg = self.cfg
+        valid = not (graph.task and task and graph.task != task)
+        return self._table(graph).scores(cfg.relevance_threshold, self.visited_regions, valid,
+                                         self.visited_submaps, self._excluded(), cfg.target_threshold,
+                                         cfg.target_bonus)
+
+    def _best_floor(self, graph, task: str) -> float | None:
+        """``best_first``: the relevance a candidate needs (the map's best, less ``best_margin``) when
+        the map's best reaches the target tier; None: no floor (nothing there is the thing yet)."""
+        cfg = self.cfg
+        if not cfg.best_first or graph is None or not graph.submaps:
+            return None
+        sc = self._scores(graph, task)
+        live = sc.utility > 0
+        if not live.any():
+            return None
+        top = float(sc.relevance[live].max())
+        if cfg.target_threshold is not None and top < cfg.target_threshold:
+            return None
+        return top - cfg.best_margin
+
     def relevance_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str) -> Plan | None:
         cfg = self.cfg
         if graph is None or not graph.submaps:
             return None
-        valid = not (graph.task and task and graph.task != task)
-        sc = self._table(graph).scores(cfg.relevance_threshold, self.visited_regions, valid,
-                                       self.visited_submaps, self._excluded(), cfg.target_threshold,
-                                       cfg.target_bonus)
+        sc = self._scores(graph, task)
+        if self._floor is not None:
+            sc = replace(sc, utility=np.where(sc.relevance >= self._floor, sc.utility, 0.0))
         if not np.any(sc.utility > 0):
             return None
         edge_ok = self._edge_ok(info)
@@ -335,6 +363,8 @@ class GlobalPlannerCore:
         bonus = 0.0
         if cfg.target_threshold is not None:
             bonus = np.where(mean >= cfg.target_threshold, cfg.target_bonus, 0.0)
+        if self._floor is not None:
+            mean[mean < self._floor] = -np.inf
         util = np.where(mean > thr, mean - thr + bonus, -np.inf) * np.exp(-dist / cfg.distance_scale_m)
         k = int(np.argmax(util))
         if not np.isfinite(util.flat[k]) or util.flat[k] <= 0:
@@ -363,7 +393,7 @@ class GlobalPlannerCore:
             return None
         s = self.sightings.best(self._now, self._excluded(), (float(robot[0]), float(robot[1])),
                                 self.cfg.distance_scale_m)
-        if s is None:
+        if s is None or (self._floor is not None and s.score < self._floor):
             return None
         target = np.array([s.x, s.y])
         way = self._way_to(target, robot, info, self._grid(lr, task))
@@ -455,6 +485,7 @@ class GlobalPlannerCore:
             if want and not self._scanned_near(robot) and \
                     unseen_fraction(info, robot[:2], cfg.scan_radius_m) >= cfg.scan_min_unseen:
                 return self._set_plan(self._scan_plan(now, robot, f"scan on {why}"), robot, now, info)
+        self._floor = self._best_floor(graph, task)
         best = self.sighting_plan(robot, info, lr, task)     # the judge's own eyes before the map
         if best is None:
             for p in (self.relevance_plan(graph, robot, info, task), self.local_plan(lr, robot, info, task)):
@@ -570,7 +601,7 @@ class GlobalPlannerCore:
         if p is None or p.kind == "none":
             self._charged_at = None
             return False
-        if self._charge_area(now, p):
+        if self._charge_area(now, p, robot):
             return True
         if p.kind == "scan":
             t = self.turn
@@ -653,15 +684,19 @@ class GlobalPlannerCore:
         passable = grid.passable(self._local_threshold()) if grid is not None else None
         return bool(clear_lines(info, robot[None, :2], p.target[None], 0.5, passable)[0])
 
-    def _charge_area(self, now: float, p: Plan) -> bool:
-        """Time on a relevance target (and its dwell) is charged to its area; an area over budget is
-        left (its relevance targets deferred, not its frontiers) and True says re-plan.  Bounds the
-        hovering over a large thing that looks relevant and never passes the judge."""
+    def _charge_area(self, now: float, p: Plan, robot: np.ndarray) -> bool:
+        """Time on a relevance target (and its dwell) within ``area_radius_m`` of it is charged to its
+        area; an area over budget is left (its relevance targets deferred, not its frontiers) and True
+        says re-plan.  Bounds the hovering over a large thing that looks relevant and never passes the
+        judge; the drive to a far target is not hovering (charged from afar, the pier 170 m away was
+        left after 120 s of the way there, outdoor-1 tuning seed 1)."""
         cfg = self.cfg
         last, self._charged_at = self._charged_at, now
         if cfg.area_budget_s <= 0 or p.kind not in TARGET_KINDS or last is None:
             return False
         x, y = float(p.target[0]), float(p.target[1])
+        if math.hypot(robot[0] - x, robot[1] - y) > cfg.area_radius_m:
+            return False
         near = [a for a in self.areas if math.hypot(a[0] - x, a[1] - y) <= cfg.area_radius_m]
         area = min(near, key=lambda a: math.hypot(a[0] - x, a[1] - y)) if near else None
         if area is None:

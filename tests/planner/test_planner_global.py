@@ -219,3 +219,30 @@ def test_frontier_behind_a_wall_is_unreachable():
     g[8:13, 39] = 2                                        # and the east one
     ch = choose_frontier(GridInfo(g, info.origin, info.res), np.array([7.0, 2.5]), ExplorationConfig())
     assert ch is None
+
+
+def test_best_first_plans_to_the_maps_best_however_far_and_ignores_what_is_near_and_less():
+    """A loaded map (outdoor-1): a chain of submaps every 5 m along a 170 m road, an 'entrance' at
+    0.81 33 m from the robot, the pier's entrance at 1.04 at the end; everything else 0.2."""
+    from operators.planner.global_core import GlobalConfig, GlobalPlannerCore
+
+    anchors = [(5.0 * k, 0.0) for k in range(35)]
+    rels = [[(0.2, 10)] for _ in anchors]
+    rels[7] = [(0.2, 10), (0.81, 2)]
+    rels[34] = [(0.2, 10), (1.04, 2)]
+    g = _graph(rels, anchors)
+    robot = np.array([0.0, 0.0, 0.0])
+    kw = dict(adjacency_m=6.0, budget_m=120.0, distance_scale_m=40.0, line_of_sight=False, scan_at_start=False,
+              wait_for_task=False)
+    near = GlobalPlannerCore(GlobalConfig(**kw)).replan(0.0, robot, g, None, None, "t")
+    assert near.kind == "relevance" and near.target[0] < 40.0            # the distance decay: the near 0.81
+    core = GlobalPlannerCore(GlobalConfig(best_first=True, **kw))
+    far = core.replan(0.0, robot, g, None, None, "t")
+    assert far.kind == "relevance" and far.target[0] > 165.0             # beyond the 120 m budget
+    assert far.path[:, 0].max() > 165.0 and np.all(np.diff(far.path[:, 0]) >= -1.0)   # straight there
+    assert core.plan.vantage and all(v[2][0] > 165.0 for v in core.plan.vantage)     # nothing stops it on the way
+    # with nothing at the target tier the map's scores stand as they are
+    rels[34] = [(0.2, 10), (0.74, 2)]
+    rels[7] = [(0.2, 10), (0.70, 2)]
+    p = GlobalPlannerCore(GlobalConfig(best_first=True, **kw)).replan(0.0, robot, _graph(rels, anchors), None, None, "t")
+    assert p.kind == "relevance" and p.target[0] < 40.0

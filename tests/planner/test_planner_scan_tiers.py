@@ -291,7 +291,11 @@ def test_an_area_that_holds_the_robot_past_its_budget_is_left():
     def aim(x, y):
         core.plan = Plan("relevance", "ok", np.array([[0.0, 0.0], [x, y]]), np.array([x, y]), 1.0)
 
-    # targets hopping about one place (a road read as the parking lot): one budget between them
+    # on the way to a target far off nothing is charged
+    aim(20.0, 0.0)
+    assert not any(core.on_pose(k * 0.5 - 100.0, robot) for k in range(200)) and core.areas == []
+    robot = np.array([17.0, 0.0, 0.0])
+    # targets hopping about one place (a road read as the parking lot), the robot among them: one budget
     targets = [(20.0, 0.0), (24.0, 3.0), (21.0, -4.0)]
     left_at = None
     for k in range(200):
@@ -306,6 +310,7 @@ def test_an_area_that_holds_the_robot_past_its_budget_is_left():
     assert (x, y, r) == (20.0, 0.0, 8.0)
     assert (x, y, r) in core._excluded() and (x, y, r) not in core._deferred()   # its frontiers stay
     # elsewhere is a new area with its own budget; time on frontiers is not charged
+    robot = np.array([36.0, 0.0, 0.0])
     aim(40.0, 0.0)
     assert not any(core.on_pose(left_at + 1 + k * 0.5, robot) for k in range(40))
     assert [round(a[2]) for a in core.areas] == [20]
