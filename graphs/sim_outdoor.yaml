@@ -126,6 +126,7 @@ nodes:
       rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 4}}
       features: {source: encoder/features, queue: {policy: fifo, size: 4}}
       task: {source: encoder/task_embedding, latched: true}
+      plan: {source: global_planner/reference_path, latched: true}   # a yes only at or near a target
 
   - id: viewer
     operator: operators.viewer.operator:Viewer

@@ -13,9 +13,9 @@ from atlas_flow.messages import NDArray
 from atlas_flow.operator import Operator
 from operators.common.geometry import quat_to_matrix
 from operators.common.relevance import TaskSpace, nearest_class, task_classes
-from operators.msgs import RGBD, FeatureMap, TaskEmbedding, Verdict
+from operators.msgs import RGBD, FeatureMap, Path, TaskEmbedding, Verdict
 
-from .backends import LlavaOneVisionJudge, RelevanceJudge, SimOracleJudge
+from .backends import Answer, LlavaOneVisionJudge, RelevanceJudge, SimOracleJudge
 from .gate import gate
 from .ground import GroundMemory
 
@@ -48,6 +48,12 @@ class Judge(Operator):
         flat_relief_m: float = 0.03         # hot pixels within this of the view's dominant plane, the rest of
                                             # which is not hot, do not count (judge/flatness.py: a wall's texture
                                             # read as a cushion); only for tasks that name no surface; 0: off
+        at_target_m: float = 4.0            # with the global planner's path wired (input ``plan``), a yes only while
+                                            # the robot goes to or stands at a target (path status ok | reached)
+                                            # within this of its end: the paper asks its VLM at vantage points.
+                                            # Driving past, a tree trunk 0.9 m off read as "the entrance of the
+                                            # pier" ended outdoor-1 tuning seed 1 86 m short; every yes of 17
+                                            # recorded indoor-1 missions came within 3.9 m of the target. 0: off
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02
         min_valid_fraction: float = 0.05
@@ -56,7 +62,7 @@ class Judge(Operator):
         oracle_min_pixels: int = 200
         evidence_width: int = 160
 
-    inputs = {"rgbd": RGBD, "features": FeatureMap, "task": TaskEmbedding}
+    inputs = {"rgbd": RGBD, "features": FeatureMap, "task": TaskEmbedding, "plan": Path}
     outputs = {"verdict": Verdict}
 
     def setup(self) -> None:
@@ -77,6 +83,7 @@ class Judge(Operator):
         self.ground = GroundMemory() if p.ground_memory and p.backend == "relevance" else None
         self.named_classes: np.ndarray | None = None
         self.flat_relief = 0.0
+        self.plan: Path | None = None       # the global planner's latest path (None: no planner heard from)
 
     def on_input(self, name: str, msg) -> None:
         if name == "task":
@@ -92,6 +99,8 @@ class Judge(Operator):
             self.named = named if self.params.class_check else None
             self.named_classes = named       # the ground memory and the sightings always check the class
             self.flat_relief = _flat_relief(self.params.flat_relief_m, named, msg.vocabulary_surface)
+        elif name == "plan":
+            self.plan = msg
         elif name == "rgbd":
             self.frames[msg.header.stamp] = msg
             while len(self.frames) > 8:
@@ -123,6 +132,8 @@ class Judge(Operator):
                                 frame.pose.t, frame.pose.q)
                 standing = self.ground.under(frame.pose.t[:2])
             ans = self.backend.judge(self.task_text, g, rgb, label_name, standing)
+        if ans.done and not self._at_target(frame):
+            ans = Answer(False, f"not at a target: {ans.description}", ans.score)
         if ans.done:
             self.said_yes = True
             self.log.info("task %r: YES — %s", self.task_text, ans.description)
@@ -134,6 +145,17 @@ class Judge(Operator):
                                      backend=p.backend, evidence=NDArray.of(_thumbnail(rgb, p.evidence_width)) if ans.done else None,
                                      sighting=seen, sighting_score=g.beyond_peak if seen is not None else 0.0,
                                      header=self.ctx.header(stamp=frame.header.stamp)))
+
+    def _at_target(self, frame: RGBD) -> bool:
+        """``at_target_m``: the frame was taken going to or standing at the planner's target, this close
+        to its path's end (True with the rule off or no planner heard from)."""
+        lim, plan = self.params.at_target_m, self.plan
+        if lim <= 0 or plan is None:
+            return True
+        pts = plan.points.array()
+        if plan.status not in ("ok", "reached") or not len(pts):
+            return False
+        return bool(np.hypot(*(np.asarray(frame.pose.t[:2], np.float64) - pts[-1, :2])) <= lim)
 
     def _named_at(self, features: np.ndarray, rc: tuple[int, int] | None) -> bool:
         """A sighting's class check: the feature cell's nearest vocabulary class is one the task

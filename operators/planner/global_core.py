@@ -36,7 +36,7 @@ from operators.common.geometry import wrap_angle
 
 from .exploration import ExplorationConfig, approach_path, choose_frontier, scan_target
 from .explore_memory import Doors, Trail
-from .grid import OCCUPIED, GridInfo, clear_lines, path_on_grid, traversable
+from .grid import OCCUPIED, GridInfo, clear_lines, detour_length, path_on_grid, traversable
 from .global_planner import (Layer, build_submap_graph, budgeted_search, follow_path,
                              refine_over_regions)
 from .relevance_grid import RelevanceGrid
@@ -64,7 +64,10 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     max_expansions: int = 2000            # branch-and-bound expansions (anytime beyond)
     max_targets: int = 32                 # submaps with utility the search orders at most
     local_goal_distance: float = 5.0
-    line_of_sight: bool = True            # veto submap edges through occupied coverage cells
+    line_of_sight: bool = True            # veto submap edges through occupied coverage cells ...
+    detour_factor: float = 1.5            # ... unless a way round through cells not seen occupied is at most this
+                                          # times as long (its length is the edge's): a fence the build run drove
+                                          # round split outdoor-1 seed 1's map in two, the pier beyond reach; 0: none
     reach_radius_m: float = 1.2           # a region's vantage is reached this close, and known free space
                                           # this close to a seen target is a way to it (at 1.0 m the robot
                                           # never got near a big table)
@@ -283,6 +286,22 @@ class GlobalPlannerCore:
             return None
         return top - cfg.best_margin
 
+    def _edge_length(self, info: GridInfo | None):
+        """Submap edge lengths: straight where the line is clear, else the way round (``detour_factor``),
+        else None (no edge); None without a grid or ``line_of_sight``."""
+        ok = self._edge_ok(info)
+        if ok is None:
+            return None
+        factor = self.cfg.detour_factor
+
+        def length(a: np.ndarray, b: np.ndarray) -> float | None:
+            d = float(np.linalg.norm(b[:2] - a[:2]))
+            if ok(a, b):
+                return d
+            return detour_length(info, a, b, factor * d) if factor > 1.0 else None
+
+        return length
+
     def relevance_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str) -> Plan | None:
         cfg = self.cfg
         if graph is None or not graph.submaps:
@@ -292,15 +311,16 @@ class GlobalPlannerCore:
             sc = replace(sc, utility=np.where(sc.relevance >= self._floor, sc.utility, 0.0))
         if not np.any(sc.utility > 0):
             return None
-        edge_ok = self._edge_ok(info)
-        g = build_submap_graph(sc.anchors[:, :2], cfg.adjacency_m, edge_ok)
+        edge_length = self._edge_length(info)
+        g = build_submap_graph(sc.anchors[:, :2], cfg.adjacency_m, edge_length)
         d = np.linalg.norm(sc.anchors[:, :2] - robot[:2], axis=1)
         order = np.argsort(d)
         start = int(order[0])
-        if edge_ok is not None:
+        if edge_length is not None:
             for i in order[:10]:
-                if edge_ok(robot[:2], sc.anchors[i, :2]):
-                    start = int(i)
+                way = edge_length(robot[:2], sc.anchors[i, :2])
+                if way is not None:
+                    start, d[i] = int(i), way
                     break
         # a relevant submap beyond the budget must not leave the robot exploring forever
         sp = dijkstra(g.csr(), directed=False, indices=start) + d[start]

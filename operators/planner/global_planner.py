@@ -64,8 +64,9 @@ class SubmapGraph:
 
 
 def build_submap_graph(anchors: np.ndarray, adjacency_m: float,
-                       edge_ok: Callable[[np.ndarray, np.ndarray], bool] | None = None) -> SubmapGraph:
-    """Edges between anchors closer than ``adjacency_m``; ``edge_ok(a, b)`` may veto an edge."""
+                       edge_length: Callable[[np.ndarray, np.ndarray], float | None] | None = None) -> SubmapGraph:
+    """Edges between anchors closer than ``adjacency_m``, as long as their straight distance, or as
+    ``edge_length(a, b)`` says (None: no edge, e.g. a wall between with no way round it)."""
     a = np.asarray(anchors, np.float64).reshape(-1, np.shape(anchors)[-1] if np.size(anchors) else 2)[:, :2]
     if not adjacency_m > 0:
         raise ValueError(f"adjacency distance must be > 0, got {adjacency_m}")
@@ -76,8 +77,10 @@ def build_submap_graph(anchors: np.ndarray, adjacency_m: float,
         pairs = cKDTree(a).query_pairs(adjacency_m, output_type="ndarray")
         dist = np.linalg.norm(a[pairs[:, 0]] - a[pairs[:, 1]], axis=1).tolist() if len(pairs) else []
         for (i, j), d in zip(pairs.tolist(), dist):
-            if edge_ok is not None and not edge_ok(a[i], a[j]):
-                continue
+            if edge_length is not None:
+                d = edge_length(a[i], a[j])
+                if d is None:
+                    continue
             nb[i].append(j); ln[i].append(d)
             nb[j].append(i); ln[j].append(d)
     return SubmapGraph(a, nb, ln)

@@ -209,3 +209,30 @@ def clear_lines(info: GridInfo, a: np.ndarray, b: np.ndarray, stop_short: float 
     if passable is not None and occ.any():
         occ[occ] = ~np.asarray(passable(pts[occ]), bool)
     return ~occ.any(axis=1)
+
+
+def detour_length(info: GridInfo, a: np.ndarray, b: np.ndarray, limit_m: float) -> float | None:
+    """Length (m) of the shortest 8-connected way from ``a`` to ``b`` over cells not seen occupied
+    (unknown counts as passable, as for :func:`clear_lines`), when it is at most ``limit_m``; else None.
+    Searched only within the ellipse's bounding box that any such way lies in."""
+    a = np.asarray(a, np.float64)[:2]
+    b = np.asarray(b, np.float64)[:2]
+    d = float(np.linalg.norm(b - a))
+    if limit_m < d:
+        return None
+    pad = 0.5 * math.sqrt(max(limit_m ** 2 - d ** 2, 0.0)) + info.res
+    lo = info.cell(np.minimum(a, b) - pad)
+    hi = info.cell(np.maximum(a, b) + pad)
+    h, w = info.grid.shape
+    r0, c0 = max(0, lo[0]), max(0, lo[1])
+    r1, c1 = min(h, hi[0] + 1), min(w, hi[1] + 1)
+    ra, ca = info.cell(a)
+    rb, cb = info.cell(b)
+    if not (r0 <= ra < r1 and c0 <= ca < c1 and r0 <= rb < r1 and c0 <= cb < c1):
+        return None
+    trav = info.grid[r0:r1, c0:c1] != OCCUPIED
+    if not (trav[ra - r0, ca - c0] and trav[rb - r0, cb - c0]):
+        return None
+    dist, _ = grid_dijkstra(trav, (ra - r0, ca - c0), info.res)
+    out = float(dist[rb - r0, cb - c0])
+    return out if out <= limit_m else None

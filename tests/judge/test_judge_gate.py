@@ -110,6 +110,44 @@ def test_judge_operator_says_yes_once_with_evidence():
     assert verdicts[1].evidence is not None and verdicts[1].task == "find it"
 
 
+def test_the_judge_says_yes_only_going_to_or_at_the_planners_target():
+    """With the planner's path heard: hot frames while exploring, or far from the path's end (a tree
+    driven past on the way to the pier), are not a yes; the same frames near the target are."""
+    from operators.msgs import Path
+
+    rng = np.random.default_rng(2)
+    ts = _space(rng)
+    h = Harness(Judge, {"frames": 2, "threshold": 0.6, "max_depth": 2.3})
+    h.feed("task", TaskEmbedding(text="find it", backend="test", embedding=NDArray.of(ts.embedding),
+                                 negatives=NDArray.of(ts.negatives), pca_mean=NDArray.of(ts.mean),
+                                 pca_components=NDArray.of(ts.components)))
+    intr = Intrinsics(fx=50, fy=50, cx=32, cy=24, width=64, height=48)
+    stamp = [1000]
+
+    def look(n):
+        for _ in range(n):
+            frame = RGBD(rgb=NDArray.of(np.full((48, 64, 3), 100, np.uint8)),
+                         depth=NDArray.of(np.full((48, 64), 2.0, np.float32)), intrinsics=intr, pose=Pose())
+            frame.header.stamp = fm_stamp = stamp[0] = stamp[0] + 1
+            fm = FeatureMap(features=NDArray.of(_features(12, 16, 4, (4, 8, 10, 14)).astype(np.float16)), dim=4,
+                            full_dim=16)
+            fm.header.stamp = fm_stamp
+            h.feed("rgbd", frame)
+            h.feed("features", fm)
+        return h.take("verdict")
+
+    def plan(status, end):
+        h.feed("plan", Path(points=NDArray.of(np.array([[0, 0, 0], [*end, 0]], np.float32)), status=status))
+
+    plan("explore", (3.0, 0.0))
+    v = look(3)
+    assert not any(x.done for x in v) and v[-1].description.startswith("not at a target")
+    plan("ok", (120.0, 40.0))                       # on the way to a far target
+    assert not any(x.done for x in look(3))
+    plan("ok", (3.5, 1.0))                          # the target is just ahead
+    assert [x.done for x in look(2)] == [True]
+
+
 def test_range_gate_measures_along_the_ray():
     rng = np.random.default_rng(3)
     ts = _space(rng)

@@ -73,8 +73,8 @@ def test_budget_cut_and_errors():
 
 def test_edge_veto():
     anchors = np.array([[0, 0], [2, 0], [0, 2]], float)
-    g = build_submap_graph(anchors, 3.0, edge_ok=lambda a, b: not (a[0] == 2 or b[0] == 2))
-    assert g.neighbors[1] == [] and g.neighbors[0] == [2]
+    g = build_submap_graph(anchors, 3.0, edge_length=lambda a, b: None if (a[0] == 2 or b[0] == 2) else 2.5)
+    assert g.neighbors[1] == [] and g.neighbors[0] == [2] and g.lengths[0] == [2.5]
 
 
 def test_refinement_is_the_shortest_path_through_the_layers():
@@ -246,3 +246,23 @@ def test_best_first_plans_to_the_maps_best_however_far_and_ignores_what_is_near_
     rels[7] = [(0.2, 10), (0.70, 2)]
     p = GlobalPlannerCore(GlobalConfig(best_first=True, **kw)).replan(0.0, robot, _graph(rels, anchors), None, None, "t")
     assert p.kind == "relevance" and p.target[0] < 40.0
+
+
+def test_a_submap_edge_blocked_by_a_fence_takes_the_way_round_its_end():
+    """Two anchors either side of a fence that ends 2 m north of them: the edge is the way round
+    (longer than the straight line, at most detour_factor times it); a fence with no end near: no edge."""
+    from operators.planner.global_core import GlobalConfig, GlobalPlannerCore
+    from operators.planner.grid import detour_length
+
+    g = np.ones((40, 40), np.uint8)                         # 10 x 10 m known free, 0.25 m cells
+    g[0:24, 20] = 2                                         # a fence at x = 5 m from y = 0 to y = 6 m
+    info = GridInfo(g, np.array([0.0, 0.0]), 0.25)
+    a, b = np.array([3.0, 4.0]), np.array([7.0, 4.0])
+    way = detour_length(info, a, b, 1.5 * 4.0)
+    assert way is not None and 4.0 + 0.5 < way <= 6.0
+    assert detour_length(info, a, b, 4.2) is None           # the straight line is blocked
+    edge = GlobalPlannerCore(GlobalConfig())._edge_length(info)
+    assert edge(a, b) == pytest.approx(way) and edge(a, np.array([3.0, 8.0])) == pytest.approx(4.0)
+    g[:, 20] = 2                                            # the fence runs through the whole map
+    assert edge(a, b) is None
+    assert GlobalPlannerCore(GlobalConfig(detour_factor=0.0))._edge_length(GridInfo(g, info.origin, 0.25))(a, b) is None
