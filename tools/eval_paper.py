@@ -264,6 +264,10 @@ def prior_map(plan: Plan, out: Path, preset: list[str], extra: list[str], factor
             return _builds[key]
         run_dir = out / f"build-{plan.exp.id}-s{plan.seed}"
         map_dir = run_dir / "map"
+        if (map_dir / "index.json").exists():       # built by an earlier sitting in this --out (--resume)
+            print(f"[eval_paper] {plan.exp.id} seed {plan.seed}: the prior map {map_dir} is there already", flush=True)
+            _builds[key] = str(map_dir)
+            return _builds[key]
         x, y, th = plan.start
         sets = (world_overrides(plan.exp.world, plan.seed, 1.0, nodes=("teleop", "sim"))
                 + [f"sim.start=[{x}, {y}, {th}]", f"teleop.target={plan.exp.tasks[0]}",
