@@ -139,10 +139,13 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # 15's version (no minimum score): 2 / 5, 0.20 against 3 / 5, 0.30 off
     best_first: bool = False              # a map loaded from disk (mapper.load_map): the submap holding the map's most
     best_margin: float = 0.05             # relevant place (within best_margin of it, at the target tier) is the
-                                          # target, however far, the others only places passed on the way (the
-                                          # paper's Outdoor1: "the submap with the highest utility is identified").
-                                          # Off, the distance decay sent the robot to a 0.81 "entrance" 33 m from
-                                          # the start instead of the pier's 1.04 at 170 m (outdoor-1 tuning seed 1)
+    best_radius_m: float = 3.0            # target, however far, the others only places passed on the way (the
+                                          # paper's Outdoor1: "the submap with the highest utility is identified");
+                                          # what the local map or the judge sees is a target only that relevant
+                                          # and within best_radius_m of it. Off, the distance decay sent the robot
+                                          # to a 0.81 "entrance" 33 m from the start instead of the pier's 1.04 at
+                                          # 170 m; without the radius a tree 6.5 m from the pier, seen at 1.035,
+                                          # was followed and ended the run (outdoor-1 tuning seed 1)
     explore: ExplorationConfig = msgspec.field(default_factory=ExplorationConfig)   # frontier scoring
 
     def check(self) -> None:
@@ -201,7 +204,8 @@ class GlobalPlannerCore:
         self.deferred: list[tuple[float, float, float, float]] = []     # (x, y, radius, until): targets and frontiers
         self.left_areas: list[tuple[float, float, float, float]] = []   # (x, y, radius, until): targets only
         self._now = 0.0
-        self._floor: float | None = None        # best_first: the relevance a candidate needs (replan sets it)
+        self._best: tuple[float, np.ndarray] | None = None   # best_first: (relevance a candidate needs, where
+                                                # the map's best places are, K×2); replan sets it
         self._collapsed_since: float | None = None
         self._near_since = math.inf             # when the robot came within settle_slack_m of stopping
         self.scans: list[tuple[float, float, float]] = []
@@ -271,9 +275,10 @@ class GlobalPlannerCore:
                                          self.visited_submaps, self._excluded(), cfg.target_threshold,
                                          cfg.target_bonus)
 
-    def _best_floor(self, graph, task: str) -> float | None:
-        """``best_first``: the relevance a candidate needs (the map's best, less ``best_margin``) when
-        the map's best reaches the target tier; None: no floor (nothing there is the thing yet)."""
+    def _best_places(self, graph, task: str) -> tuple[float, np.ndarray] | None:
+        """``best_first``: the relevance a candidate needs (the map's best, less ``best_margin``) and the
+        vantage points of the submaps that have it, when the map's best reaches the target tier; None:
+        no such bound (nothing there is the thing yet)."""
         cfg = self.cfg
         if not cfg.best_first or graph is None or not graph.submaps:
             return None
@@ -284,7 +289,15 @@ class GlobalPlannerCore:
         top = float(sc.relevance[live].max())
         if cfg.target_threshold is not None and top < cfg.target_threshold:
             return None
-        return top - cfg.best_margin
+        keep = live & (sc.relevance >= top - cfg.best_margin)
+        return top - cfg.best_margin, sc.vantage[keep, :2].copy()
+
+    def _off_best(self, x: np.ndarray, y: np.ndarray, rel: np.ndarray) -> np.ndarray:
+        """``best_first``: which candidates (coordinates and relevance, same shapes) are not the map's
+        best: less relevant, or farther than ``best_radius_m`` from every place that is."""
+        floor, at = self._best
+        d = np.min(np.hypot(np.asarray(x)[..., None] - at[:, 0], np.asarray(y)[..., None] - at[:, 1]), axis=-1)
+        return (np.asarray(rel) < floor) | (d > self.cfg.best_radius_m)
 
     def _edge_length(self, info: GridInfo | None):
         """Submap edge lengths: straight where the line is clear, else the way round (``detour_factor``),
@@ -307,8 +320,8 @@ class GlobalPlannerCore:
         if graph is None or not graph.submaps:
             return None
         sc = self._scores(graph, task)
-        if self._floor is not None:
-            sc = replace(sc, utility=np.where(sc.relevance >= self._floor, sc.utility, 0.0))
+        if self._best is not None:
+            sc = replace(sc, utility=np.where(sc.relevance >= self._best[0], sc.utility, 0.0))
         if not np.any(sc.utility > 0):
             return None
         edge_length = self._edge_length(info)
@@ -383,8 +396,8 @@ class GlobalPlannerCore:
         bonus = 0.0
         if cfg.target_threshold is not None:
             bonus = np.where(mean >= cfg.target_threshold, cfg.target_bonus, 0.0)
-        if self._floor is not None:
-            mean[mean < self._floor] = -np.inf
+        if self._best is not None:
+            mean[self._off_best(x, y, mean)] = -np.inf
         util = np.where(mean > thr, mean - thr + bonus, -np.inf) * np.exp(-dist / cfg.distance_scale_m)
         k = int(np.argmax(util))
         if not np.isfinite(util.flat[k]) or util.flat[k] <= 0:
@@ -411,9 +424,11 @@ class GlobalPlannerCore:
         """Closer to what the judge saw hot beyond its range (:mod:`.sightings`), or None."""
         if not self.cfg.follow_sightings:
             return None
+        keep = None if self._best is None else \
+            (lambda x, y, score: not self._off_best(np.array(x), np.array(y), np.array(score)))
         s = self.sightings.best(self._now, self._excluded(), (float(robot[0]), float(robot[1])),
-                                self.cfg.distance_scale_m)
-        if s is None or (self._floor is not None and s.score < self._floor):
+                                self.cfg.distance_scale_m, keep)
+        if s is None:
             return None
         target = np.array([s.x, s.y])
         way = self._way_to(target, robot, info, self._grid(lr, task))
@@ -505,7 +520,7 @@ class GlobalPlannerCore:
             if want and not self._scanned_near(robot) and \
                     unseen_fraction(info, robot[:2], cfg.scan_radius_m) >= cfg.scan_min_unseen:
                 return self._set_plan(self._scan_plan(now, robot, f"scan on {why}"), robot, now, info)
-        self._floor = self._best_floor(graph, task)
+        self._best = self._best_places(graph, task)
         best = self.sighting_plan(robot, info, lr, task)     # the judge's own eyes before the map
         if best is None:
             for p in (self.relevance_plan(graph, robot, info, task), self.local_plan(lr, robot, info, task)):

@@ -14,6 +14,8 @@ seconds, points in the planner's world frame.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import math
 from dataclasses import dataclass, field
 
@@ -45,11 +47,13 @@ class Sightings:
         self.recent = [s for s in self.recent if now - s[0] <= self.ttl_s]
 
     def best(self, now: float, excluded: list[tuple], robot: tuple[float, float] | None = None,
-             distance_scale_m: float = 20.0) -> Sighting | None:
+             distance_scale_m: float = 20.0, keep: Callable[[float, float, float], bool] | None = None
+             ) -> Sighting | None:
         """The best-supported place seen (score weighted by ``exp(-distance / scale)`` from
-        ``robot``), outside every ``excluded`` (x, y, radius, ...) disc; None when none has
-        ``frames`` sightings.  An excluded disc with a fourth number (a place visited for an
-        association, :meth:`GlobalPlannerCore._excluded`) excludes only sightings scoring below it."""
+        ``robot``), outside every ``excluded`` (x, y, radius, ...) disc and, with ``keep``, one that
+        ``keep(x, y, score)`` accepts; None when none has ``frames`` sightings.  An excluded disc with
+        a fourth number (a place visited for an association, :meth:`GlobalPlannerCore._excluded`)
+        excludes only sightings scoring below it."""
         self._forget(now)
         best: tuple[float, Sighting] | None = None
         for t, x, y, score in self.recent:
@@ -62,6 +66,8 @@ class Sightings:
             sx = sum(s[1] for s in group) / len(group)
             sy = sum(s[2] for s in group) / len(group)
             top = max(s[3] for s in group)
+            if keep is not None and not keep(sx, sy, top):
+                continue
             d = math.hypot(sx - robot[0], sy - robot[1]) if robot is not None else 0.0
             util = top * math.exp(-d / distance_scale_m)
             if best is None or util > best[0]:

@@ -241,6 +241,14 @@ def test_best_first_plans_to_the_maps_best_however_far_and_ignores_what_is_near_
     assert far.kind == "relevance" and far.target[0] > 165.0             # beyond the 120 m budget
     assert far.path[:, 0].max() > 165.0 and np.all(np.diff(far.path[:, 0]) >= -1.0)   # straight there
     assert core.plan.vantage and all(v[2][0] > 165.0 for v in core.plan.vantage)     # nothing stops it on the way
+    # what the judge sees as relevant elsewhere (a tree 6 m short of the pier) is not a target ...
+    for k in range(3):
+        core.on_sighting(1.0 + k, robot, 164.0, 3.0, 1.05)
+    assert core.replan(4.0, robot, g, None, None, "t").kind == "relevance"
+    # ... the thing seen at the map's best place is
+    for k in range(3):
+        core.on_sighting(5.0 + k, robot, 171.0, 0.5, 1.04)
+    assert core.replan(8.0, robot, g, None, None, "t").kind == "sighting"
     # with nothing at the target tier the map's scores stand as they are
     rels[34] = [(0.2, 10), (0.74, 2)]
     rels[7] = [(0.2, 10), (0.70, 2)]
