@@ -4,7 +4,8 @@ match is hot but beyond the range carries where it is (``Verdict.sighting``, wor
 the frame's odometry pose): the global planner goes closer to it."""
 from __future__ import annotations
 
-from collections import OrderedDict
+import math
+from collections import OrderedDict, deque
 
 import msgspec
 import numpy as np
@@ -48,12 +49,15 @@ class Judge(Operator):
         flat_relief_m: float = 0.03         # hot pixels within this of the view's dominant plane, the rest of
                                             # which is not hot, do not count (judge/flatness.py: a wall's texture
                                             # read as a cushion); only for tasks that name no surface; 0: off
-        at_target_m: float = 4.0            # with the global planner's path wired (input ``plan``), a yes only while
-                                            # the robot goes to or stands at a target (path status ok | reached)
-                                            # within this of its end: the paper asks its VLM at vantage points.
-                                            # Driving past, a tree trunk 0.9 m off read as "the entrance of the
-                                            # pier" ended outdoor-1 tuning seed 1 86 m short; every yes of 17
-                                            # recorded indoor-1 missions came within 3.9 m of the target. 0: off
+        at_target_m: float = 4.0            # with the global planner's path wired (input ``plan``), a yes only within
+        at_target_s: float = 10.0           # this of the end of a path (to a target, a frontier, a scan) the planner
+                                            # sent in the last at_target_s, not in transit to a target farther off:
+                                            # the paper asks its VLM at vantage points. Driving past, a tree trunk
+                                            # 0.9 m off read as "the entrance of the pier" ended outdoor-1 tuning seed
+                                            # 1 86 m short; all 26 yeses recorded in indoor-1 missions (sessions
+                                            # 15-17) pass (one at a frontier). With the current path alone a cushion 0.9 m
+                                            # away was refused a second after the planner had turned to a target
+                                            # 5.5 m off (indoor-1 tuning seed 5, session 17). 0: off
         frames: int = 3                     # relevance backend: consecutive hot frames
         min_hot_fraction: float = 0.02
         min_valid_fraction: float = 0.05
@@ -83,7 +87,8 @@ class Judge(Operator):
         self.ground = GroundMemory() if p.ground_memory and p.backend == "relevance" else None
         self.named_classes: np.ndarray | None = None
         self.flat_relief = 0.0
-        self.plan: Path | None = None       # the global planner's latest path (None: no planner heard from)
+        self.targets: deque[tuple[float, float, float]] = deque()   # (stamp s, x, y): the ends of the planner's
+        self.heard_planner = False                                  # paths to targets, newest last
 
     def on_input(self, name: str, msg) -> None:
         if name == "task":
@@ -100,7 +105,12 @@ class Judge(Operator):
             self.named_classes = named       # the ground memory and the sightings always check the class
             self.flat_relief = _flat_relief(self.params.flat_relief_m, named, msg.vocabulary_surface)
         elif name == "plan":
-            self.plan = msg
+            self.heard_planner = True
+            pts = msg.points.array()
+            if msg.status in ("ok", "reached", "scan", "explore") and len(pts):
+                self.targets.append((msg.header.stamp / 1e9, float(pts[-1, 0]), float(pts[-1, 1])))
+                while len(self.targets) > 64:
+                    self.targets.popleft()
         elif name == "rgbd":
             self.frames[msg.header.stamp] = msg
             while len(self.frames) > 8:
@@ -147,15 +157,15 @@ class Judge(Operator):
                                      header=self.ctx.header(stamp=frame.header.stamp)))
 
     def _at_target(self, frame: RGBD) -> bool:
-        """``at_target_m``: the frame was taken going to or standing at the planner's target, this close
-        to its path's end (True with the rule off or no planner heard from)."""
-        lim, plan = self.params.at_target_m, self.plan
-        if lim <= 0 or plan is None:
+        """``at_target_m``: the frame was taken this close to the end of a path that the planner sent
+        within ``at_target_s`` before it (True with the rule off or no planner heard from)."""
+        p = self.params
+        if p.at_target_m <= 0 or not self.heard_planner:
             return True
-        pts = plan.points.array()
-        if plan.status not in ("ok", "reached") or not len(pts):
-            return False
-        return bool(np.hypot(*(np.asarray(frame.pose.t[:2], np.float64) - pts[-1, :2])) <= lim)
+        t = frame.header.stamp / 1e9
+        x, y = float(frame.pose.t[0]), float(frame.pose.t[1])
+        return any(t - p.at_target_s <= ts <= t + 1.0 and math.hypot(x - tx, y - ty) <= p.at_target_m
+                   for ts, tx, ty in self.targets)
 
     def _named_at(self, features: np.ndarray, rc: tuple[int, int] | None) -> bool:
         """A sighting's class check: the feature cell's nearest vocabulary class is one the task

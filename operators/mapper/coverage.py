@@ -5,7 +5,10 @@ are back-projected; a point between ``z_min`` and ``z_max`` above the floor is a
 hit in its cell; a point below ``z_min`` is floor seen, its cell free, and so is every cell
 the camera's ray to it crosses (in 2-D): such a ray descends from the camera through the
 obstacle band to the floor. Rays to points higher up clear nothing, since one ray above a
-low obstacle proves nothing about the band beneath it. Evidence is
+low obstacle proves nothing about the band beneath it. A point below ``z_drop`` (under the
+floor: water, a ditch, steps down) is a hit too — the robot cannot drive there — and frees
+nothing: outdoor-1 report seed 7 touched the river beside the pier twice, its water 0.35 m
+below the bank read as floor. Evidence is
 kept as clamped log-odds, once per cell per frame, so a single stray point cannot outvote
 many observations. Cells: 0 unknown, 1 free, 2 occupied.
 """
@@ -18,11 +21,13 @@ from operators.msgs import COVERAGE_FREE as FREE, COVERAGE_OCCUPIED as OCCUPIED
 
 class CoverageGrid:
     def __init__(self, resolution: float = 0.25, z_min: float = 0.1, z_max: float = 1.5, l_hit: float = 0.85,
-                 l_free: float = 0.4, l_clamp: float = 4.0, grow_margin: int = 16) -> None:
+                 l_free: float = 0.4, l_clamp: float = 4.0, grow_margin: int = 16, z_drop: float = -0.15) -> None:
         if resolution <= 0:
             raise ValueError("coverage resolution must be positive")
         self.res = float(resolution)
-        self.z_min, self.z_max = float(z_min), float(z_max)
+        if not z_drop < z_min:
+            raise ValueError(f"coverage z_drop ({z_drop}) must lie below z_min ({z_min})")
+        self.z_min, self.z_max, self.z_drop = float(z_min), float(z_max), float(z_drop)
         self.l_hit, self.l_free, self.l_clamp = float(l_hit), float(l_free), float(l_clamp)
         self.margin = int(grow_margin)
         self.origin = np.zeros(2)          # world xy of cell (0, 0)'s corner
@@ -60,8 +65,8 @@ class CoverageGrid:
         self._ensure(lo, hi)
         H, W = self.logodds.shape
         z = pts[:, 2]
-        hit = (z >= self.z_min) & (z <= self.z_max)
-        floor = z < self.z_min
+        hit = ((z >= self.z_min) & (z <= self.z_max)) | (z < self.z_drop)
+        floor = (z < self.z_min) & (z >= self.z_drop)
         # free cells along 2-D rays to floor points, sampled at half a cell
         ray = pts[floor, :2]
         free_cells = np.zeros(0, np.int64)

@@ -51,6 +51,7 @@ class MapperParams(MapperConfig, frozen=True, forbid_unknown_fields=True):
     coverage_resolution: float = 0.25
     coverage_z_min: float = 0.1
     coverage_z_max: float = 1.5
+    coverage_z_drop: float = -0.15       # points this far below the floor are a drop (water, a ditch): occupied
     coverage_stride: int = 2
     threads: int = 1                     # torch CPU threads (0: torch's default); operators share the cores
     checkpoint_dir: str = "auto"         # auto: <run dir>/mapper-checkpoint when the launcher gives one; "": off
@@ -89,7 +90,8 @@ class Mapper(Operator):
         self.cfg = p.core()             # the working resolution resolved for the device
         kw = dict(device=p.device, submap_radius=p.submap_radius, local_radius=p.local_radius,
                   host_budget_bytes=int(p.host_budget_mb * (1 << 20)), disk_dir=p.disk_dir or None)
-        self.coverage = CoverageGrid(p.coverage_resolution, p.coverage_z_min, p.coverage_z_max)
+        self.coverage = CoverageGrid(p.coverage_resolution, p.coverage_z_min, p.coverage_z_max,
+                                     z_drop=p.coverage_z_drop)
         self.task: TaskEmbedding | None = None
         self.checkpoint = checkpoint_path(p.checkpoint_dir)
         store = self._restore(kw)        # a restart: the checkpoint holds a loaded map too

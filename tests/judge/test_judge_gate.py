@@ -111,8 +111,9 @@ def test_judge_operator_says_yes_once_with_evidence():
 
 
 def test_the_judge_says_yes_only_going_to_or_at_the_planners_target():
-    """With the planner's path heard: hot frames while exploring, or far from the path's end (a tree
-    driven past on the way to the pier), are not a yes; the same frames near the target are."""
+    """With the planner's paths heard: hot frames far from the ends of the paths of the last at_target_s
+    (a tree driven past on the way to the pier) are not a yes; the same frames near such an end are,
+    even when the planner has just turned to a target farther off."""
     from operators.msgs import Path
 
     rng = np.random.default_rng(2)
@@ -136,15 +137,20 @@ def test_the_judge_says_yes_only_going_to_or_at_the_planners_target():
             h.feed("features", fm)
         return h.take("verdict")
 
-    def plan(status, end):
-        h.feed("plan", Path(points=NDArray.of(np.array([[0, 0, 0], [*end, 0]], np.float32)), status=status))
+    def plan(status, end, t_s=0.0):
+        p = Path(points=NDArray.of(np.array([[0, 0, 0], [*end, 0]], np.float32)), status=status)
+        p.header.stamp = int(t_s * 1e9)
+        h.feed("plan", p)
 
-    plan("explore", (3.0, 0.0))
+    plan("ok", (120.0, 40.0))                       # on the way to a far target
     v = look(3)
     assert not any(x.done for x in v) and v[-1].description.startswith("not at a target")
-    plan("ok", (120.0, 40.0))                       # on the way to a far target
-    assert not any(x.done for x in look(3))
-    plan("ok", (3.5, 1.0))                          # the target is just ahead
+    plan("none", (0.0, 0.0))
+    assert not any(x.done for x in look(2))
+    plan("ok", (3.5, 1.0), t_s=-11.0)               # a target just ahead, but longer ago than at_target_s
+    assert not any(x.done for x in look(2))
+    plan("explore", (3.5, 1.0), t_s=-5.0)           # ... a frontier 5 s ago, the planner since gone for a target
+    plan("ok", (120.0, 40.0))
     assert [x.done for x in look(2)] == [True]
 
 

@@ -1,5 +1,6 @@
 """Coverage grid: obstacles occupied, floor and ray-traversed cells free, the rest unknown."""
 import numpy as np
+import pytest
 
 from mapper_synth import camera, pose, render
 from operators.mapper.coverage import CoverageGrid
@@ -22,6 +23,20 @@ def test_points_and_rays():
     assert cell(c, 1.6, 0.1) == UNKNOWN                                   # the obstacle ray does not
     assert cell(c, 0.1, 2.6) == UNKNOWN
     assert cell(c, -2.0, -2.0) == UNKNOWN
+
+
+def test_a_drop_below_the_floor_is_occupied_and_frees_nothing():
+    """A bank at y < 3 m and water 0.35 m below it beyond (outdoor-1's river): the water's cells are
+    occupied, the bank's free; a ray to the far bank over the water does not clear it."""
+    c = CoverageGrid(resolution=0.5)
+    bank = [[x, y, 0.0] for x in (-1.0, 0.0, 1.0) for y in (1.0, 2.0, 2.6)]
+    water = [[x, y, -0.35] for x in (-1.0, 0.0, 1.0) for y in (3.2, 4.1, 5.1)]
+    c.integrate(np.array(bank + water), np.array([0.0, 0.0, 0.6]))
+    assert cell(c, 0.1, 2.1) == FREE and cell(c, 0.1, 4.1) == OCCUPIED and cell(c, 1.1, 5.1) == OCCUPIED
+    c.integrate(np.array([[0.0, 9.0, 0.0]] * 3), np.array([0.0, 0.0, 0.6]))    # the far bank, over the water
+    assert cell(c, 0.1, 4.1) == OCCUPIED and cell(c, 0.1, 9.1) == FREE
+    with pytest.raises(ValueError):
+        CoverageGrid(z_min=0.1, z_drop=0.2)
 
 
 def test_free_evidence_outvotes_a_stray_hit_and_the_grid_grows():
