@@ -87,8 +87,8 @@ class Judge(Operator):
         self.ground = GroundMemory() if p.ground_memory and p.backend == "relevance" else None
         self.named_classes: np.ndarray | None = None
         self.flat_relief = 0.0
-        self.targets: deque[tuple[float, float, float]] = deque()   # (stamp s, x, y): the ends of the planner's
-        self.heard_planner = False                                  # paths to targets, newest last
+        self.targets: deque[tuple[float, float, float]] = deque()   # (stamp s, x, y): where the planner's paths
+        self.heard_planner = False                                  # end (not `none`), newest last
 
     def on_input(self, name: str, msg) -> None:
         if name == "task":
