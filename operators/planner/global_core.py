@@ -275,14 +275,14 @@ class GlobalPlannerCore:
                                          self.visited_submaps, self._excluded(), cfg.target_threshold,
                                          cfg.target_bonus)
 
-    def _best_places(self, graph, task: str) -> tuple[float, np.ndarray] | None:
+    def _best_places(self, graph, task: str, sc=None) -> tuple[float, np.ndarray] | None:
         """``best_first``: the relevance a candidate needs (the map's best, less ``best_margin``) and the
         vantage points of the submaps that have it, when the map's best reaches the target tier; None:
         no such bound (nothing there is the thing yet)."""
         cfg = self.cfg
         if not cfg.best_first or graph is None or not graph.submaps:
             return None
-        sc = self._scores(graph, task)
+        sc = self._scores(graph, task) if sc is None else sc
         live = sc.utility > 0
         if not live.any():
             return None
@@ -315,11 +315,12 @@ class GlobalPlannerCore:
 
         return length
 
-    def relevance_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str) -> Plan | None:
+    def relevance_plan(self, graph, robot: np.ndarray, info: GridInfo | None, task: str, sc=None) -> Plan | None:
+        """``sc``: the graph's scores when the caller has them (replan computes them once for both)."""
         cfg = self.cfg
         if graph is None or not graph.submaps:
             return None
-        sc = self._scores(graph, task)
+        sc = self._scores(graph, task) if sc is None else sc
         if self._best is not None:
             sc = replace(sc, utility=np.where(sc.relevance >= self._best[0], sc.utility, 0.0))
         if not np.any(sc.utility > 0):
@@ -520,10 +521,11 @@ class GlobalPlannerCore:
             if want and not self._scanned_near(robot) and \
                     unseen_fraction(info, robot[:2], cfg.scan_radius_m) >= cfg.scan_min_unseen:
                 return self._set_plan(self._scan_plan(now, robot, f"scan on {why}"), robot, now, info)
-        self._best = self._best_places(graph, task)
+        sc = self._scores(graph, task) if graph is not None and graph.submaps else None
+        self._best = self._best_places(graph, task, sc)
         best = self.sighting_plan(robot, info, lr, task)     # the judge's own eyes before the map
         if best is None:
-            for p in (self.relevance_plan(graph, robot, info, task), self.local_plan(lr, robot, info, task)):
+            for p in (self.relevance_plan(graph, robot, info, task, sc), self.local_plan(lr, robot, info, task)):
                 if p is None:
                     continue
                 if best is None or p.utility > best.utility * (1.0 + self._bias(p)) / (1.0 + self._bias(best)):
