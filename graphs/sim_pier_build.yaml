@@ -42,6 +42,7 @@ nodes:
       pace_lead_s: 2.0              # wait for the mapper: sim time slows down on a loaded machine
       drift: true                   # VIO-like odometry, loop closures on revisits (operators/sim/odometry.py)
       stereo_depth: true            # noise ~ range^2, holes on low texture and edges (operators/sim/depth_noise.py)
+      save_places: runs/maps/sim-pier-places.json   # the odometry's places: run 2 relocalises against them
     inputs:
       cmd_vel: {source: driver/cmd_vel, feedback: true}
       pace: {source: mapper/map_stats, feedback: true}

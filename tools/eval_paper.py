@@ -119,6 +119,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
 BY_ID = {e.id: e for e in EXPERIMENTS}
 QUICK = ("indoor-1", "outdoor-3")
 BUILD_GRAPH = "graphs/sim_pier_build.yaml"
+PLACES_FILE = "places.json"      # beside the build run's map: its odometry's places (the sim's, to relocalise)
 
 
 class PlanError(Exception):
@@ -271,7 +272,8 @@ def prior_map(plan: Plan, out: Path, preset: list[str], extra: list[str], factor
         x, y, th = plan.start
         sets = (world_overrides(plan.exp.world, plan.seed, 1.0, nodes=("teleop", "sim"))
                 + [f"sim.start=[{x}, {y}, {th}]", f"teleop.target={plan.exp.tasks[0]}",
-                   f"mapper.save_map_on_exit={map_dir}"] + [s for s in preset if not s.startswith("judge.")]
+                   f"mapper.save_map_on_exit={map_dir}", f"sim.save_places={run_dir / PLACES_FILE}"]
+                + [s for s in preset if not s.startswith("judge.")]
                 + [s for s in sets_for(plan.exp, extra) if s.split(".")[0] in ("sim", "mapper", "encoder", "teleop")])
         print(f"[eval_paper] {plan.exp.id} seed {plan.seed}: building the prior map ...", flush=True)
         res, wall = run_graph(ROOT / BUILD_GRAPH, sets, run_dir, wall_limit(plan, factor), verbose=verbose)
@@ -310,7 +312,13 @@ def run_one(plan: Plan, method: str, out: Path, preset: list[str], preset_name: 
            "timeout_s": plan.timeout_s}
     try:
         if exp.prior_map:
-            sets.append(f"mapper.load_map={prior_map(plan, out, preset, extra, factor, verbose)}")
+            map_dir = Path(prior_map(plan, out, preset, extra, factor, verbose))
+            sets.append(f"mapper.load_map={map_dir}")
+            places = map_dir.parent / PLACES_FILE
+            if places.is_file():
+                sets.append(f"sim.prior_places={places}")
+            else:          # a map built before the places were saved: the mission drifts from it
+                print(f"[eval_paper]   {places} is missing: no relocalisation against the map", flush=True)
         res, wall = run_graph(ROOT / exp.graph, sets, run_dir, wall_limit(plan, factor), verbose=verbose)
         r = summary_row(res, wall)
     except Exception as e:   # a run that could not start is a failed run, reported, not a crash

@@ -98,6 +98,8 @@ class Mapper(Operator):
         restored = store is not None
         if store is None and p.load_map:
             store = SubmapStore.open(p.load_map, feature_dim=p.feature_dim, **kw)
+            for sub in store.submaps.values():
+                sub.fixed = True          # the map's frame: loop closures and relocalisation align to it
             self.coverage.restore(read_extras(p.load_map))
             self.log.info("mapper: loaded map %s (%d submaps, %d Gaussians)", p.load_map, len(store.submaps),
                           store.stats()["num_gaussians"])

@@ -13,7 +13,8 @@ Map directory (the disk tier, ``save`` and ``SubmapStore.open`` all use it)::
                                     "next_id": n, "submap_radius": r, "meta": {...},
                                     "submaps": [{"id", "anchor": 16 floats (row-major T_wa),
                                                  "spawn_stamp", "count", "file",
-                                                 "keyframes": [[stamp, 16 floats T_wc], ...]}]}
+                                                 "keyframes": [[stamp, 16 floats T_wc], ...],
+                                                 "fixed": true (only if so)}]}
     DIR/submaps/000123.npz         float32 arrays means (N×3, anchor frame), log_sigma (N),
                                     logit_opacity (N), colors (N×3), features (N×d)
     DIR/extras.npz                 optional arrays of the owner (e.g. the coverage grid, the
@@ -59,6 +60,7 @@ class Submap:
     keyframes: list[tuple[int, np.ndarray]] = field(default_factory=list)
     last_used: int = 0
     changed: bool = True               # since the last summary was sent
+    fixed: bool = False                # of a loaded map: its frame is the one corrections align to
 
     @property
     def position(self) -> np.ndarray:
@@ -240,9 +242,12 @@ class SubmapStore:
 
     def apply_correction(self, since_stamp: int, delta: np.ndarray) -> list[int]:
         """Loop closure: left-multiply ``delta`` onto the anchors (and stored views) of submaps
-        spawned at or after ``since_stamp``. Gaussians are not touched."""
+        spawned at or after ``since_stamp``. Gaussians are not touched. Fixed submaps (a loaded
+        map's, their stamps from another run's clock) never move: corrections align to them."""
         moved = []
         for s in self.submaps.values():
+            if s.fixed:
+                continue
             if s.spawn_stamp >= since_stamp:
                 s.anchor = delta @ s.anchor
                 s.changed = True
@@ -301,7 +306,7 @@ class SubmapStore:
         for s in sorted(self.submaps.values(), key=lambda s: s.id):
             subs.append({"id": s.id, "anchor": s.anchor.reshape(-1).tolist(), "spawn_stamp": s.spawn_stamp,
                          "count": s.count, "file": (files or {}).get(s.id, f"submaps/{s.id:06d}.npz"),
-                         "keyframes": [[t, T.reshape(-1).tolist()] for t, T in s.keyframes]})
+                         "keyframes": [[t, T.reshape(-1).tolist()] for t, T in s.keyframes]} | ({"fixed": True} if s.fixed else {}))
         return {"format": FORMAT, "version": VERSION, "feature_dim": self.feature_dim, "next_id": self.next_id,
                 "submap_radius": self.submap_radius, "meta": meta if meta is not None else self.meta,
                 "submaps": subs}
@@ -353,7 +358,7 @@ class SubmapStore:
                 raise MapFormatError(f"{src}: missing submap file {e['file']}")
             kfs = [(int(t), np.array(T, np.float64).reshape(4, 4)) for t, T in e.get("keyframes", [])]
             s = Submap(int(e["id"]), np.array(e["anchor"], np.float64).reshape(4, 4), int(e["spawn_stamp"]),
-                       int(e["count"]), "disk", None, f, False, kfs)
+                       int(e["count"]), "disk", None, f, False, kfs, fixed=bool(e.get("fixed", False)))
             s.changed = True
             store.submaps[s.id] = s
         store.next_id = max([idx["next_id"]] + [i + 1 for i in store.submaps])

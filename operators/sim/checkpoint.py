@@ -29,7 +29,8 @@ from .odometry import Place
 VERSION = 1
 FILE_NAME = "sim-checkpoint.json"
 _BASE = ("x", "y", "theta", "v", "w", "collisions", "last_hit", "_blocked", "distance")
-_ODO = ("scale", "bias", "x", "y", "theta", "travelled_m", "_next_place_m", "_next_check_m", "closures")
+_ODO = ("scale", "bias", "x", "y", "theta", "travelled_m", "_next_place_m", "_next_check_m", "closures",
+        "relocalisations", "_relocalised_ns")
 
 
 class CheckpointError(ValueError):
@@ -52,7 +53,7 @@ def capture(core: SimCore, world: dict, pace_ns: int | None) -> dict[str, Any]:
         o = core.odo
         d["odo"] = {k: getattr(o, k) for k in _ODO}
         d["odo"]["rng"] = o.rng.bit_generator.state
-        d["odo"]["places"] = [[p.stamp_ns, p.travelled_m, list(p.true), list(p.est)] for p in o.places]
+        d["odo"]["places"] = _places_json(o.places)
     return d
 
 
@@ -66,9 +67,9 @@ def restore(core: SimCore, d: dict[str, Any]) -> None:
     if core.odo is not None and "odo" in d:
         o, s = core.odo, d["odo"]
         for k in _ODO:
-            setattr(o, k, s[k])
+            setattr(o, k, s.get(k, getattr(o, k)))   # keys added later default to a fresh run's
         o.rng.bit_generator.state = s["rng"]
-        o.places = [Place(int(a), float(b), tuple(c), tuple(e)) for a, b, c, e in s["places"]]  # type: ignore[arg-type]
+        o.places = _places(s["places"])
 
 
 def describe(d: dict[str, Any]) -> str:
@@ -105,3 +106,35 @@ def load(path: Path, world: dict) -> dict[str, Any] | None:
         os.replace(path, aside)
         why = e if isinstance(e, CheckpointError) else f"unreadable ({e})"
         raise CheckpointError(f"sim checkpoint {path}: {why}; kept as {aside.name}, starting fresh") from None
+
+
+def _places_json(places: list[Place]) -> list:
+    return [[p.stamp_ns, p.travelled_m, list(p.true), list(p.est)] for p in places]
+
+
+def _places(rows: list) -> list[Place]:
+    return [Place(int(a), float(b), tuple(c), tuple(e)) for a, b, c, e in rows]  # type: ignore[arg-type]
+
+
+def save_places(path: str | Path, places: list[Place], world: dict) -> None:
+    """The places a run's odometry kept (its true and estimated poses), for a later run in the same
+    world to relocalise against (``Sim.prior_places``): the estimates are the frame of the map the
+    run saved; the true poses only stand in for recognising a place."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(json.dumps({"version": VERSION, "world": world, "places": _places_json(places)}))
+    os.replace(tmp, out)
+
+
+def load_places(path: str | Path, world: dict) -> list[Place]:
+    """Places written by :func:`save_places`; a file of another world or version raises CheckpointError."""
+    try:
+        d = json.loads(Path(path).read_text())
+        version, of = d.get("version"), d.get("world")
+        places = _places(d["places"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise CheckpointError(f"{path}: cannot read places: {e}") from None
+    if version != VERSION or of != world:
+        raise CheckpointError(f"{path}: places of world {of} (v{version}), this sim runs {world} (v{VERSION})")
+    return places

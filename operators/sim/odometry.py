@@ -27,11 +27,20 @@ cannot know the truth; it can only agree with its own earlier map). The correcti
 that place, which is what :class:`operators.msgs.PoseCorrection` carries: everything
 estimated since then moves. No closures at all with ``loop_closure_prob = 0``. Seeded, so runs
 repeat exactly.
+
+Relocalisation against a prior map. ``prior`` holds the places an earlier run in the same world
+kept (its estimates are the frame its saved map is in). Coming within ``loop_radius_m`` of one,
+facing the same way, is recognised like a revisit (same probability, one try per place spacing,
+no travel needed) and brings the estimate to the error that run had there: from then on the
+robot's estimate agrees with the loaded map instead of drifting away from it. Such a correction
+moves what was estimated since the previous relocalisation (the estimate before it already
+agreed with the map).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import takewhile
 
 import numpy as np
 
@@ -102,6 +111,9 @@ class DriftingOdometry:
         self._next_place_m = params.place_spacing_m
         self._next_check_m = 0.0
         self.closures = 0
+        self.prior: list[Place] = []     # places of an earlier run: relocalise into its frame
+        self.relocalisations = 0
+        self._relocalised_ns = 0
 
     def step(self, v: float, w: float, dt: float) -> None:
         if abs(v) < 1e-6 and abs(w) < 1e-6:
@@ -127,23 +139,34 @@ class DriftingOdometry:
             self._next_place_m = self.travelled_m + p.place_spacing_m
         if p.loop_closure_prob <= 0 or self.travelled_m < self._next_check_m:
             return None
-        best = None
-        for pl in self.places:
-            if self.travelled_m - pl.travelled_m < p.loop_min_travel_m:
-                break                              # places are in travel order
-            d = math.hypot(x - pl.true[0], y - pl.true[1])
-            if d <= p.loop_radius_m and abs(wrap_angle(theta - pl.true[2])) <= math.radians(p.loop_max_angle_deg):
-                if best is None or d < best[0]:
-                    best = (d, pl)
-        if best is None:
+        here = (x, y, theta)
+        own = self._nearest(takewhile(lambda pl: self.travelled_m - pl.travelled_m >= p.loop_min_travel_m, self.places),
+                            here)                          # places are in travel order
+        prior = self._nearest(self.prior, here)
+        if own is None and prior is None:
             return None
         self._next_check_m = self.travelled_m + p.place_spacing_m   # one try per place spacing
         if self.rng.random() >= p.loop_closure_prob:
             return None
-        pl = best[1]
+        if prior is not None and (own is None or prior[0] <= own[0]):
+            pl, since = prior[1], self._relocalised_ns
+            self._relocalised_ns = now_ns
+            self.relocalisations += 1
+        else:
+            pl, since = own[1], own[1].stamp_ns      # type: ignore[index]
+            self.closures += 1
         e_old = _compose(pl.est, _inverse(pl.true))                 # the error it had at that place
-        target = _compose(e_old, (x, y, theta))                    # where the estimate should be now
+        target = _compose(e_old, here)                             # where the estimate should be now
         delta = _compose(target, _inverse((self.x, self.y, self.theta)))
         self.x, self.y, self.theta = target
-        self.closures += 1
-        return Correction(pl.stamp_ns, now_ns, delta[0], delta[1], delta[2])
+        return Correction(since, now_ns, delta[0], delta[1], delta[2])
+
+    def _nearest(self, places, here: tuple[float, float, float]) -> tuple[float, Place] | None:
+        """The place nearest ``here`` (true poses) within the loop radius, facing about the same way."""
+        p, best = self.p, None
+        for pl in places:
+            d = math.hypot(here[0] - pl.true[0], here[1] - pl.true[1])
+            if d <= p.loop_radius_m and abs(wrap_angle(here[2] - pl.true[2])) <= math.radians(p.loop_max_angle_deg):
+                if best is None or d < best[0]:
+                    best = (d, pl)
+        return best

@@ -54,6 +54,9 @@ class Sim(Operator):
                                               # (a restarted mapper lost the frames it was owed; 0: never)
         checkpoint: str = "auto"              # auto: <run dir>/sim-checkpoint.json when the launcher gives one; "": off
         checkpoint_every_s: float = 0.5       # sim seconds between checkpoints (a restart goes back at most this much)
+        save_places: str = ""                 # with drift: write the odometry's places here at the end (a map's run)
+        prior_places: str = ""                # with drift: places an earlier run saved; revisiting one relocalises
+                                              # the estimate into that run's frame (the map it saved; odometry.py)
 
     inputs = {"cmd_vel": Twist, "tick": Tick, "pace": Message}
     outputs = {"rgbd": RGBD, "odom": Odometry, "clock": Clock, "collisions": Collisions,
@@ -111,6 +114,10 @@ class Sim(Operator):
         self.core = SimCore(self.world, self._cfg, self._start)
         k = self.core.intrinsics
         self._intr = k.msg()
+        if self.params.prior_places and self.core.odo is not None:
+            self.core.odo.prior = ck.load_places(self.params.prior_places, self._world_id)
+            self.log.info("sim: %d places of an earlier run to relocalise against (%s)", len(self.core.odo.prior),
+                          self.params.prior_places)
         if self._checkpoint is None:
             return
         try:
@@ -267,6 +274,9 @@ class Sim(Operator):
         if thread is not None:
             thread.join(timeout=10.0)
         core = getattr(self, "core", None)
+        if core is not None and core.odo is not None and self.params.save_places:
+            ck.save_places(self.params.save_places, core.odo.places, self._world_id)
+            self.log.info("sim: %d places written to %s", len(core.odo.places), self.params.save_places)
         if core is not None:
             core.close()
             self.core = None

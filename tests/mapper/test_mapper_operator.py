@@ -134,6 +134,20 @@ def test_save_on_exit_and_start_from_saved_map(tmp_path):
     assert [m.submap_id for m in sent][:1] == [idx["submaps"][0]["id"]] and sent[0].num_gaussians > 0
     h2.feed("tick", Tick(), at_ns=3 * SEC)
     assert not h2.take("submap_summary")                                # once
+    # a correction since the start moves what this run mapped, never the loaded map (its stamps
+    # are another run's clock; it is the frame corrections align to)
+    f, fm = frame(pose(4.0, 0.0, 0.0), 4 * SEC)
+    h2.feed("rgbd", f, at_ns=4 * SEC)
+    h2.feed("features", fm, at_ns=4 * SEC)
+    h2.feed("tick", Tick(), at_ns=4 * SEC + 1)
+    subs = h2.op.mapper.store.submaps
+    loaded, new = idx["submaps"][0]["id"], max(subs)
+    assert new != loaded and subs[loaded].fixed and not subs[new].fixed
+    before = {i: s.anchor[:3, 3].copy() for i, s in subs.items()}
+    delta = Pose(t=[0.0, 0.5, 0.0], q=[0.0, 0.0, 0.0, 1.0])
+    h2.feed("pose_correction", PoseCorrection(since_stamp=0, delta=delta), at_ns=5 * SEC)
+    assert np.allclose(subs[loaded].anchor[:3, 3], before[loaded])
+    assert np.allclose(subs[new].anchor[:3, 3], before[new] + [0.0, 0.5, 0.0])
     h2.close()
 
 

@@ -39,6 +39,7 @@ def test_every_mission_task_is_reachable_in_its_world(name):
 def test_pier_runs_share_the_map_and_the_world():
     build, nav = load_graph(GRAPHS / "sim_pier_build.yaml"), load_graph(GRAPHS / "sim_pier.yaml")
     assert build.node("mapper").params["save_map_on_exit"] == nav.node("mapper").params["load_map"]
+    assert build.node("sim").params["save_places"] == nav.node("sim").params["prior_places"]
     for k in ("world", "seed", "scale"):
         assert build.node("sim").params[k] == nav.node("sim").params[k]
     assert build.node("mapper").params["submap_radius"] == nav.node("mapper").params["submap_radius"]

@@ -9,7 +9,7 @@ import pytest
 
 from operators.sim.depth_noise import StereoDepthParams, depth_std, stereo_depth
 from operators.sim.kinematics import unicycle_step
-from operators.sim.odometry import DriftingOdometry, DriftParams
+from operators.sim.odometry import DriftingOdometry, DriftParams, _compose, _inverse
 
 NO_CLOSURES = DriftParams(loop_closure_prob=0.0)
 
@@ -88,6 +88,38 @@ def test_a_revisit_brings_a_correction_back_to_the_old_error():
     assert (odo.x, odo.y, odo.theta) == pytest.approx(pose, abs=1e-9)
     _, _, more = drive(odo, 0.5, 0.5, 2.0, pose, t0_ns=t_ns)
     assert more == []                            # one try per place spacing, no closure storm
+
+
+def test_passing_an_earlier_runs_places_relocalises_into_its_frame(tmp_path):
+    from operators.sim.checkpoint import CheckpointError, load_places, save_places
+
+    drifty = DriftParams(v_scale_std=0.05, w_bias_std=0.002, loop_closure_prob=1.0)
+    build = DriftingOdometry(0.0, 0.0, 0.0, drifty, 3)
+    drive(build, 0.5, 0.0, 80.0, (0.0, 0.0, 0.0))                     # 40 m east, places every 2 m
+    world = {"world": "outdoor", "seed": 2, "scale": 1.0}
+    save_places(tmp_path / "places.json", build.places, world)
+    prior = load_places(tmp_path / "places.json", world)
+    assert [p.est for p in prior] == [p.est for p in build.places]
+    with pytest.raises(CheckpointError, match="this sim runs"):
+        load_places(tmp_path / "places.json", world | {"seed": 3})
+
+    def along(prior_places):                  # a second run (another drift) along the same line
+        odo = DriftingOdometry(0.0, 0.0, 0.0, drifty, 4)
+        odo.prior = prior_places
+        pose, _, corrections = drive(odo, 0.5, 0.0, 70.0, (0.0, 0.0, 0.0))
+        return odo, pose, corrections
+
+    alone, pose, none = along([])
+    assert none == []                          # no revisit of its own
+    odo, pose, corrections = along(prior)
+    assert odo.relocalisations == len(corrections) > 10 and odo.closures == 0
+    assert corrections[1].since_ns == corrections[0].stamp_ns   # each moves what came after the last
+    # at 35 m this run's estimate has the error the build run's had there: it agrees with its map
+    at = min(prior, key=lambda p: abs(p.true[0] - pose[0]))
+    e = _compose(at.est, _inverse(at.true))
+    theirs = _compose(e, pose)
+    assert math.hypot(odo.x - theirs[0], odo.y - theirs[1]) < 0.15
+    assert math.hypot(alone.x - theirs[0], alone.y - theirs[1]) > 0.5   # left alone, it drifts its own way
 
 
 def test_stereo_noise_grows_with_the_square_of_range():
