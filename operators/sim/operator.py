@@ -234,10 +234,17 @@ class Sim(Operator):
             self.log.exception("sim loop failed")
             self.ctx.request_stop(1)
         finally:
-            with self._lock:
-                if self.core is not None:
-                    self.core.close()
-                    self.core = None
+            self._close_core()
+
+    def _close_core(self) -> None:
+        with self._lock:
+            core, self.core = self.core, None
+        if core is None:
+            return
+        if core.odo is not None and self.params.save_places:
+            ck.save_places(self.params.save_places, core.odo.places, self._world_id)
+            self.log.info("sim: %d places written to %s", len(core.odo.places), self.params.save_places)
+        core.close()
 
     def _publish(self, out, now_ns: int) -> None:
         for o in out.odom:
@@ -273,10 +280,5 @@ class Sim(Operator):
         thread = getattr(self, "_thread", None)
         if thread is not None:
             thread.join(timeout=10.0)
-        core = getattr(self, "core", None)
-        if core is not None and core.odo is not None and self.params.save_places:
-            ck.save_places(self.params.save_places, core.odo.places, self._world_id)
-            self.log.info("sim: %d places written to %s", len(core.odo.places), self.params.save_places)
-        if core is not None:
-            core.close()
-            self.core = None
+        if getattr(self, "core", None) is not None:
+            self._close_core()

@@ -203,3 +203,17 @@ def test_wall_drive_waits_for_the_paced_input():
         h.close()
     with pytest.raises(ValueError):
         Harness(Sim, {**SMALL, "pace_lead_s": -1.0})
+
+
+def test_a_runs_places_are_saved_at_the_end_and_a_later_run_relocalises_against_them(tmp_path):
+    places = tmp_path / "places.json"
+    h = run({"drift": True, "render": False, "tick_hz": 10, "save_places": str(places)}, ticks=60, cmd=(0.5, 0.0))
+    h.close()                                          # 3 m driven: the start and a place every 2 m
+    later = Harness(Sim, {**SMALL, "drift": True, "render": False, "prior_places": str(places)})
+    try:
+        assert [p.true for p in later.op.core.odo.prior][:1] == [later.op.core.odo.places[0].true]
+        assert len(later.op.core.odo.prior) >= 2
+    finally:
+        later.close()
+    with pytest.raises(Exception, match="this sim runs"):        # another world's places are refused
+        Harness(Sim, {**SMALL, "seed": 4, "drift": True, "render": False, "prior_places": str(places)})
