@@ -35,6 +35,7 @@ from scipy.sparse.csgraph import dijkstra
 from operators.common.geometry import wrap_angle
 
 from .exploration import ExplorationConfig, approach_path, choose_frontier, scan_target
+from .blocked import BlockedPlaces
 from .explore_memory import Doors, Trail
 from .grid import OCCUPIED, GridInfo, clear_lines, detour_length, path_on_grid, traversable
 from .global_planner import (Layer, build_submap_graph, budgeted_search, follow_path,
@@ -89,6 +90,11 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                                           # report seed 10, session 12)
     stuck_timeout_s: float = 20.0         # no progress towards a target this long: give it up
     stuck_progress_m: float = 0.5
+    blocked_radius_m: float = 0.0         # given up so with the robot standing still (within stuck_progress_m) all
+    blocked_ahead_m: float = 0.7          # that time: the place blocked_ahead_m ahead towards the local goal is
+                                          # occupied in the planner's grid from then on, a disk of this radius
+                                          # (planner/blocked.py: a gap too narrow for the local planner held
+                                          # outdoor-1 seed 9 for 1,500 s); 0: off
     collapse_timeout_s: float = 5.0       # give a target up when the path to it ends at the robot
     retry_after_s: float = 60.0           # ... and retry it after this long
     area_radius_m: float = 8.0            # relevance targets this close to where a search began are one area;
@@ -193,6 +199,8 @@ def _none_plan(robot: np.ndarray, note: str = "") -> Plan:
 class GlobalPlannerCore:
     def __init__(self, cfg: GlobalConfig) -> None:
         self.cfg = cfg
+        # the world's, not the task's: kept across tasks
+        self.blocked = BlockedPlaces(cfg.blocked_radius_m, cfg.blocked_ahead_m, cfg.stuck_progress_m)
         self.reset_task()
 
     def reset_task(self) -> None:
@@ -634,6 +642,7 @@ class GlobalPlannerCore:
         """Book-keeping as the robot moves; True when the plan must be redone now."""
         self._now = now
         self.doors.robot_at(robot)
+        self.blocked.robot_at(now, robot)
         p = self.plan
         if p is None or p.kind == "none":
             self._charged_at = None
@@ -698,6 +707,8 @@ class GlobalPlannerCore:
         if d < best - cfg.stuck_progress_m:
             self._progress = (d, now)
         elif now - t0 > cfg.stuck_timeout_s:
+            if self.blocked.still_for(now) > cfg.stuck_timeout_s:
+                self.blocked.add(robot, self.local_goal(robot, info)[0])
             return self._give_up(p, now, "no progress")
         # the path ends short of the target (it is not reachable through known free space yet):
         # the local goal sits on the robot and nothing moves — give it up for now

@@ -68,7 +68,7 @@ class GlobalPlanner(Operator):
         elif name == "region_graph":
             self.graph = msg
         elif name == "coverage":
-            self.info = _grid_info(msg)
+            self.info = self.core.blocked.mark(_grid_info(msg))
             if self.robot is not None and self.core.plan is not None and self.core.plan.kind == "none":
                 self._replan()                    # e.g. the first grid: decide (or scan) now, not at the next tick
         elif name == "local_relevance":
@@ -77,7 +77,10 @@ class GlobalPlanner(Operator):
                 self._replan()
         elif name == "odom":
             self.robot = planar_pose(msg)
+            blocked = len(self.core.blocked.places)
             if self.core.plan is None or self.core.on_pose(self._now_s(), self.robot, self.info):
+                if len(self.core.blocked.places) != blocked:     # a place found blocked: route round it now
+                    self.info = self.core.blocked.mark(self.info)
                 self._replan()
             else:
                 self._send_goal(force=False)

@@ -274,3 +274,40 @@ def test_a_submap_edge_blocked_by_a_fence_takes_the_way_round_its_end():
     g[:, 20] = 2                                            # the fence runs through the whole map
     assert edge(a, b) is None
     assert GlobalPlannerCore(GlobalConfig(detour_factor=0.0))._edge_length(GridInfo(g, info.origin, 0.25))(a, b) is None
+
+
+def test_a_gap_the_robot_stood_at_until_it_gave_up_is_routed_round_afterwards():
+    """A wall at x = 5 m with two gaps (y 4.5-5.5 m and 8.5-9.5 m); the target beyond it. The robot
+    stands at the near gap, wanting through, until the target is given up: that gap is blocked in the
+    planner's grid from then on and the next plan goes through the other one."""
+    from operators.planner.global_core import GlobalConfig, GlobalPlannerCore
+
+    g = np.ones((40, 48), np.uint8)                          # 12 x 10 m known free, 0.25 m cells
+    g[:, 20] = 2
+    g[18:22, 20] = 1                                         # gap at y 4.5-5.5 m
+    g[34:38, 20] = 1                                         # gap at y 8.5-9.5 m
+    info = GridInfo(g, np.array([0.0, 0.0]), 0.25)
+    anchors = [(3.0, 5.0), (5.0, 5.0), (5.0, 9.0), (3.0, 9.0), (8.0, 5.0), (8.0, 9.0)]
+    rels = [[(0.2, 10)] for _ in anchors]
+    rels[4] = [(0.2, 10), (0.9, 2)]
+    graph = _graph(rels, anchors)
+    kw = dict(adjacency_m=4.5, line_of_sight=True, scan_at_start=False, wait_for_task=False, stuck_timeout_s=5.0,
+              commit_to_target=False, retry_after_s=0.0)
+    core = GlobalPlannerCore(GlobalConfig(blocked_radius_m=0.6, **kw))
+    robot = np.array([4.3, 5.0, 0.0])
+    first = core.replan(0.0, robot, graph, None, info, "t")
+    assert first.kind == "relevance" and first.path[:, 1].max() < 6.0        # straight through the near gap
+    gave_up = [t for t in np.arange(0.0, 12.0, 0.5) if core.on_pose(float(t), robot, info)]
+    assert gave_up and core.blocked.places
+    (bx, by), = core.blocked.places
+    assert 4.5 < bx < 5.5 and abs(by - 5.0) < 0.3                            # ahead of the robot, in the gap
+    marked = core.blocked.mark(info)
+    assert marked.grid[20, 20] == 2 and info.grid[20, 20] == 1               # the planner's copy only
+    again = core.replan(13.0, robot, graph, None, marked, "t")
+    assert again.kind == "relevance" and again.path[:, 1].max() > 8.0         # round by the far gap
+    # a robot that moved about (no progress, but not standing still) marks nothing
+    other = GlobalPlannerCore(GlobalConfig(blocked_radius_m=0.6, **kw))
+    other.replan(0.0, robot, graph, None, info, "t")
+    for k, t in enumerate(np.arange(0.5, 12.0, 0.5)):
+        other.on_pose(float(t), robot + [0.0, 0.6 * (k % 2), 0.0], info)
+    assert not other.blocked.places
