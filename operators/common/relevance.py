@@ -59,6 +59,7 @@ class TaskSpace:
     components: np.ndarray       # d×D
     scale: float = 1.0           # the backend's relevance scale (``TaskEmbedding.relevance_scale``)
     vocabulary: np.ndarray | None = None   # V×D the encoder's class embeddings (``TaskEmbedding.vocabulary``)
+    surface: np.ndarray | None = None      # V bools: the class is a surface or a place (floor, road, pier)
 
     @classmethod
     def from_msg(cls, msg) -> "TaskSpace":
@@ -70,6 +71,7 @@ class TaskSpace:
             scale=float(msg.relevance_scale),
             vocabulary=None if msg.vocabulary is None else
             np.asarray(msg.vocabulary.array(), np.float32).reshape(-1, msg.embedding.shape[0]),
+            surface=np.asarray(msg.vocabulary_surface, bool) if msg.vocabulary_surface else None,
         )
 
     @property
@@ -181,7 +183,9 @@ class ClassCap:
 
     @classmethod
     def of(cls, task: TaskSpace, threshold: float) -> ClassCap:
-        caps = class_scores(task).astype(np.float64)
+        """Unnamed classes stay below ``threshold`` (the target tier): a surface the task names beside
+        an object (the road of "road blockage") scores as the place, not as the thing."""
+        caps = np.minimum(class_scores(task).astype(np.float64), threshold - 1e-3)
         caps[task_classes(task, threshold)] = np.inf
         return cls(task, caps)
 
@@ -195,8 +199,18 @@ class ClassCap:
 def task_classes(task: TaskSpace, threshold: float) -> np.ndarray:
     """The vocabulary classes the task names: those whose own embedding, compressed, scores at least
     ``threshold`` on the calibrated scale without a backend scale (as the oracle's feature of that class
-    would), and always the best one. Indices into ``task.vocabulary``."""
+    would), and always the best one. Indices into ``task.vocabulary``.
+
+    Where it names objects and surfaces both, only the objects: the surface says where the thing is
+    ("inspect road blockage" names the barrier 0.84 and the road 0.80 — every road in the park was a
+    target, outdoor-2 tuning seed 1, session 18). A task naming only surfaces (a parking lot, a pier's
+    entrance) keeps them."""
     if task.vocabulary is None or not len(task.vocabulary):
         raise ValueError("the task carries no vocabulary")
     r = class_scores(task)
-    return np.union1d(np.nonzero(r >= threshold)[0], [int(np.argmax(r))])
+    named = np.union1d(np.nonzero(r >= threshold)[0], [int(np.argmax(r))])
+    if task.surface is not None and len(task.surface) == len(r):
+        things = named[~task.surface[named]]
+        if len(things):
+            return things
+    return named

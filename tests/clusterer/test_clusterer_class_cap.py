@@ -36,3 +36,25 @@ def test_the_local_grid_takes_the_cap():
     grid = GridFeatures((0.0, 0.0), 0.1, (1, 2), np.array([0, 1]), feats, np.ones(2, np.float32), np.ones(2, np.int64))
     plain, capped = score_grid(grid, task, "calibrated"), score_grid(grid, task, "calibrated", cap)
     assert capped[0, 0] == plain[0, 0] and capped[0, 1] < plain[0, 1]
+
+
+def test_a_surface_named_beside_an_object_is_where_not_what():
+    """"inspect road blockage": the barrier and the road both score above the tier; the road is a
+    surface, so only the barrier is named, and a road feature stays below the target tier."""
+    task, comps = _task()
+    import dataclasses
+
+    from operators.common.relevance import task_classes
+    # class 1 made as relevant as the task's own: named as well, until it is a surface beside an object
+    vocab = task.vocabulary.copy()
+    vocab[1] = (comps[0] + 0.2 * comps[1]) / np.hypot(1.0, 0.2)
+    both = dataclasses.replace(task, vocabulary=vocab)
+    assert class_scores(both)[1] >= 0.76 and set(task_classes(both, 0.76)) == {0, 1}
+    road = dataclasses.replace(both, surface=np.array([False, True, False]))
+    assert list(task_classes(road, 0.76)) == [0]
+    cap = ClassCap.of(road, 0.76)
+    street = np.array([[1.0, 0.2, 0.0, 0.0]], np.float32)
+    assert relevance(street, road, "calibrated")[0] >= 0.76 > cap.apply(relevance(street, road, "calibrated"), street)[0]
+    # a task naming only surfaces (a parking lot, a pier's entrance) keeps them
+    lot = dataclasses.replace(both, surface=np.array([True, True, False]))
+    assert set(task_classes(lot, 0.76)) == {0, 1}
