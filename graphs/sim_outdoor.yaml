@@ -88,7 +88,7 @@ nodes:
     operator: operators.planner.global_operator:GlobalPlanner
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {adjacency_m: 10.0, budget_m: 120.0, distance_scale_m: 40.0,
-             blocked_radius_m: 0.6}           # a gap the robot stood at until it gave up is routed round
+             blocked_radius_m: 0.5}           # a gap the robot stood at until it gave up is routed round
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}
       odom: sim/odom
@@ -123,6 +123,7 @@ nodes:
   - id: judge
     operator: operators.judge.operator:Judge
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
+    params: {ground_memory: true}   # standing on ground seen hot: a parking lot is never in the camera's range
     inputs:
       rgbd: {source: sim/rgbd, queue: {policy: fifo, size: 4}}
       features: {source: encoder/features, queue: {policy: fifo, size: 4}}

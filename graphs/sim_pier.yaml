@@ -90,7 +90,7 @@ nodes:
     restart: {policy: on-failure, max: 5, backoff_s: 0.2}   # a crash costs a fraction of a second
     params: {adjacency_m: 10.0, budget_m: 120.0, distance_scale_m: 40.0,
              best_first: true,                # the loaded map: straight to its most relevant place
-             blocked_radius_m: 0.6}           # a gap the robot stood at until it gave up is routed round
+             blocked_radius_m: 0.5}           # a gap the robot stood at until it gave up is routed round
     inputs:
       region_graph: {source: clusterer/region_graph, latched: true}
       odom: sim/odom

@@ -43,9 +43,11 @@ class Judge(Operator):
                                             # names (judge/gate.py; needs the task's vocabulary)
         ground_memory: bool = False         # relevance backend: a frame is hot also when the robot stands on
                                             # ground it saw hot (judge/ground.py: a place such as a parking lot
-                                            # is never in range: the camera sees no ground within 1.2 m). Off:
-                                            # with encoder run 6 it said a false yes on a street in all four
-                                            # outdoor-3 tuning missions (88 % of the cells under the robot hot)
+                                            # is never in range: the camera sees no ground within 1.2 m). Off by
+                                            # default: with encoder run 6 it said a false yes on a street in all
+                                            # four outdoor-3 tuning missions (88 % of the cells under the robot
+                                            # hot); on in graphs/sim_outdoor.yaml since run 7 (session 18: tuning
+                                            # seed 1 found the lot, 100 % under the robot hot; seed 2 no yes)
         flat_relief_m: float = 0.03         # hot pixels within this of the view's dominant plane, the rest of
                                             # which is not hot, do not count (judge/flatness.py: a wall's texture
                                             # read as a cushion); only for tasks that name no surface; 0: off

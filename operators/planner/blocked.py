@@ -6,8 +6,11 @@ bushes 1.0 m apart in a tree row, the loaded map's way to the pier through them;
 planner keeps 0.64 m from every Gaussian, so the robot stood at the gap turning on the spot
 for 1,500 s while the global planner gave up one target after another and routed the next one
 through the same gap). When a target is given up for want of progress while the robot has not
-moved at all, the place just ahead of it, towards where it was going, is marked occupied in the
-planner's view of the grid: submap edges and paths then take the way round or another way.
+moved at all, the place ahead of it, towards where it was going, is marked occupied in the
+planner's view of the grid: submap edges and paths then take the way round or another way. The
+disk stays clear of the robot itself (``ahead_m`` beyond ``radius_m``): at 0.7 m ahead with a
+0.6 m radius it reached within 0.1 m of the robot, no path left the spot, and the robot stood
+there (seed 9's second try, session 18).
 
 Plain numpy, world coordinates; the robot's own grid and the local planner are untouched.
 """
@@ -43,6 +46,9 @@ class BlockedPlaces:
             return None
         p = np.asarray(robot_xy, np.float64)[:2] + d / n * min(self.ahead_m, n)
         place = (float(p[0]), float(p[1]))
+        if any(math.hypot(place[0] - x, place[1] - y) < self.radius_m for x, y in self.places):
+            return None                                        # known already
+
         self.places.append(place)
         return place
 

@@ -91,7 +91,7 @@ class GlobalConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     stuck_timeout_s: float = 20.0         # no progress towards a target this long: give it up
     stuck_progress_m: float = 0.5
     blocked_radius_m: float = 0.0         # given up so with the robot standing still (within stuck_progress_m) all
-    blocked_ahead_m: float = 0.7          # that time: the place blocked_ahead_m ahead towards the local goal is
+    blocked_ahead_m: float = 1.0          # that time: the place blocked_ahead_m ahead towards the local goal is
                                           # occupied in the planner's grid from then on, a disk of this radius
                                           # (planner/blocked.py: a gap too narrow for the local planner held
                                           # outdoor-1 seed 9 for 1,500 s); 0: off

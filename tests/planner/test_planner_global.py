@@ -293,7 +293,7 @@ def test_a_gap_the_robot_stood_at_until_it_gave_up_is_routed_round_afterwards():
     graph = _graph(rels, anchors)
     kw = dict(adjacency_m=4.5, line_of_sight=True, scan_at_start=False, wait_for_task=False, stuck_timeout_s=5.0,
               commit_to_target=False, retry_after_s=0.0)
-    core = GlobalPlannerCore(GlobalConfig(blocked_radius_m=0.6, **kw))
+    core = GlobalPlannerCore(GlobalConfig(blocked_radius_m=0.5, **kw))
     robot = np.array([4.3, 5.0, 0.0])
     first = core.replan(0.0, robot, graph, None, info, "t")
     assert first.kind == "relevance" and first.path[:, 1].max() < 6.0        # straight through the near gap
@@ -303,10 +303,11 @@ def test_a_gap_the_robot_stood_at_until_it_gave_up_is_routed_round_afterwards():
     assert 4.5 < bx < 5.5 and abs(by - 5.0) < 0.3                            # ahead of the robot, in the gap
     marked = core.blocked.mark(info)
     assert marked.grid[20, 20] == 2 and info.grid[20, 20] == 1               # the planner's copy only
+    assert (marked.grid[18:23, 15:19] == 1).all()                           # never round the robot itself
     again = core.replan(13.0, robot, graph, None, marked, "t")
     assert again.kind == "relevance" and again.path[:, 1].max() > 8.0         # round by the far gap
     # a robot that moved about (no progress, but not standing still) marks nothing
-    other = GlobalPlannerCore(GlobalConfig(blocked_radius_m=0.6, **kw))
+    other = GlobalPlannerCore(GlobalConfig(blocked_radius_m=0.5, **kw))
     other.replan(0.0, robot, graph, None, info, "t")
     for k, t in enumerate(np.arange(0.5, 12.0, 0.5)):
         other.on_pose(float(t), robot + [0.0, 0.6 * (k % 2), 0.0], info)
