@@ -34,8 +34,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from operators.common.geometry import wrap_angle
 
-from .exploration import ExplorationConfig, approach_path, choose_frontier, scan_target
 from .blocked import BlockedPlaces
+from .exploration import ExplorationConfig, approach_path, choose_frontier, scan_target
 from .explore_memory import Doors, Trail
 from .grid import OCCUPIED, GridInfo, clear_lines, detour_length, path_on_grid, traversable
 from .global_planner import (Layer, build_submap_graph, budgeted_search, follow_path,
