@@ -241,10 +241,12 @@ class Sim(Operator):
             core, self.core = self.core, None
         if core is None:
             return
-        if core.odo is not None and self.params.save_places:
-            ck.save_places(self.params.save_places, core.odo.places, self._world_id)
-            self.log.info("sim: %d places written to %s", len(core.odo.places), self.params.save_places)
-        core.close()
+        try:
+            if core.odo is not None and self.params.save_places:
+                ck.save_places(self.params.save_places, core.odo.places, self._world_id)
+                self.log.info("sim: %d places written to %s", len(core.odo.places), self.params.save_places)
+        finally:
+            core.close()              # the renderer's GL context goes even when the places cannot be written
 
     def _publish(self, out, now_ns: int) -> None:
         for o in out.odom:
